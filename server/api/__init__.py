@@ -1,0 +1,1 @@
+"""HTTP layer: pydantic schemas and one router per resource."""

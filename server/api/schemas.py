@@ -1,0 +1,122 @@
+"""Request and response shapes of the HTTP contract (../shared/CONTRACT.md), as pydantic models.
+
+Field names, meanings and defaults are the contract's; limits outside the contract's ranges are 422 with
+the field named. Extensions are marked as such in their descriptions.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+class VolumeInfo(BaseModel):
+    id: str
+    name: str
+    dims: list[int]
+    dtype: str
+    spacing: list[float]
+    origin: list[float]
+    direction: list[list[float]]
+    range: list[float]
+    bytes: int
+
+
+class Histogram(BaseModel):
+    edges: list[float]
+    counts: list[int]
+
+
+class ProbeRequest(BaseModel):
+    points: list[Vec3] = Field(..., max_length=1_000_000)
+    interpolation: Literal["linear", "nearest"] = "linear"
+
+
+class ProbeResult(BaseModel):
+    values: list[float | None]
+
+
+class Camera(BaseModel):
+    position: Vec3
+    target: Vec3
+    up: Vec3 = (0.0, 0.0, 1.0)
+    projection: Literal["perspective", "orthographic"] = "perspective"
+    fov_deg: Annotated[float, Field(gt=0.0, lt=180.0, allow_inf_nan=False)] = 30.0
+    ortho_height: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
+
+    @model_validator(mode="after")
+    def _check(self):
+        pos, tgt, up = (np.asarray(v, dtype=np.float64) for v in (self.position, self.target, self.up))
+        fwd = tgt - pos
+        if not np.any(fwd != 0.0):
+            raise ValueError("camera.position must differ from camera.target")
+        fwd = fwd / np.linalg.norm(fwd)
+        if np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up) or not np.any(up != 0.0):
+            raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
+        if self.projection == "orthographic" and self.ortho_height is None:
+            raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
+        return self
+
+
+def _check_sorted(points, name: str) -> None:
+    for a, b in zip(points, points[1:]):
+        if b[0] < a[0]:
+            raise ValueError(
+                f"transfer_function.{name} points must be in non-decreasing value order; {b[0]} follows {a[0]}"
+            )
+
+
+class TransferFunction(BaseModel):
+    color: list[tuple[Finite, Unit, Unit, Unit]] = Field(..., min_length=1, max_length=4096)
+    opacity: list[tuple[Finite, Unit]] = Field(..., min_length=1, max_length=4096)
+    unit_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+
+    @model_validator(mode="after")
+    def _check(self):
+        _check_sorted(self.color, "color")
+        _check_sorted(self.opacity, "opacity")
+        return self
+
+
+class Shading(BaseModel):
+    ambient: Unit = 0.2
+    diffuse: Unit = 0.7
+    specular: Unit = 0.2
+    shininess: Annotated[float, Field(ge=1.0, le=256.0, allow_inf_nan=False)] = 20.0
+
+
+Mode = Literal["composite", "mip", "minip", "average", "isosurface"]
+VolumeModel = Literal["emission_absorption", "emission", "absorption"]
+Interpolation = Literal["linear", "nearest"]
+ImageFormat = Literal["png", "jpeg", "webp", "npy"]
+
+
+class Scene(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+
+    width: Annotated[int, Field(ge=1, le=4096)] = 512
+    height: Annotated[int, Field(ge=1, le=4096)] = 512
+    camera: Camera
+    transfer_function: TransferFunction
+    mode: Mode = "composite"
+    volume_model: VolumeModel = "emission_absorption"
+    interpolation: Interpolation = "linear"
+    sample_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
+    shading: Shading | None = None
+    iso_value: Finite | None = None
+    samples_per_pixel: Annotated[int, Field(ge=1, le=64)] = 1
+    background: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
+    format: ImageFormat = "png"
+    jpeg_quality: Annotated[int, Field(ge=1, le=100, description="extension: jpeg/webp encoder quality")] = 90
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.mode == "isosurface" and self.iso_value is None:
+            raise ValueError("iso_value is required when mode is 'isosurface'")
+        return self

@@ -1,0 +1,165 @@
+"""The voxel model: a grid of samples with spacing, origin and orientation.
+
+Conventions (../shared/CONTRACT.md): the array is C-ordered with shape (nz, ny, nx), so i varies fastest.
+Sample (i, j, k) lies at the world point `origin + D @ (spacing * [i, j, k])`, where the COLUMNS of the
+orthonormal matrix D are the world directions of the i, j, k axes. The world frame is RAS. Samples sit at
+grid vertices: the domain is the closed box [0, n-1] on each index axis; nothing outside is extrapolated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from server.errors import InvalidVolume
+
+STORED_DTYPES = ("uint8", "int8", "uint16", "int16", "float32")
+# dtypes that arrive as float32 (the metadata's dtype then says float32)
+TO_FLOAT32 = ("float64", "int32", "uint32")
+ORTHONORMAL_TOL = 1e-4
+
+
+@dataclass(frozen=True)
+class Geometry:
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # rows of D: direction[r][c] is component r of axis c
+    direction: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """D as a float64 3x3 array (columns = world directions of i, j, k)."""
+        return np.asarray(self.direction, dtype=np.float64)
+
+    def index_to_world(self, ijk: np.ndarray) -> np.ndarray:
+        ijk = np.asarray(ijk, dtype=np.float64)
+        return np.asarray(self.origin) + (ijk * np.asarray(self.spacing)) @ self.matrix.T
+
+    def world_to_index(self, xyz: np.ndarray) -> np.ndarray:
+        """Continuous voxel indices of world points: (D^T (p - origin)) / spacing (D is orthonormal)."""
+        xyz = np.asarray(xyz, dtype=np.float64)
+        return ((xyz - np.asarray(self.origin)) @ self.matrix) / np.asarray(self.spacing)
+
+    def index_to_world_matrix(self) -> np.ndarray:
+        """4x4 affine taking homogeneous (i, j, k, 1) to world (x, y, z, 1)."""
+        m = np.eye(4)
+        m[:3, :3] = self.matrix * np.asarray(self.spacing)[None, :]
+        m[:3, 3] = self.origin
+        return m
+
+
+def validate_geometry(spacing, origin, direction) -> Geometry:
+    """Check geometry as the contract says; raise InvalidVolume naming the fault."""
+    try:
+        sp = np.asarray(spacing, dtype=np.float64).reshape(-1)
+        org = np.asarray(origin, dtype=np.float64).reshape(-1)
+        d = np.asarray(direction, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidVolume(f"geometry must be numbers: {exc}") from None
+    if sp.shape != (3,):
+        raise InvalidVolume(f"spacing must be 3 numbers [dx, dy, dz], got {np.asarray(spacing).tolist()}")
+    if not np.all(np.isfinite(sp)) or np.any(sp <= 0):
+        raise InvalidVolume(f"spacing must be finite and > 0 on every axis, got {sp.tolist()}")
+    if org.shape != (3,) or not np.all(np.isfinite(org)):
+        raise InvalidVolume(f"origin must be 3 finite numbers [x, y, z], got {np.asarray(origin).tolist()}")
+    if d.shape != (3, 3) or not np.all(np.isfinite(d)):
+        raise InvalidVolume(
+            f"direction must be a 3x3 matrix given as 3 rows of 3 finite numbers, got {np.asarray(direction).tolist()}"
+        )
+    err = float(np.max(np.abs(d.T @ d - np.eye(3))))
+    if err > ORTHONORMAL_TOL:
+        raise InvalidVolume(
+            f"direction must be orthonormal (max |D^T D - I| <= {ORTHONORMAL_TOL}); "
+            f"got {d.tolist()} with max |D^T D - I| = {err:.3g}"
+        )
+    return Geometry(
+        spacing=tuple(float(v) for v in sp),
+        origin=tuple(float(v) for v in org),
+        direction=tuple(tuple(float(v) for v in row) for row in d),
+    )
+
+
+def normalize_array(data: np.ndarray, max_bytes: int | None = None) -> np.ndarray:
+    """Return the array as stored: C-ordered, native byte order, one of STORED_DTYPES.
+
+    Raises InvalidVolume (not 3-D, an axis < 2 samples, a dtype we do not store, non-finite values) and
+    VolumeTooLarge (over max_bytes).
+    """
+    from server.errors import VolumeTooLarge
+
+    if data.ndim != 3:
+        raise InvalidVolume(f"the array must be 3-D with shape (nz, ny, nx); got {data.ndim}-D shape {data.shape}")
+    if min(data.shape) < 2:
+        nz, ny, nx = data.shape
+        raise InvalidVolume(
+            f"every axis needs at least 2 samples; got dims [nx, ny, nz] = [{nx}, {ny}, {nz}]"
+        )
+    name = data.dtype.newbyteorder("=").name if data.dtype.byteorder not in ("=", "|") else data.dtype.name
+    if name in TO_FLOAT32:
+        target = np.dtype(np.float32)
+    elif name in STORED_DTYPES:
+        target = np.dtype(name)
+    else:
+        raise InvalidVolume(
+            f"dtype {data.dtype.str} ({name}) is not supported; stored dtypes are {', '.join(STORED_DTYPES)} "
+            f"(float64, int32 and uint32 are converted to float32)"
+        )
+    nbytes = int(np.prod(data.shape)) * target.itemsize
+    if max_bytes is not None and nbytes > max_bytes:
+        raise VolumeTooLarge(
+            f"the volume needs {nbytes} bytes stored, over the limit of {max_bytes} bytes (VOXCAST_MAX_VOLUME_BYTES)"
+        )
+    out = np.ascontiguousarray(data, dtype=target)
+    if target.kind == "f":
+        bad = int(np.count_nonzero(~np.isfinite(out)))
+        if bad:
+            raise InvalidVolume(f"the data holds {bad} non-finite samples (NaN or Inf); every sample must be finite")
+    return out
+
+
+@dataclass
+class Volume:
+    """A stored volume: data (nz, ny, nx) plus geometry and a name."""
+
+    id: str
+    name: str
+    data: np.ndarray
+    geometry: Geometry
+    value_range: tuple[float, float] = field(default=(0.0, 0.0))
+    checksum: str = ""
+
+    def __post_init__(self):
+        if self.value_range == (0.0, 0.0) and self.data.size:
+            self.value_range = (float(self.data.min()), float(self.data.max()))
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        nz, ny, nx = self.data.shape
+        return (nx, ny, nz)
+
+    @property
+    def nbytes(self) -> int:
+        return int(math.prod(self.data.shape)) * self.data.dtype.itemsize
+
+    def info(self) -> dict:
+        g = self.geometry
+        return {
+            "id": self.id,
+            "name": self.name,
+            "dims": list(self.dims),
+            "dtype": self.data.dtype.name,
+            "spacing": list(g.spacing),
+            "origin": list(g.origin),
+            "direction": [list(r) for r in g.direction],
+            "range": [self.value_range[0], self.value_range[1]],
+            "bytes": self.nbytes,
+        }
+
+    def world_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned world bounding box of the domain (min corner, max corner)."""
+        n = np.asarray(self.dims, dtype=np.float64) - 1
+        corners = np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1]) for c in (0, n[2])])
+        w = self.geometry.index_to_world(corners)
+        return w.min(axis=0), w.max(axis=0)

@@ -1,0 +1,158 @@
+"""The on-disk volume store: every acknowledged volume survives a restart, nothing half-written is seen.
+
+Layout under the data directory:
+    volumes/<id>/data.npy    the array as stored (C order, shape (nz, ny, nx))
+    volumes/<id>/meta.json   name, geometry, range, sha256 of data.npy
+    tmp/                     uploads and volumes being written; emptied at start-up
+
+A volume is written into tmp/<id>/ (each file fsynced), then renamed to volumes/<id>/ and the parent
+directory fsynced: the rename is atomic, so after a crash a volume is either whole or absent. Ids are made
+here (random hex), never taken from a request, so no path is ever built from user input.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import re
+import secrets
+import shutil
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from server.errors import InsufficientStorage, VolumeNotFound
+from server.volumes.model import Geometry, Volume
+
+log = logging.getLogger("voxcast.store")
+ID_RE = re.compile(r"^[0-9a-f]{16}$")
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class VolumeStore:
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.volumes_dir = self.root / "volumes"
+        self.tmp_dir = self.root / "tmp"
+        self._volumes: dict[str, Volume] = {}
+        self._lock = threading.Lock()
+        self.on_delete: list[Callable[[str], None]] = []  # e.g. the renderer releasing textures
+
+    # -- start-up -----------------------------------------------------------------------------------
+    def open(self) -> None:
+        self.volumes_dir.mkdir(parents=True, exist_ok=True)
+        if self.tmp_dir.exists():
+            shutil.rmtree(self.tmp_dir, ignore_errors=True)  # half-written uploads of a crashed run
+        self.tmp_dir.mkdir(parents=True, exist_ok=True)
+        for d in sorted(self.volumes_dir.iterdir()):
+            if not (d.is_dir() and ID_RE.match(d.name)):
+                continue
+            try:
+                self._volumes[d.name] = self._load(d)
+            except Exception as exc:  # a damaged entry must not stop the service
+                log.error("skipping damaged volume %s: %s", d.name, exc)
+
+    def _load(self, d: Path) -> Volume:
+        meta = json.loads((d / "meta.json").read_text())
+        data_path = d / "data.npy"
+        if meta.get("sha256") and _sha256(data_path) != meta["sha256"]:
+            raise ValueError("data.npy does not match the checksum in meta.json")
+        data = np.load(data_path, mmap_mode="r", allow_pickle=False)
+        geom = Geometry(
+            spacing=tuple(meta["spacing"]),
+            origin=tuple(meta["origin"]),
+            direction=tuple(tuple(r) for r in meta["direction"]),
+        )
+        return Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""))
+
+    # -- queries ------------------------------------------------------------------------------------
+    def list(self) -> list[Volume]:
+        with self._lock:
+            return list(self._volumes.values())
+
+    def get(self, volume_id: str) -> Volume:
+        with self._lock:
+            v = self._volumes.get(volume_id)
+        if v is None:
+            raise VolumeNotFound(volume_id)
+        return v
+
+    def __len__(self) -> int:
+        return len(self._volumes)
+
+    def new_tmp_path(self, suffix: str = "") -> Path:
+        """A fresh path under tmp/ for an upload being received (removed at the next start if left)."""
+        return self.tmp_dir / f"upload-{secrets.token_hex(8)}{suffix}"
+
+    # -- changes ------------------------------------------------------------------------------------
+    def add(self, name: str, data: np.ndarray, geometry: Geometry) -> Volume:
+        volume_id = secrets.token_hex(8)
+        work = self.tmp_dir / volume_id
+        try:
+            work.mkdir(parents=True)
+            data_path = work / "data.npy"
+            with open(data_path, "wb") as f:
+                np.save(f, data, allow_pickle=False)
+                f.flush()
+                os.fsync(f.fileno())
+            rng = (float(data.min()), float(data.max()))
+            meta = {
+                "name": name,
+                "dims": [int(data.shape[2]), int(data.shape[1]), int(data.shape[0])],
+                "dtype": data.dtype.name,
+                "spacing": list(geometry.spacing),
+                "origin": list(geometry.origin),
+                "direction": [list(r) for r in geometry.direction],
+                "range": list(rng),
+                "sha256": _sha256(data_path),
+            }
+            with open(work / "meta.json", "w") as f:
+                json.dump(meta, f)
+                f.flush()
+                os.fsync(f.fileno())
+            _fsync_dir(work)
+            final = self.volumes_dir / volume_id
+            os.rename(work, final)
+            _fsync_dir(self.volumes_dir)
+        except OSError as exc:
+            shutil.rmtree(work, ignore_errors=True)
+            if exc.errno in (28, 122):  # ENOSPC, EDQUOT
+                raise InsufficientStorage(
+                    "the server's disk is full; the volume was not stored (free space or delete volumes)"
+                ) from None
+            raise
+        vol = Volume(volume_id, name, np.load(final / "data.npy", mmap_mode="r"), geometry, rng, meta["sha256"])
+        with self._lock:
+            self._volumes[volume_id] = vol
+        return vol
+
+    def delete(self, volume_id: str) -> None:
+        with self._lock:
+            if volume_id not in self._volumes:
+                raise VolumeNotFound(volume_id)
+            del self._volumes[volume_id]
+        for cb in self.on_delete:
+            cb(volume_id)
+        # rename first so a crash mid-delete never leaves a half volume in volumes/
+        trash = self.tmp_dir / f"deleted-{volume_id}"
+        os.rename(self.volumes_dir / volume_id, trash)
+        shutil.rmtree(trash, ignore_errors=True)
