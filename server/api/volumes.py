@@ -1,0 +1,132 @@
+"""The volumes resource: upload, list, metadata, delete, histogram, probe, slices."""
+
+from __future__ import annotations
+
+import os
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import Response
+
+from server.api.deps import SettingsDep, StoreDep
+from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo
+from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
+from server.volumes import queries
+from server.volumes.model import normalize_array, validate_geometry
+from server.volumes.readers import read_volume, suffix_of, supported_suffixes
+
+router = APIRouter(prefix="/volumes", tags=["volumes"])
+
+FormStr = Annotated[str | None, Form()]
+
+
+def _receive(upload: UploadFile, dest, limit: int) -> int:
+    """Copy the spooled upload to `dest` in chunks, refusing it once it passes `limit` bytes."""
+    total = 0
+    upload.file.seek(0)
+    try:
+        with open(dest, "wb") as out:
+            while chunk := upload.file.read(1 << 20):
+                total += len(chunk)
+                if total > limit:
+                    raise VolumeTooLarge(f"the upload is over the limit of {limit} bytes (VOXCAST_MAX_UPLOAD_BYTES)")
+                out.write(chunk)
+    except OSError as exc:
+        if exc.errno in (28, 122):
+            raise InsufficientStorage("the server's disk is full; the upload was not stored") from None
+        raise
+    return total
+
+
+def _ingest(store, settings, upload: UploadFile, fields: dict[str, str]):
+    filename = os.path.basename(upload.filename or "")
+    if not filename:
+        raise BadRequest(f"the file field needs a file name with an extension ({', '.join(supported_suffixes())})")
+    tmp = store.new_tmp_path(suffix_of(filename))
+    try:
+        _receive(upload, tmp, settings.max_upload_bytes)
+        loaded = read_volume(tmp, filename, fields, settings.max_volume_bytes)
+        geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
+        data = normalize_array(loaded.data, settings.max_volume_bytes)
+        name = fields.get("name") or loaded.name or filename
+        return store.add(name, data, geometry)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@router.post("", status_code=201, response_model=VolumeInfo, summary="Upload a volume")
+async def upload_volume(
+    store: StoreDep,
+    settings: SettingsDep,
+    file: Annotated[UploadFile, File(description="the volume file; its extension names the format")],
+    name: FormStr = None,
+    spacing: Annotated[str | None, Form(description="JSON [dx, dy, dz] (formats without geometry)")] = None,
+    origin: Annotated[str | None, Form(description="JSON [x, y, z]")] = None,
+    direction: Annotated[str | None, Form(description="JSON 3x3, rows; columns are the i, j, k axes")] = None,
+    index: Annotated[str | None, Form(description="which volume of a 4-D file")] = None,
+    pixel_spacing: Annotated[str | None, Form(description="image stacks: mm, one number or [dx, dy]")] = None,
+    ppi: Annotated[str | None, Form(description="image stacks: pixels per inch")] = None,
+    slice_spacing: Annotated[str | None, Form(description="image stacks: mm between slices")] = None,
+    dims: Annotated[str | None, Form(description="raw: JSON [nx, ny, nz]")] = None,
+    dtype: Annotated[str | None, Form(description="raw: uint8, int8, uint16, int16, float32, ...")] = None,
+    byte_order: Annotated[str | None, Form(description="raw: little or big")] = None,
+    component: Annotated[str | None, Form(description="colour images: which channel to keep")] = None,
+):
+    given = dict(name=name, spacing=spacing, origin=origin, direction=direction, index=index,
+                 pixel_spacing=pixel_spacing, ppi=ppi, slice_spacing=slice_spacing, dims=dims, dtype=dtype,
+                 byte_order=byte_order, component=component)
+    fields = {k: v for k, v in given.items() if v is not None}
+    volume = await run_in_threadpool(_ingest, store, settings, file, fields)
+    return volume.info()
+
+
+@router.get("", response_model=list[VolumeInfo], summary="List stored volumes")
+async def list_volumes(store: StoreDep):
+    return [v.info() for v in store.list()]
+
+
+@router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata")
+async def get_volume(volume_id: str, store: StoreDep):
+    return store.get(volume_id).info()
+
+
+@router.delete("/{volume_id}", status_code=204, summary="Delete a volume (memory, GPU and disk)")
+async def delete_volume(volume_id: str, store: StoreDep):
+    await run_in_threadpool(store.delete, volume_id)
+    return Response(status_code=204)
+
+
+@router.get("/{volume_id}/histogram", response_model=Histogram, summary="Histogram over the value range")
+async def get_histogram(volume_id: str, store: StoreDep, bins: Annotated[int, Query(ge=1, le=65536)] = 256):
+    volume = store.get(volume_id)
+    return await run_in_threadpool(queries.histogram, volume, bins)
+
+
+@router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points")
+async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
+    volume = store.get(volume_id)
+    values = await run_in_threadpool(queries.probe, volume, body.points, body.interpolation)
+    return {"values": values}
+
+
+@router.get(
+    "/{volume_id}/slice",
+    summary="One index-aligned slice as PNG, with window/level",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "8-bit PNG (grey, or RGB with a threshold)"}},
+)
+async def get_slice(
+    volume_id: str,
+    store: StoreDep,
+    axis: Literal["i", "j", "k"] = "k",
+    index: Annotated[int | None, Query(description="slice index; default the middle one")] = None,
+    window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
+    level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
+    threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
+):
+    volume = store.get(volume_id)
+    if index is None:
+        index = volume.dims["ijk".index(axis)] // 2
+    png = await run_in_threadpool(queries.slice_png, volume, axis, index, window, level, threshold)
+    return Response(png, media_type="image/png")

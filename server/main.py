@@ -1,0 +1,92 @@
+"""The application: `create_app(settings)` wires the store, the GL thread and the routers; `voxcast` CLI.
+
+Data flows one way: request -> scene -> render thread -> encoder -> response. Shared resources are created
+in the lifespan and live on `app.state`; nothing here is a module-level global.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from contextlib import asynccontextmanager
+from importlib import resources
+from pathlib import Path
+
+from fastapi import FastAPI
+
+from server import __version__
+from server.api import health, volumes
+from server.config import Settings
+from server.errors import install_handlers
+from server.render.gl_thread import GLThread
+from server.volumes.store import VolumeStore
+
+log = logging.getLogger("voxcast")
+
+
+def load_demo(store: VolumeStore) -> None:
+    """Put the embedded demo head into an empty store so a newcomer's first request shows a picture."""
+    from server.volumes.model import normalize_array, validate_geometry
+    from server.volumes.readers import read_volume
+
+    with resources.as_file(resources.files("server") / "demo" / "ch2.nii.gz") as path:
+        loaded = read_volume(Path(path), "ch2.nii.gz", {})
+    geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
+    store.add("demo: Colin27 T1 head (ch2)", normalize_array(loaded.data), geometry)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        store = VolumeStore(settings.data_dir)
+        store.open()
+        if settings.demo_volume and len(store) == 0:
+            load_demo(store)
+        gl = GLThread(settings.render_queue_size, settings.gl_device)
+        try:
+            gl.start()
+        except Exception as exc:  # /healthz reports it; the volume API keeps working
+            log.error("renderer unavailable: %s", exc)
+        app.state.settings, app.state.store, app.state.gl = settings, store, gl
+        log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,
+                 gl.info.get("gl_renderer", "unavailable"))
+        yield
+        gl.stop()
+
+    app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
+                  description="Volume rendering over HTTP: upload 3D volumes, render them by ray casting.")
+    install_handlers(app)
+    app.include_router(health.router)
+    app.include_router(volumes.router)
+    return app
+
+
+def cli(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="voxcast", description="volume-rendering service")
+    sub = parser.add_subparsers(dest="command", required=True)
+    serve = sub.add_parser("serve", help="run the HTTP service")
+    serve.add_argument("--host", default=None, help="default 127.0.0.1 (VOXCAST_HOST)")
+    serve.add_argument("--port", type=int, default=None, help="default 8000 (VOXCAST_PORT)")
+    serve.add_argument("--data", type=Path, default=None, help="data directory, default ./data (VOXCAST_DATA_DIR)")
+    serve.add_argument("--log-level", default="info")
+    bench = sub.add_parser("bench", help="speed-vs-error benchmark (see README)", add_help=False)
+    bench.add_argument("rest", nargs=argparse.REMAINDER)
+    args = parser.parse_args(argv)
+
+    if args.command == "bench":
+        from server.bench import main as bench_main
+
+        raise SystemExit(bench_main(args.rest))
+
+    import uvicorn
+
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("data_dir", args.data)) if v is not None}
+    settings = Settings(**overrides)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,67 @@
+"""Format readers: an uploaded file (already on disk) -> (array, geometry).
+
+Each reader takes the file's path, its original name and the upload's text fields, and returns a `Loaded`
+in the contract's conventions: an array of shape (nz, ny, nx) (any dtype; the model normalises it) and the
+geometry in the RAS world frame. Readers of LPS formats convert (x and y change sign). The format follows
+from the file name's extension; the table below is the one place that says which reader handles which.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from server.errors import UnsupportedFormat
+
+
+@dataclass
+class Loaded:
+    data: np.ndarray
+    spacing: object
+    origin: object
+    direction: object
+    name: str | None = None
+
+
+Reader = Callable[[Path, dict[str, str], int | None], Loaded]
+_READERS: dict[str, Reader] = {}
+
+
+def register(*suffixes: str):
+    def deco(fn: Reader) -> Reader:
+        for s in suffixes:
+            _READERS[s] = fn
+        return fn
+
+    return deco
+
+
+def suffix_of(filename: str) -> str:
+    """The format suffix of a file name, longest match first (`.nii.gz` before `.gz`)."""
+    low = filename.lower()
+    for s in sorted(_READERS, key=len, reverse=True):
+        if low.endswith(s):
+            return s
+    return Path(low).suffix
+
+
+def supported_suffixes() -> list[str]:
+    return sorted(_READERS)
+
+
+def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: int | None = None) -> Loaded:
+    suffix = suffix_of(filename)
+    reader = _READERS.get(suffix)
+    if reader is None:
+        raise UnsupportedFormat(
+            f"cannot read {filename!r}: the format follows from the file name's extension, and "
+            f"{suffix or '(none)'} is not one of {', '.join(supported_suffixes())}"
+        )
+    return reader(path, fields, max_bytes)
+
+
+# Importing the modules registers their readers.
+from server.volumes.readers import npy, nifti, nrrd  # noqa: E402,F401

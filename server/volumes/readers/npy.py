@@ -1,0 +1,29 @@
+"""NumPy .npy: shape (nz, ny, nx); geometry from the form fields. Big-endian and Fortran order accepted."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from server.errors import BadRequest, VolumeTooLarge
+from server.volumes.readers import Loaded, register
+from server.volumes.readers.fields import geometry_fields
+
+
+@register(".npy")
+def read_npy(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loaded:
+    spacing, origin, direction = geometry_fields(fields)
+    try:
+        # mmap: the header's claimed size is checked before anything large is read
+        data = np.load(path, mmap_mode="r", allow_pickle=False)
+    except ValueError as exc:
+        msg = str(exc)
+        if "allow_pickle" in msg or "object" in msg:
+            raise BadRequest("the .npy file holds Python objects; only numeric arrays are accepted") from None
+        raise BadRequest(f"the .npy file is damaged or truncated: {msg}") from None
+    except (OSError, EOFError) as exc:
+        raise BadRequest(f"the .npy file is damaged or truncated: {exc}") from None
+    if max_bytes is not None and data.nbytes > 2 * max_bytes:
+        raise VolumeTooLarge(f"the array holds {data.nbytes} bytes, over the limit of {max_bytes} bytes")
+    return Loaded(data, spacing, origin, direction)
