@@ -1,0 +1,1 @@
+"""Pure math shared by the renderer and its tests (numpy only, no GL): cameras and transfer functions."""

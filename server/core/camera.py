@@ -1,0 +1,111 @@
+"""The contract's camera (../shared/CONTRACT.md, "Scene" / Camera) as pure numpy math.
+
+Conventions: world units; `forward = normalize(target - position)`, `right = normalize(forward x up)`,
+`true_up = right x forward`. Pixel (row, col) has `x = (2(col + 0.5)/W - 1) * W/H`, `y = 1 - 2(row + 0.5)/H`:
+row 0 is the TOP of the image, column 0 the LEFT. Perspective rays leave `position` along
+`forward + tan(fov/2) (x right + y true_up)`; orthographic rays leave
+`position + (ortho_height/2)(x right + y true_up)` along `forward`. No near/far clipping.
+
+The renderer evaluates the same formulas per fragment; this module is the reference the tests use and the
+source of the per-frame uniforms (basis vectors, sub-pixel offsets).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# The contract's degeneracy threshold: |forward x up| < 1e-6 |up| is refused.
+UP_PARALLEL_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class CameraBasis:
+    position: np.ndarray  # (3,) float64, world
+    forward: np.ndarray  # unit
+    right: np.ndarray  # unit
+    up: np.ndarray  # unit (true_up)
+    projection: str  # "perspective" | "orthographic"
+    tan_half_fov: float  # perspective only
+    half_height: float  # orthographic only: ortho_height / 2
+
+
+def camera_basis(
+    position, target, up, projection: str = "perspective", fov_deg: float = 30.0, ortho_height: float | None = None
+) -> CameraBasis:
+    """The camera frame; ValueError (naming the field) on a degenerate camera."""
+    pos = np.asarray(position, dtype=np.float64)
+    fwd = np.asarray(target, dtype=np.float64) - pos
+    upv = np.asarray(up, dtype=np.float64)
+    n = float(np.linalg.norm(fwd))
+    if n == 0.0:
+        raise ValueError("camera.position must differ from camera.target")
+    fwd = fwd / n
+    cross = np.cross(fwd, upv)
+    if not np.any(upv != 0.0) or np.linalg.norm(cross) < UP_PARALLEL_TOL * np.linalg.norm(upv):
+        raise ValueError("camera.up must not be zero or parallel to the view direction (target - position)")
+    right = cross / np.linalg.norm(cross)
+    true_up = np.cross(right, fwd)
+    if projection == "orthographic":
+        if ortho_height is None or not ortho_height > 0:
+            raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
+        return CameraBasis(pos, fwd, right, true_up, projection, 0.0, 0.5 * float(ortho_height))
+    return CameraBasis(pos, fwd, right, true_up, "perspective", math.tan(math.radians(fov_deg) / 2.0), 0.0)
+
+
+def basis_from_schema(camera) -> CameraBasis:
+    """CameraBasis of a `server.api.schemas.Camera` (duck-typed, so this module needs no pydantic)."""
+    return camera_basis(
+        camera.position, camera.target, camera.up, camera.projection, camera.fov_deg, camera.ortho_height
+    )
+
+
+def pixel_xy(rows, cols, width: int, height: int, offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
+    """Screen coordinates (x, y) of points inside pixels; offset (dx, dy) in [0, 1) from the pixel's
+    top-left corner ((0.5, 0.5) = the centre, as the contract defines)."""
+    cols = np.asarray(cols, dtype=np.float64)
+    rows = np.asarray(rows, dtype=np.float64)
+    x = (2.0 * (cols + offset[0]) / width - 1.0) * (width / height)
+    y = 1.0 - 2.0 * (rows + offset[1]) / height
+    return x, y
+
+
+def rays(cam: CameraBasis, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origins and UNIT directions (world) of the rays through screen points (x, y); shape (..., 3)."""
+    x = np.asarray(x, dtype=np.float64)[..., None]
+    y = np.asarray(y, dtype=np.float64)[..., None]
+    if cam.projection == "orthographic":
+        origins = cam.position + cam.half_height * (x * cam.right + y * cam.up)
+        dirs = np.broadcast_to(cam.forward, origins.shape).copy()
+        return origins, dirs
+    d = cam.forward + cam.tan_half_fov * (x * cam.right + y * cam.up)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.broadcast_to(cam.position, d.shape).copy(), d
+
+
+def image_rays(cam: CameraBasis, width: int, height: int, offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
+    """Rays of every pixel, arrays of shape (height, width, 3), row 0 at the top."""
+    rows, cols = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    return rays(cam, *pixel_xy(rows, cols, width, height, offset))
+
+
+def subpixel_offsets(n: int) -> np.ndarray:
+    """The documented, deterministic pattern of `samples_per_pixel` rays inside a pixel: (n, 2) offsets
+    (dx, dy) in (0, 1) from the pixel's top-left corner.
+
+    n = 1 is the pixel centre. Otherwise a rank-1 lattice (a Fibonacci lattice when n is a Fibonacci
+    number): sample k sits at ((k + 0.5)/n, (k g mod n + 0.5)/n), with g the integer nearest to n/phi that
+    is coprime with n. Every one of the n columns and n rows of an n x n subdivision holds exactly one
+    sample (stratified in x and in y, "n-rooks"), and the lattice spreads the samples evenly in 2-D.
+    """
+    if n < 1:
+        raise ValueError("samples_per_pixel must be >= 1")
+    if n == 1:
+        return np.array([[0.5, 0.5]])
+    phi = (1.0 + math.sqrt(5.0)) / 2.0
+    target = n / phi
+    g = min((c for c in range(1, n) if math.gcd(c, n) == 1), key=lambda c: (abs(c - target), c))
+    k = np.arange(n)
+    return np.stack([(k + 0.5) / n, ((k * g) % n + 0.5) / n], axis=1)

@@ -1,0 +1,357 @@
+"""Reference renderer: float64 NumPy ray casting of the contract's render semantics, no GL.
+
+About this technique
+--------------------
+It is the truth that golden tests and the speed-vs-error benchmark compare the GL renderer with, so it
+follows ../shared/CONTRACT.md ("Scene") sentence by sentence and trades speed for accuracy:
+
+* Rays: the contract's camera formulae in float64. Pixel (row, col) with sub-pixel offset (dx, dy) (see
+  `subpixel_offsets`) has `x = (2(col + 0.5 + dx)/W - 1) W/H`, `y = 1 - 2(row + 0.5 + dy)/H`; row 0 is the top.
+  Directions are normalised, so the ray parameter t is world distance from the ray origin (no near plane:
+  a camera inside the volume integrates from the eye).
+* Clipping: in index space against the CLOSED box [0, n-1] per axis (slab method; a ray parallel to an axis
+  is inside iff its coordinate is in [0, n-1]). `BOX_EPS` voxels of slack absorb world->index rounding
+  through a rotation, so a ray lying exactly in a face counts as inside.
+* Integration along [t0, t1] uses segments of the given `step` (world units) from t0, the last one partial
+  and exactly ending at t1:
+  - composite: each segment contributes with c and sigma at its MIDPOINT and exact exponential
+    attenuation (`alpha = 1 - exp(-sigma dl)`), i.e. the midpoint rule on the optical depth and on C.
+    It is exact for piecewise-constant material and second order where the integrand is smooth
+    (tests/unit/test_reference.py fits the order). sigma = inf (alpha = 1) is opaque at once, no NaN.
+  - mip / minip: the extreme of the samples at segment ends (t0 ... t1 included), refined by a
+    golden-section search in the bracket around the best sample.
+  - average: Simpson's rule per segment (ends + midpoint), divided by the length; a zero-length chord
+    (a ray grazing an edge) takes the value at its point.
+  - isosurface: the first segment end with v >= iso; the crossing in the bracket before it is refined by
+    bisection to float64 precision (entering above: hit at t0). A feature thinner than `step` between two
+    samples can be missed; it converges as step shrinks.
+* Shading: see reference_tf.shade (headlight L = -camera forward, gradient of the trilinear field).
+
+Output: float64 (H, W, 4), RGB as the contract defines the pixel, alpha per the contract; rays missing the
+domain give the background with alpha 0. The mean over `samples_per_pixel` rays is taken for all channels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from server.core.reference_tf import FieldRef, TransferFunctionRef, shade
+from server.volumes.model import Geometry
+
+BOX_EPS = 1e-9  # voxels of slack in the box test (rounding of world->index), see module docstring
+DEFAULT_STEP_VOXELS = 0.125  # default step as a fraction of the smallest spacing
+TAU_DONE = 45.0  # optical depth after which a ray's remaining transmittance (< 3e-20) is dropped
+BLOCK = 1 << 18  # samples evaluated per vectorised block
+GOLDEN_ITERS = 60
+BISECT_ITERS = 64
+
+
+def subpixel_offsets(n: int) -> np.ndarray:
+    """The deterministic sub-pixel pattern for `samples_per_pixel = n`: (n, 2) offsets (dx, dy) in pixels.
+
+    Offsets are relative to the pixel centre, dx along columns (right), dy along rows (down), all in
+    (-0.5, 0.5). n = 1 is the centre. A square n = m*m is the m x m grid of cell centres, ordered row by row
+    (dy outer, dx inner). Any other n is the centred Hammersley set in base 2:
+    `dx_k = (k + 0.5)/n - 0.5`, `dy_k = frac(radical_inverse_2(k) + 0.5/n) - 0.5`, k = 0..n-1.
+    """
+    if not 1 <= n <= 4096:
+        raise ValueError(f"samples_per_pixel must be in [1, 4096], got {n}")
+    m = math.isqrt(n)
+    if m * m == n:
+        c = (np.arange(m) + 0.5) / m - 0.5
+        dy, dx = np.meshgrid(c, c, indexing="ij")
+        return np.stack([dx.ravel(), dy.ravel()], axis=1)
+    k = np.arange(n)
+    rad = np.zeros(n)
+    scale, kk = 0.5, k.copy()
+    while np.any(kk):
+        rad += (kk & 1) * scale
+        kk >>= 1
+        scale *= 0.5
+    dx = (k + 0.5) / n - 0.5
+    dy = np.mod(rad + 0.5 / n, 1.0) - 0.5
+    return np.stack([dx, dy], axis=1)
+
+
+def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(forward, right, true_up) per the contract."""
+    pos = np.asarray(camera.position, dtype=np.float64)
+    fwd = np.asarray(camera.target, dtype=np.float64) - pos
+    fwd = fwd / np.linalg.norm(fwd)
+    right = np.cross(fwd, np.asarray(camera.up, dtype=np.float64))
+    right = right / np.linalg.norm(right)
+    return fwd, right, np.cross(right, fwd)
+
+
+def camera_rays(scene, rows: np.ndarray, cols: np.ndarray, offset=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """World ray origins and UNIT directions (N, 3) for pixels (rows, cols) at a sub-pixel offset."""
+    cam = scene.camera
+    w, h = scene.width, scene.height
+    fwd, right, up = camera_basis(cam)
+    x = (2.0 * (cols + 0.5 + offset[0]) / w - 1.0) * (w / h)
+    y = 1.0 - 2.0 * (rows + 0.5 + offset[1]) / h
+    pos = np.asarray(cam.position, dtype=np.float64)
+    plane = x[:, None] * right + y[:, None] * up
+    if cam.projection == "orthographic":
+        origins = pos + 0.5 * float(cam.ortho_height) * plane
+        dirs = np.broadcast_to(fwd, origins.shape).copy()
+    else:
+        dirs = fwd + math.tan(math.radians(float(cam.fov_deg)) / 2.0) * plane
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        origins = np.broadcast_to(pos, dirs.shape).copy()
+    return origins, dirs
+
+
+def clip_to_box(o: np.ndarray, d: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Slab test of index-space rays o + t d (t >= 0) with the closed box [0, hi]: (t0, t1, hit)."""
+    lo_b, hi_b = -BOX_EPS, hi + BOX_EPS
+    t_in = np.zeros(len(o))
+    t_out = np.full(len(o), np.inf)
+    inside = np.ones(len(o), dtype=bool)
+    for a in range(3):
+        da, oa = d[:, a], o[:, a]
+        par = da == 0.0
+        inside &= ~par | ((oa >= lo_b) & (oa <= hi_b[a]))
+        safe = np.where(par, 1.0, da)
+        ta, tb = (lo_b - oa) / safe, (hi_b[a] - oa) / safe
+        t_in = np.where(par, t_in, np.maximum(t_in, np.minimum(ta, tb)))
+        t_out = np.where(par, t_out, np.minimum(t_out, np.maximum(ta, tb)))
+    hit = inside & (t_in <= t_out)
+    return t_in, np.where(hit, t_out, t_in), hit
+
+
+def default_step(geometry: Geometry) -> float:
+    return DEFAULT_STEP_VOXELS * float(min(geometry.spacing))
+
+
+def render_reference(data: np.ndarray, geometry: Geometry, scene, step: float | None = None,
+                     chunk: int = 8192) -> np.ndarray:
+    """Render `scene` of the volume (data (nz, ny, nx), geometry) -> float64 (H, W, 4), row 0 at the top.
+
+    `step` is the integration step in world units (default: DEFAULT_STEP_VOXELS of the smallest spacing);
+    results converge as it shrinks (see module docstring for the order per mode).
+    """
+    step = default_step(geometry) if step is None else float(step)
+    if not step > 0:
+        raise ValueError(f"step must be > 0, got {step}")
+    field = FieldRef(data, geometry)
+    tf = TransferFunctionRef(scene.transfer_function)
+    h, w = scene.height, scene.width
+    offsets = subpixel_offsets(scene.samples_per_pixel)
+    flat = np.arange(h * w)
+    out = np.zeros((h * w, 4))
+    for off in offsets:
+        for s in range(0, h * w, chunk):
+            pix = flat[s:s + chunk]
+            o, d = camera_rays(scene, pix // w, pix % w, off)
+            out[pix] += _trace(field, geometry, tf, scene, o, d, step)
+    out /= len(offsets)
+    return out.reshape(h, w, 4)
+
+
+def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, o_world, d_world, step):
+    """RGBA of world rays (unit directions) -> (N, 4)."""
+    # index = D^T (x - origin) / spacing; t stays world distance because d_world is unit
+    o = geometry.world_to_index(o_world)
+    d = (d_world @ field.D) / field.spacing
+    t0, t1, hit = clip_to_box(o, d, field.hi)
+    bg = np.asarray(scene.background, dtype=np.float64)
+    rgba = np.zeros((len(o), 4))
+    rgba[:, :3] = bg
+    if not hit.any():
+        return rgba
+    sel = np.flatnonzero(hit)
+    ray = _Rays(o[sel], d[sel], t0[sel], t1[sel], step)
+    fwd = camera_basis(scene.camera)[0]
+    mode = scene.mode
+    if mode == "composite":
+        rgba[sel] = _composite(field, tf, scene, ray, -fwd, bg)
+    elif mode in ("mip", "minip", "average"):
+        m = _extreme(field, scene, ray, mode) if mode != "average" else _average(field, scene, ray)
+        a = tf.alpha(m)
+        rgba[sel, :3] = a[:, None] * tf.color(m) + (1.0 - a[:, None]) * bg
+        rgba[sel, 3] = a
+    elif mode == "isosurface":
+        rgba[sel] = _isosurface(field, tf, scene, ray, -fwd, bg)
+    else:
+        raise ValueError(f"unknown mode {mode!r}")
+    return rgba
+
+
+class _Rays:
+    """Clipped index-space rays with their segment counts: segment k is [t0 + k step, min(t0+(k+1)step, t1)]."""
+
+    def __init__(self, o, d, t0, t1, step):
+        self.o, self.d, self.t0, self.t1, self.step = o, d, t0, t1, step
+        self.nseg = np.ceil((t1 - t0) / step).astype(np.int64)  # 0 for a zero-length chord
+
+    def points(self, idx, t):
+        """Index-space points at parameters t (R, K) of rays idx (R,)."""
+        return self.o[idx, None, :] + t[..., None] * self.d[idx, None, :]
+
+    def blocks(self, keep=None):
+        """Yield (idx, k (K,), a, b) segment blocks in ray order; `keep(idx)` may retire rays early."""
+        start = 0
+        nmax = int(self.nseg.max()) if len(self.nseg) else 0
+        idx = np.flatnonzero(self.nseg > 0)
+        while start < nmax and len(idx):
+            kk = max(1, BLOCK // len(idx))
+            k = start + np.arange(kk)
+            a = self.t0[idx, None] + k * self.step
+            b = np.minimum(a + self.step, self.t1[idx, None])
+            yield idx, k, a, b
+            start += kk
+            idx = idx[self.nseg[idx] > start]
+            if keep is not None and len(idx):
+                idx = idx[keep(idx)]
+
+
+def _composite(field, tf, scene, ray: _Rays, light, bg):
+    n = len(ray.t0)
+    tau = np.zeros(n)  # optical depth so far
+    col = np.zeros((n, 3))  # emission-absorption C, or the emission-only integral
+    model = scene.volume_model
+    shading = scene.shading
+    thr = field.gradient_threshold()
+    keep = None if model == "emission" else (lambda idx: tau[idx] < TAU_DONE)
+    for idx, _k, a, b in ray.blocks(keep):
+        dl = np.maximum(b - a, 0.0)
+        p = ray.points(idx, 0.5 * (a + b))
+        if shading is not None and model != "absorption":
+            v, g = field.value_and_gradient(p, scene.interpolation)
+        else:
+            v, g = field.value(p, scene.interpolation), None
+        sigma = tf.sigma(v)
+        seg = dl > 0
+        with np.errstate(invalid="ignore"):
+            dtau = np.where(seg, sigma * dl, 0.0)  # inf * 0 never reaches the sums
+        if model != "absorption":
+            c = tf.color(v)
+            if g is not None:
+                c = shade(c, g, light, shading, thr)
+            if model == "emission":
+                with np.errstate(invalid="ignore"):
+                    e = np.where((c > 0) & seg[..., None], c * dtau[..., None], 0.0)
+                col[idx] += e.sum(axis=1)
+            else:
+                before = np.concatenate([np.zeros((len(idx), 1)), np.cumsum(dtau[:, :-1], axis=1)], axis=1)
+                weight = np.exp(-(tau[idx, None] + before)) * -np.expm1(-dtau)
+                col[idx] += np.einsum("rk,rkc->rc", weight, c)
+        tau[idx] += dtau.sum(axis=1)
+    trans = np.exp(-tau)
+    out = np.empty((n, 4))
+    if model == "emission_absorption":
+        out[:, :3] = col + trans[:, None] * bg
+    elif model == "emission":
+        out[:, :3] = np.minimum(bg + col, 1.0)
+    else:
+        out[:, :3] = trans[:, None] * bg
+    out[:, 3] = -np.expm1(-tau)  # 1 - T_end without cancellation
+    return out
+
+
+def _node_values(field, scene, ray: _Rays):
+    """Yield (idx, t, v, t_prev) at segment starts in ray order, then once at t1 for every ray.
+
+    t_prev is the node before each node (NaN for the first node, t0).
+    """
+    for idx, k, a, _b in ray.blocks():
+        prev = np.where(k > 0, a - ray.step, np.nan)
+        yield idx, a, field.value(ray.points(idx, a), scene.interpolation), prev
+    idx = np.arange(len(ray.t0))
+    t = ray.t1[:, None]
+    last_start = ray.t0 + (ray.nseg - 1) * ray.step
+    prev = np.where(ray.nseg > 0, last_start, np.nan)[:, None]
+    yield idx, t, field.value(ray.points(idx, t), scene.interpolation), prev
+
+
+def _extreme(field, scene, ray: _Rays, mode):
+    sign = 1.0 if mode == "mip" else -1.0  # minimise -v for minip
+    n = len(ray.t0)
+    best = np.full(n, -np.inf)
+    best_t = ray.t0.copy()
+    for idx, t, v, _prev in _node_values(field, scene, ray):
+        sv = sign * v
+        j = np.argmax(sv, axis=1)
+        cand = sv[np.arange(len(idx)), j]
+        better = cand > best[idx]
+        best[idx[better]] = cand[better]
+        best_t[idx[better]] = t[better, j[better]]
+    # Golden-section search in [t* - step, t* + step]: only ever raises `best`, so it cannot do harm when
+    # the bracket holds no interior maximum; it makes smooth maxima exact to float64.
+    lo = np.maximum(best_t - ray.step, ray.t0)
+    hi = np.minimum(best_t + ray.step, ray.t1)
+    idx = np.arange(n)
+
+    def f(t):
+        return sign * field.value(ray.points(idx, t[:, None])[:, 0], scene.interpolation)
+
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(GOLDEN_ITERS):
+        best = np.maximum(best, np.maximum(f1, f2))
+        left = f1 > f2  # maximum in [lo, x2]
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + g * (hi - lo))
+        x1n = np.where(left, hi - g * (hi - lo), x2)
+        new = np.where(left, x1n, x2n)
+        fn = f(new)
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = x1n, x2n
+    best = np.maximum(best, np.maximum(f1, f2))
+    return sign * best
+
+
+def _average(field, scene, ray: _Rays):
+    n = len(ray.t0)
+    total = np.zeros(n)
+    for idx, _k, a, b in ray.blocks():
+        dl = np.maximum(b - a, 0.0)
+        va = field.value(ray.points(idx, a), scene.interpolation)
+        vm = field.value(ray.points(idx, 0.5 * (a + b)), scene.interpolation)
+        vb = field.value(ray.points(idx, b), scene.interpolation)
+        total[idx] += np.sum(np.where(dl > 0, dl * (va + 4.0 * vm + vb) / 6.0, 0.0), axis=1)
+    length = ray.t1 - ray.t0
+    at_point = field.value(ray.points(np.arange(n), ray.t0[:, None])[:, 0], scene.interpolation)
+    return np.where(length > 0, total / np.where(length > 0, length, 1.0), at_point)
+
+
+def _isosurface(field, tf, scene, ray: _Rays, light, bg):
+    iso = float(scene.iso_value)
+    n = len(ray.t0)
+    hit_hi = np.full(n, np.nan)  # first node with v >= iso
+    hit_lo = np.full(n, np.nan)  # the node before it (NaN: entered above -> hit at that node)
+    for idx, t, v, prev in _node_values(field, scene, ray):
+        todo = np.isnan(hit_hi[idx])
+        above = (v >= iso) & todo[:, None]
+        rows = np.flatnonzero(above.any(axis=1))
+        if not len(rows):
+            continue
+        j = np.argmax(above[rows], axis=1)
+        hit_hi[idx[rows]] = t[rows, j]
+        hit_lo[idx[rows]] = prev[rows, j]
+    out = np.zeros((n, 4))
+    out[:, :3] = bg
+    hit = ~np.isnan(hit_hi)
+    if not hit.any():
+        return out
+    r = np.flatnonzero(hit)
+    lo, hi = hit_lo[r], hit_hi[r]
+    refine = ~np.isnan(lo)
+    lo = np.where(refine, lo, hi)
+    for _ in range(BISECT_ITERS):  # invariant: v(lo) < iso <= v(hi) where refine
+        mid = 0.5 * (lo + hi)
+        above = field.value(ray.points(r, mid[:, None])[:, 0], scene.interpolation) >= iso
+        hi = np.where(refine & above, mid, hi)
+        lo = np.where(refine & ~above, mid, lo)
+    c = np.broadcast_to(tf.color(np.array(iso)), (len(r), 3))
+    if scene.shading is not None:
+        _v, g = field.value_and_gradient(ray.points(r, hi[:, None])[:, 0], scene.interpolation)
+        c = shade(c, g, light, scene.shading, field.gradient_threshold())
+    out[r, :3] = c
+    out[r, 3] = 1.0
+    return out

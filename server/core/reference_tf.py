@@ -1,0 +1,168 @@
+"""Transfer function and reconstruction for the float64 reference renderer (no GL).
+
+An independent reading of ../shared/CONTRACT.md ("Scene"), kept apart from the GL path on purpose:
+
+* Transfer function: piecewise-linear colour and opacity over data values, constant beyond the end points.
+  Points are in non-decreasing value order; at a repeated value the first point is the limit from below,
+  the last the limit from above, and the value at exactly that value is the last point's.
+  Extinction `sigma(v) = -ln(1 - alpha(v)) / unit_distance`; alpha = 1 gives +inf (opaque at once).
+* Reconstruction on grid VERTICES over the closed box [0, n-1]: trilinear, or nearest (`floor(x + 0.5)`).
+  The gradient used for shading is always the analytic gradient of the trilinear reconstruction, taken in
+  the cell `floor(x)` clamped to [0, n-2] (so it is one-sided on the domain's faces), in world units.
+
+Index space here means continuous (i, j, k); the data array is (nz, ny, nx), so sample (i, j, k) is
+`data[k, j, i]`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from server.volumes.model import Geometry
+
+
+class PiecewiseLinear:
+    """A piecewise-linear function of the data value with steps at repeated values (contract semantics)."""
+
+    def __init__(self, points) -> None:
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or len(pts) < 1:
+            raise ValueError("a transfer-function list needs at least one [value, ...] point")
+        self.x = pts[:, 0].copy()
+        self.y = pts[:, 1:].copy()
+        if np.any(np.diff(self.x) < 0):
+            raise ValueError("transfer-function points must be in non-decreasing value order")
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        """Values at data values v (any shape) -> shape v.shape + (channels,)."""
+        v = np.asarray(v, dtype=np.float64)
+        x, y = self.x, self.y
+        n = len(x)
+        if n == 1:
+            return np.broadcast_to(y[0], v.shape + y.shape[1:]).copy()
+        # i = the LAST point with x_i <= v: at a repeated value this picks the last point (limit from above),
+        # and inside (x_i, x_{i+1}) the interval has x_{i+1} > x_i strictly, so no division by zero.
+        i = np.searchsorted(x, v, side="right") - 1
+        ic = np.clip(i, 0, n - 2)
+        x0, x1 = x[ic], x[ic + 1]
+        width = x1 - x0
+        safe = np.where(width > 0, width, 1.0)
+        w = np.clip((v - x0) / safe, 0.0, 1.0)
+        out = y[ic] + w[..., None] * (y[ic + 1] - y[ic])
+        out = np.where((i < 0)[..., None], y[0], out)
+        out = np.where((i >= n - 1)[..., None], y[n - 1], out)
+        return out
+
+
+class TransferFunctionRef:
+    """colour(v) -> (..., 3), alpha(v) -> (...), sigma(v) -> (...) per world unit (inf where alpha = 1)."""
+
+    def __init__(self, tf) -> None:
+        self._color = PiecewiseLinear(tf.color)
+        self._alpha = PiecewiseLinear(tf.opacity)
+        self.unit_distance = float(tf.unit_distance)
+
+    def color(self, v: np.ndarray) -> np.ndarray:
+        return self._color(v)
+
+    def alpha(self, v: np.ndarray) -> np.ndarray:
+        return self._alpha(v)[..., 0]
+
+    def sigma(self, v: np.ndarray) -> np.ndarray:
+        return alpha_to_sigma(self.alpha(v), self.unit_distance)
+
+
+def alpha_to_sigma(alpha: np.ndarray, unit_distance: float) -> np.ndarray:
+    """-ln(1 - alpha) / unit_distance, exactly +inf at alpha = 1 (no warning, no NaN)."""
+    with np.errstate(divide="ignore"):
+        return -np.log1p(-np.asarray(alpha, dtype=np.float64)) / unit_distance
+
+
+class FieldRef:
+    """The volume as a float64 field on grid vertices, sampled at continuous index-space points."""
+
+    def __init__(self, data: np.ndarray, geometry: Geometry) -> None:
+        if data.ndim != 3 or min(data.shape) < 2:
+            raise ValueError(f"need a 3-D array with >= 2 samples per axis, got shape {data.shape}")
+        nz, ny, nx = data.shape
+        self.flat = np.ascontiguousarray(data, dtype=np.float64).ravel()
+        self.n = np.array([nx, ny, nz], dtype=np.int64)
+        self.hi = (self.n - 1).astype(np.float64)  # upper corner of the closed box
+        self.stride = np.array([1, nx, nx * ny], dtype=np.int64)
+        self.spacing = np.asarray(geometry.spacing, dtype=np.float64)
+        self.D = geometry.matrix
+        self.vmin = float(self.flat.min())
+        self.vmax = float(self.flat.max())
+
+    def _clamp(self, p: np.ndarray) -> np.ndarray:
+        # Points handed in lie on clipped segments, so only rounding can take them out of the box.
+        return np.clip(p, 0.0, self.hi)
+
+    def value(self, p: np.ndarray, interpolation: str = "linear") -> np.ndarray:
+        """Reconstructed values at index points p (..., 3) (clamped into the box)."""
+        p = self._clamp(p)
+        if interpolation == "nearest":
+            idx = np.minimum(np.floor(p + 0.5).astype(np.int64), self.n - 1)
+            return self.flat[idx @ self.stride]
+        return self._trilinear(p, gradient=False)[0]
+
+    def value_and_gradient(self, p: np.ndarray, interpolation: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+        """Values (per `interpolation`) and the WORLD-space gradient of the trilinear field at p."""
+        p = self._clamp(p)
+        v, g_idx = self._trilinear(p, gradient=True)
+        if interpolation == "nearest":
+            v = self.value(p, "nearest")
+        # index = D^T (x - origin) / spacing  =>  d/dx = D diag(1/spacing) d/dindex
+        g_world = (g_idx / self.spacing) @ self.D.T
+        return v, g_world
+
+    def _trilinear(self, p: np.ndarray, gradient: bool):
+        i0 = np.minimum(np.floor(p).astype(np.int64), self.n - 2)
+        f = p - i0
+        base = i0 @ self.stride
+        sx, sy, sz = (int(s) for s in self.stride)
+        take = self.flat.take
+        c000, c100 = take(base), take(base + sx)
+        c010, c110 = take(base + sy), take(base + sy + sx)
+        c001, c101 = take(base + sz), take(base + sz + sx)
+        c011, c111 = take(base + sz + sy), take(base + sz + sy + sx)
+        fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
+        # lerp along x, then y, then z
+        c00 = c000 + fx * (c100 - c000)
+        c10 = c010 + fx * (c110 - c010)
+        c01 = c001 + fx * (c101 - c001)
+        c11 = c011 + fx * (c111 - c011)
+        c0 = c00 + fy * (c10 - c00)
+        c1 = c01 + fy * (c11 - c01)
+        v = c0 + fz * (c1 - c0)
+        if not gradient:
+            return v, None
+        gz = c1 - c0
+        gy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
+        dx00, dx10, dx01, dx11 = c100 - c000, c110 - c010, c101 - c001, c111 - c011
+        gx = (1 - fz) * ((1 - fy) * dx00 + fy * dx10) + fz * ((1 - fy) * dx01 + fy * dx11)
+        return v, np.stack([gx, gy, gz], axis=-1)
+
+    def gradient_threshold(self) -> float:
+        """|grad v| (world units) at or below which the gradient counts as vanishing.
+
+        1e-6 of the data range per smallest spacing: scale-free in the data's units and far below any
+        gradient a real edge has; a constant volume (range 0) has every gradient exactly 0, so it vanishes.
+        """
+        return 1e-6 * (self.vmax - self.vmin) / float(self.spacing.min())
+
+
+def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading, threshold: float) -> np.ndarray:
+    """Two-sided headlight Blinn-Phong per the contract: L = V = H = light (= -forward).
+
+    `min(c (a + d |N.L|) + s |N.H|^p, 1)` with N = -grad/|grad|; where |grad| <= threshold: `min(c (a + d), 1)`.
+    """
+    a, d, s, p = (float(shading.ambient), float(shading.diffuse), float(shading.specular),
+                  float(shading.shininess))
+    norm = np.sqrt(np.sum(grad * grad, axis=-1))
+    ok = norm > threshold
+    cos = np.abs(grad @ light) / np.where(ok, norm, 1.0)
+    cos = np.minimum(cos, 1.0)
+    lit = color * (a + d * cos)[..., None] + (s * cos**p)[..., None]
+    flat = color * (a + d)
+    return np.minimum(np.where(ok[..., None], lit, flat), 1.0)

@@ -1,0 +1,122 @@
+"""Transfer functions: exact evaluation, the lookup table the GPU samples, and opacity correction.
+
+The contract's TF is piecewise linear over data values, constant beyond the end points; at a repeated value
+the first point is the limit from below and the last the limit from above (a step), and the function takes
+the last point's value at exactly that value. `alpha` is the opacity of a path of length `unit_distance`:
+extinction `sigma = -ln(1 - alpha) / unit_distance`, so a step of length d has opacity
+`1 - (1 - alpha)^(d / unit_distance)` (alpha = 1 is opaque at once).
+
+About the lookup table (what the shader samples with linear filtering):
+- It spans [lo, hi] = the data range narrowed to the span of the TF's points (constant beyond them),
+  widened by one cell on each side so a step at an end point keeps its limit from below.
+- It has N = clamp(4 * (hi - lo) + 1, 4096, 16384) entries for integer data (at least 4 entries per data
+  unit up to the 16384 every GL 4.5 implementation supports) and 4096 for float data; resolution
+  h = (hi - lo) / (N - 1). For uint8 data h <= 0.0625 data units; for full-range uint16 data h = 4 units.
+- Error: entries are the exact TF, and between entries the table is linear, so the table is EXACT on every
+  piece whose end points fall on entries; within one cell h of a point the error is at most
+  |slope change| * h / 4 at a kink, and a step of height J becomes a ramp of width h (error up to J only
+  for values within h of the step). On NVIDIA the filter weights are 8-bit (1/256 of a cell), adding at
+  most |slope| * h / 512.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MIN_TABLE_SIZE = 4096
+MAX_TABLE_SIZE = 16384  # GL 4.5's minimum GL_MAX_TEXTURE_SIZE: portable to every driver
+ENTRIES_PER_UNIT_INTEGER = 4
+
+
+def piecewise(points: np.ndarray, x) -> np.ndarray:
+    """Evaluate one piecewise-linear channel given as (n, 2) [value, y] points, with the contract's steps."""
+    pts = np.asarray(points, dtype=np.float64)
+    xs, ys = pts[:, 0], pts[:, 1]
+    x = np.asarray(x, dtype=np.float64)
+    i = np.searchsorted(xs, x, side="right") - 1  # the LAST point at or below x: right limit at a step
+    inner = (i >= 0) & (i < len(xs) - 1)
+    j = np.clip(i, 0, len(xs) - 1)
+    k = np.clip(i + 1, 0, len(xs) - 1)
+    x0, x1 = xs[j], xs[k]
+    # inner points have x0 <= x < x1, so x1 > x0 (a step's points never bracket x)
+    w = np.where(inner, (x - x0) / np.where(inner, x1 - x0, 1.0), 0.0)
+    y = ys[j] + w * (ys[k] - ys[j])
+    return np.where(i < 0, ys[0], np.where(i >= len(xs) - 1, ys[-1], y))
+
+
+def evaluate(color, opacity, x) -> np.ndarray:
+    """RGBA of the TF at data values x (float64, shape x.shape + (4,))."""
+    c = np.asarray(color, dtype=np.float64)
+    o = np.asarray(opacity, dtype=np.float64)
+    chans = [piecewise(c[:, [0, ch]], x) for ch in (1, 2, 3)] + [piecewise(o, x)]
+    return np.stack(chans, axis=-1)
+
+
+@dataclass(frozen=True)
+class TransferTable:
+    """The sampled TF: entry e holds the exact TF at lo + e (hi - lo) / (N - 1)."""
+
+    lo: float
+    hi: float
+    rgba: np.ndarray  # (N, 4) float32, straight (not premultiplied) colour + alpha
+
+    @property
+    def size(self) -> int:
+        return int(self.rgba.shape[0])
+
+    @property
+    def resolution(self) -> float:
+        return (self.hi - self.lo) / (self.size - 1)
+
+    def coord_affine(self) -> tuple[float, float]:
+        """(a, b) such that the texture coordinate of value v is a v + b (texel centres at (e + 0.5) / N)."""
+        n = self.size
+        a = (n - 1) / (n * (self.hi - self.lo))
+        return a, 0.5 / n - self.lo * a
+
+    def lookup(self, x) -> np.ndarray:
+        """What the GPU's linear filter returns (for tests): linear interpolation between entries."""
+        e = np.clip((np.asarray(x, dtype=np.float64) - self.lo) / self.resolution, 0, self.size - 1)
+        return np.stack([np.interp(e, np.arange(self.size), self.rgba[:, ch]) for ch in range(4)], axis=-1)
+
+
+def table_size(lo: float, hi: float, integer_data: bool) -> int:
+    if not integer_data:
+        return MIN_TABLE_SIZE
+    want = int(np.ceil(ENTRIES_PER_UNIT_INTEGER * (hi - lo))) + 1
+    return int(np.clip(want, MIN_TABLE_SIZE, MAX_TABLE_SIZE))
+
+
+def build_table(color, opacity, value_range: tuple[float, float], integer_data: bool) -> TransferTable:
+    """The lookup table of a TF for data whose values lie in value_range."""
+    c = np.asarray(color, dtype=np.float64)
+    o = np.asarray(opacity, dtype=np.float64)
+    dmin, dmax = float(value_range[0]), float(value_range[1])
+    kmin = min(c[0, 0], o[0, 0])
+    kmax = max(c[-1, 0], o[-1, 0])
+    lo, hi = max(kmin, dmin), min(kmax, dmax)
+    if not hi > lo:  # the TF is constant over the data, or has only steps in it: sample the data range
+        lo, hi = dmin, dmax
+    if not hi > lo:  # constant volume
+        lo, hi = dmin - 0.5, dmin + 0.5
+    n = table_size(lo, hi, integer_data)
+    h = (hi - lo) / (n - 3)
+    lo, hi = lo - h, hi + h  # one cell of margin: an end-point step keeps its limit from below/above
+    x = np.linspace(lo, hi, n)
+    return TransferTable(lo, hi, evaluate(c, o, x).astype(np.float32))
+
+
+def extinction(alpha, unit_distance: float) -> np.ndarray:
+    """sigma(alpha) = -ln(1 - alpha) / unit_distance (inf where alpha = 1)."""
+    a = np.asarray(alpha, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return -np.log1p(-a) / unit_distance
+
+
+def opacity_correct(alpha, length, unit_distance: float) -> np.ndarray:
+    """Opacity of a path of `length` through material of TF opacity alpha: 1 - (1 - alpha)^(length/unit)."""
+    a = np.asarray(alpha, dtype=np.float64)
+    with np.errstate(divide="ignore"):  # alpha = 1: log1p(-1) = -inf, giving opacity 1 as the contract says
+        return -np.expm1(np.asarray(length, dtype=np.float64) / unit_distance * np.log1p(-np.minimum(a, 1.0)))

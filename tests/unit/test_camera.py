@@ -1,0 +1,75 @@
+"""The contract's camera formulas (pixel rays, row 0 at the top, degenerate cameras, sub-pixel pattern)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from server.core.camera import camera_basis, image_rays, pixel_xy, subpixel_offsets
+
+
+def test_basis_is_right_handed_and_orthonormal():
+    cam = camera_basis([0, -10, 0], [0, 0, 0], [0, 0, 1])
+    np.testing.assert_allclose(cam.forward, [0, 1, 0])
+    np.testing.assert_allclose(cam.right, np.cross([0, 1, 0], [0, 0, 1]))  # forward x up = +x
+    np.testing.assert_allclose(cam.up, [0, 0, 1])
+
+
+def test_up_is_orthogonalised():
+    cam = camera_basis([0, 0, 0], [0, 0, -5], [0, 1, 1])
+    np.testing.assert_allclose(cam.up, [0, 1, 0], atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "pos, tgt, up",
+    [([1, 2, 3], [1, 2, 3], [0, 0, 1]), ([0, 0, 0], [0, 0, 1], [0, 0, 2]), ([0, 0, 0], [1, 0, 0], [0, 0, 0])],
+)
+def test_degenerate_cameras_are_refused(pos, tgt, up):
+    with pytest.raises(ValueError, match="camera"):
+        camera_basis(pos, tgt, up)
+
+
+def test_pixel_coordinates_row0_top_col0_left():
+    x, y = pixel_xy(np.array([0, 3]), np.array([0, 7]), width=8, height=4)
+    # x = (2(col+0.5)/W - 1) W/H, y = 1 - 2(row+0.5)/H
+    np.testing.assert_allclose(x, [(2 * 0.5 / 8 - 1) * 2, (2 * 7.5 / 8 - 1) * 2])
+    np.testing.assert_allclose(y, [1 - 2 * 0.5 / 4, 1 - 2 * 3.5 / 4])
+
+
+def test_perspective_corner_ray_direction():
+    cam = camera_basis([0, 0, 10], [0, 0, 0], [0, 1, 0], fov_deg=90.0)
+    o, d = image_rays(cam, 2, 2)
+    np.testing.assert_allclose(o[0, 0], [0, 0, 10])
+    # top-left pixel: x = -0.5, y = +0.5; right = forward x up = (0,0,-1)x(0,1,0) = (1,0,0)
+    want = np.array([-0.5 * math.tan(math.pi / 4), 0.5, -1.0])
+    np.testing.assert_allclose(d[0, 0], want / np.linalg.norm(want), rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0)
+
+
+def test_orthographic_origins_spread_over_ortho_height():
+    cam = camera_basis([0, 0, 10], [0, 0, 0], [0, 1, 0], projection="orthographic", ortho_height=4.0)
+    o, d = image_rays(cam, 4, 2)
+    np.testing.assert_allclose(d, np.broadcast_to([0, 0, -1], d.shape))
+    # row 0 (top) has y = +0.5 -> world y = +1; col 0 has x = -1.5 -> world x = -3
+    np.testing.assert_allclose(o[0, 0], [-3.0, 1.0, 10.0])
+    np.testing.assert_allclose(o[1, 3], [3.0, -1.0, 10.0])
+
+
+def test_orthographic_needs_height():
+    with pytest.raises(ValueError, match="ortho_height"):
+        camera_basis([0, 0, 1], [0, 0, 0], [0, 1, 0], projection="orthographic")
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 8, 13, 16, 64])
+def test_subpixel_pattern_is_stratified_and_deterministic(n):
+    p = subpixel_offsets(n)
+    assert p.shape == (n, 2)
+    assert np.all((p > 0) & (p < 1))
+    # n-rooks: one sample in each of the n columns and n rows
+    assert sorted(np.floor(p[:, 0] * n).astype(int)) == list(range(n))
+    assert sorted(np.floor(p[:, 1] * n).astype(int)) == list(range(n))
+    np.testing.assert_array_equal(p, subpixel_offsets(n))
+    if n == 1:
+        np.testing.assert_array_equal(p, [[0.5, 0.5]])
+    else:  # the mean is the pixel centre (no bias to one side)
+        np.testing.assert_allclose(p.mean(axis=0), [0.5, 0.5])
