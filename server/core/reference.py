@@ -5,8 +5,9 @@ About this technique
 It is the truth that golden tests and the speed-vs-error benchmark compare the GL renderer with, so it
 follows ../shared/CONTRACT.md ("Scene") sentence by sentence and trades speed for accuracy:
 
-* Rays: the contract's camera formulae in float64. Pixel (row, col) with sub-pixel offset (dx, dy) (see
-  `subpixel_offsets`) has `x = (2(col + 0.5 + dx)/W - 1) W/H`, `y = 1 - 2(row + 0.5 + dy)/H`; row 0 is the top.
+* Rays: the contract's camera formulae in float64. The ray at position (dx, dy) inside pixel (row, col)
+  (see `subpixel_offsets`; (0.5, 0.5) is the centre) has `x = (2(col + dx)/W - 1) W/H`,
+  `y = 1 - 2(row + dy)/H`; row 0 is the top.
   Directions are normalised, so the ray parameter t is world distance from the ray origin (no near plane:
   a camera inside the volume integrates from the eye).
 * Clipping: in index space against the CLOSED box [0, n-1] per axis (slab method; a ray parallel to an axis
@@ -49,30 +50,23 @@ BISECT_ITERS = 64
 
 
 def subpixel_offsets(n: int) -> np.ndarray:
-    """The deterministic sub-pixel pattern for `samples_per_pixel = n`: (n, 2) offsets (dx, dy) in pixels.
+    """The deterministic sub-pixel pattern for `samples_per_pixel = n`: (n, 2) positions (dx, dy) in pixels.
 
-    Offsets are relative to the pixel centre, dx along columns (right), dy along rows (down), all in
-    (-0.5, 0.5). n = 1 is the centre. A square n = m*m is the m x m grid of cell centres, ordered row by row
-    (dy outer, dx inner). Any other n is the centred Hammersley set in base 2:
-    `dx_k = (k + 0.5)/n - 0.5`, `dy_k = frac(radical_inverse_2(k) + 0.5/n) - 0.5`, k = 0..n-1.
+    Positions are measured from the pixel's top-left corner, dx along columns (right), dy along rows (down),
+    in (0, 1); n = 1 is the centre (0.5, 0.5). Otherwise the rank-1 lattice
+    `((k + 0.5)/n, ((k g) mod n + 0.5)/n)`, k = 0..n-1, with g the integer in [1, n) coprime with n nearest
+    to n/phi (ties: the smaller): one sample in each of the n columns and n rows of an n x n subdivision.
+    This is the pattern the GL renderer documents (server/core/camera.py); it is restated here from its
+    definition rather than imported, and tests check that the two agree.
     """
     if not 1 <= n <= 4096:
         raise ValueError(f"samples_per_pixel must be in [1, 4096], got {n}")
-    m = math.isqrt(n)
-    if m * m == n:
-        c = (np.arange(m) + 0.5) / m - 0.5
-        dy, dx = np.meshgrid(c, c, indexing="ij")
-        return np.stack([dx.ravel(), dy.ravel()], axis=1)
+    if n == 1:
+        return np.array([[0.5, 0.5]])
+    target = n / ((1.0 + math.sqrt(5.0)) / 2.0)
+    g = min((c for c in range(1, n) if math.gcd(c, n) == 1), key=lambda c: (abs(c - target), c))
     k = np.arange(n)
-    rad = np.zeros(n)
-    scale, kk = 0.5, k.copy()
-    while np.any(kk):
-        rad += (kk & 1) * scale
-        kk >>= 1
-        scale *= 0.5
-    dx = (k + 0.5) / n - 0.5
-    dy = np.mod(rad + 0.5 / n, 1.0) - 0.5
-    return np.stack([dx, dy], axis=1)
+    return np.stack([(k + 0.5) / n, ((k * g) % n + 0.5) / n], axis=1)
 
 
 def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -85,13 +79,13 @@ def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return fwd, right, np.cross(right, fwd)
 
 
-def camera_rays(scene, rows: np.ndarray, cols: np.ndarray, offset=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+def camera_rays(scene, rows: np.ndarray, cols: np.ndarray, offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
     """World ray origins and UNIT directions (N, 3) for pixels (rows, cols) at a sub-pixel offset."""
     cam = scene.camera
     w, h = scene.width, scene.height
     fwd, right, up = camera_basis(cam)
-    x = (2.0 * (cols + 0.5 + offset[0]) / w - 1.0) * (w / h)
-    y = 1.0 - 2.0 * (rows + 0.5 + offset[1]) / h
+    x = (2.0 * (cols + offset[0]) / w - 1.0) * (w / h)
+    y = 1.0 - 2.0 * (rows + offset[1]) / h
     pos = np.asarray(cam.position, dtype=np.float64)
     plane = x[:, None] * right + y[:, None] * up
     if cam.projection == "orthographic":

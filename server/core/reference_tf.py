@@ -32,25 +32,32 @@ class PiecewiseLinear:
         self.y = pts[:, 1:].copy()
         if np.any(np.diff(self.x) < 0):
             raise ValueError("transfer-function points must be in non-decreasing value order")
+        # Table indexed by j = searchsorted(x, v, "right") = 1 + the LAST point with x_i <= v. Entry 0 is
+        # "below the first point", entry n "at or above the last"; both are constant. Entry j in 1..n-1 is the
+        # interval [x_{j-1}, x_j) with x_j > x_{j-1} strictly (a repeated value is never an interval's left
+        # end but the last of its run), so at a repeated value the last point's value is taken and the
+        # first point is the limit from below.
+        n = len(self.x)
+        xs = np.concatenate([self.x[:1], self.x])
+        ys = np.concatenate([self.y[:1], self.y])
+        width = np.zeros(n + 1)
+        width[1:n] = np.diff(self.x)
+        dy = np.zeros_like(ys)
+        dy[1:n] = np.diff(self.y, axis=0)
+        flat = width <= 0  # only entries 0 and n (constant pieces)
+        self._x0, self._w = xs, np.where(flat, 1.0, width)
+        self._y0 = np.ascontiguousarray(ys.T)  # (channels, n + 1)
+        self._dy = np.ascontiguousarray(np.where(flat[:, None], 0.0, dy).T)
 
     def __call__(self, v: np.ndarray) -> np.ndarray:
         """Values at data values v (any shape) -> shape v.shape + (channels,)."""
         v = np.asarray(v, dtype=np.float64)
-        x, y = self.x, self.y
-        n = len(x)
-        if n == 1:
-            return np.broadcast_to(y[0], v.shape + y.shape[1:]).copy()
-        # i = the LAST point with x_i <= v: at a repeated value this picks the last point (limit from above),
-        # and inside (x_i, x_{i+1}) the interval has x_{i+1} > x_i strictly, so no division by zero.
-        i = np.searchsorted(x, v, side="right") - 1
-        ic = np.clip(i, 0, n - 2)
-        x0, x1 = x[ic], x[ic + 1]
-        width = x1 - x0
-        safe = np.where(width > 0, width, 1.0)
-        w = np.clip((v - x0) / safe, 0.0, 1.0)
-        out = y[ic] + w[..., None] * (y[ic + 1] - y[ic])
-        out = np.where((i < 0)[..., None], y[0], out)
-        out = np.where((i >= n - 1)[..., None], y[n - 1], out)
+        j = np.searchsorted(self.x, v, side="right")
+        w = (v - self._x0.take(j)) / self._w.take(j)
+        w = np.clip(w, 0.0, 1.0)  # constant pieces have dy = 0; this guards rounding only
+        out = np.empty(v.shape + (self._y0.shape[0],))
+        for c in range(self._y0.shape[0]):
+            out[..., c] = self._y0[c].take(j) + w * self._dy[c].take(j)
         return out
 
 
