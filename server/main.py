@@ -15,9 +15,10 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from server import __version__
-from server.api import health, volumes
+from server.api import health, metrics, volumes, web
 from server.config import Settings
 from server.errors import install_handlers
+from server.middleware import AccessLog, BearerToken, BodyLimit
 from server.render.gl_thread import GLThread
 from server.volumes.store import VolumeStore
 
@@ -58,8 +59,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
                   description="Volume rendering over HTTP: upload 3D volumes, render them by ray casting.")
     install_handlers(app)
+    app.state.metrics = metrics.Metrics()
     app.include_router(health.router)
+    app.include_router(metrics.router)
     app.include_router(volumes.router)
+    web.mount(app)  # keep after the API routers: a mount at / shadows routes added after it
+
+    # Outermost last: the access log sees every answer, 401s and 413s included.
+    app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
+    app.add_middleware(BearerToken, token=settings.token)
+    if settings.cors_origins:
+        from fastapi.middleware.cors import CORSMiddleware
+
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
+                           allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag"])
+    app.add_middleware(AccessLog, observe=app.state.metrics.observe_request)
     return app
 
 

@@ -1,0 +1,51 @@
+"""`/metrics` in the Prometheus text format (prometheus_client), with one registry per app."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+
+router = APIRouter(tags=["metrics"])
+
+
+class Metrics:
+    def __init__(self):
+        self.registry = CollectorRegistry()
+        self.requests = Counter("voxcast_http_requests_total", "HTTP requests", ["method", "route", "status"],
+                                registry=self.registry)
+        self.latency = Histogram("voxcast_http_request_seconds", "HTTP request latency", ["route"],
+                                 buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30),
+                                 registry=self.registry)
+        self.renders = Counter("voxcast_renders_total", "renders finished", ["mode", "format"], registry=self.registry)
+        self.render_seconds = Histogram("voxcast_render_seconds", "GL time per render", ["mode"],
+                                        buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
+                                        registry=self.registry)
+        self.queue_depth = Gauge("voxcast_render_queue_depth", "renders waiting for the GL thread",
+                                 registry=self.registry)
+        self.gpu_bytes = Gauge("voxcast_gpu_texture_bytes", "GPU memory held by volume textures",
+                               registry=self.registry)
+        self.volumes = Gauge("voxcast_volumes_stored", "volumes in the store", registry=self.registry)
+        self.volume_bytes = Gauge("voxcast_volume_bytes_stored", "bytes of stored volume data",
+                                  registry=self.registry)
+
+    def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
+        if route == "/metrics":
+            return
+        self.requests.labels(method, route, str(status)).inc()
+        self.latency.labels(route).observe(seconds)
+
+
+@router.get("/metrics", summary="Prometheus metrics", response_class=Response,
+            responses={200: {"content": {"text/plain": {}}}})
+async def metrics(request: Request):
+    m: Metrics = request.app.state.metrics
+    state = request.app.state
+    vols = state.store.list()
+    m.volumes.set(len(vols))
+    m.volume_bytes.set(sum(v.nbytes for v in vols))
+    m.queue_depth.set(state.gl.queue_depth)
+    renderer = getattr(state, "renderer", None)
+    if renderer is not None and hasattr(renderer, "gpu_bytes"):
+        m.gpu_bytes.set(renderer.gpu_bytes)
+    return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)
