@@ -11,8 +11,8 @@ follows ../shared/CONTRACT.md ("Scene") sentence by sentence and trades speed fo
   Directions are normalised, so the ray parameter t is world distance from the ray origin (no near plane:
   a camera inside the volume integrates from the eye).
 * Clipping: in index space against the CLOSED box [0, n-1] per axis (slab method; a ray parallel to an axis
-  is inside iff its coordinate is in [0, n-1]). `BOX_EPS` voxels of slack absorb world->index rounding
-  through a rotation, so a ray lying exactly in a face counts as inside.
+  is inside iff its coordinate is in [0, n-1]). For a parallel axis, `BOX_EPS` voxels of slack absorb
+  world->index rounding through a rotation, so a ray lying exactly in a face counts as inside.
 * Integration along [t0, t1] uses segments of the given `step` (world units) from t0, the last one partial
   and exactly ending at t1:
   - composite: each segment contributes with c and sigma at its MIDPOINT and exact exponential
@@ -41,7 +41,8 @@ import numpy as np
 from server.core.reference_tf import FieldRef, TransferFunctionRef, shade
 from server.volumes.model import Geometry
 
-BOX_EPS = 1e-9  # voxels of slack in the box test (rounding of world->index), see module docstring
+BOX_EPS = 1e-9  # voxels of slack for rays parallel to an axis (rounding of world->index), see clip_to_box
+PARALLEL_EPS = 1e-13  # |index-space direction component| per world unit below which a ray is parallel
 DEFAULT_STEP_VOXELS = 0.125  # default step as a fraction of the smallest spacing
 TAU_DONE = 45.0  # optical depth after which a ray's remaining transmittance (< 3e-20) is dropped
 BLOCK = 1 << 18  # samples evaluated per vectorised block
@@ -99,17 +100,20 @@ def camera_rays(scene, rows: np.ndarray, cols: np.ndarray, offset=(0.5, 0.5)) ->
 
 
 def clip_to_box(o: np.ndarray, d: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Slab test of index-space rays o + t d (t >= 0) with the closed box [0, hi]: (t0, t1, hit)."""
-    lo_b, hi_b = -BOX_EPS, hi + BOX_EPS
+    """Slab test of index-space rays o + t d (t >= 0) with the closed box [0, hi]: (t0, t1, hit).
+
+    An axis the ray is parallel to, up to rounding (|d_a| <= PARALLEL_EPS), is tested by position with
+    BOX_EPS voxels of slack: a ray lying in a face of a rotated volume stays inside. Other axes clip exactly.
+    """
     t_in = np.zeros(len(o))
     t_out = np.full(len(o), np.inf)
     inside = np.ones(len(o), dtype=bool)
     for a in range(3):
         da, oa = d[:, a], o[:, a]
-        par = da == 0.0
-        inside &= ~par | ((oa >= lo_b) & (oa <= hi_b[a]))
+        par = np.abs(da) <= PARALLEL_EPS
+        inside &= ~par | ((oa >= -BOX_EPS) & (oa <= hi[a] + BOX_EPS))
         safe = np.where(par, 1.0, da)
-        ta, tb = (lo_b - oa) / safe, (hi_b[a] - oa) / safe
+        ta, tb = (0.0 - oa) / safe, (hi[a] - oa) / safe
         t_in = np.where(par, t_in, np.maximum(t_in, np.minimum(ta, tb)))
         t_out = np.where(par, t_out, np.minimum(t_out, np.maximum(ta, tb)))
     hit = inside & (t_in <= t_out)
@@ -191,7 +195,7 @@ class _Rays:
         nmax = int(self.nseg.max()) if len(self.nseg) else 0
         idx = np.flatnonzero(self.nseg > 0)
         while start < nmax and len(idx):
-            kk = max(1, BLOCK // len(idx))
+            kk = min(max(1, BLOCK // len(idx)), int(self.nseg[idx].max()) - start)
             k = start + np.arange(kk)
             a = self.t0[idx, None] + k * self.step
             b = np.minimum(a + self.step, self.t1[idx, None])
