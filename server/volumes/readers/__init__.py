@@ -8,13 +8,16 @@ from the file name's extension; the table below is the one place that says which
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from server.errors import UnsupportedFormat
+from server.errors import BadRequest, UnsupportedFormat, VolumeTooLarge, VoxcastError
+
+log = logging.getLogger("voxcast.readers")
 
 
 @dataclass
@@ -60,7 +63,17 @@ def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: in
             f"cannot read {filename!r}: the format follows from the file name's extension, and "
             f"{suffix or '(none)'} is not one of {', '.join(supported_suffixes())}"
         )
-    return reader(path, fields, max_bytes)
+    try:
+        return reader(path, fields, max_bytes)
+    except VoxcastError:
+        raise
+    except MemoryError:
+        raise VolumeTooLarge(f"{filename!r} needs more memory to read than the server has") from None
+    except Exception as exc:
+        # Parsers of untrusted bytes fail in many ways (tokenizer, zlib, struct, ...): each one means
+        # "this file is not readable as that format", a 400 for the client, and a log line for us.
+        log.warning("reader for %s failed on %r: %s", suffix, filename, exc, exc_info=True)
+        raise BadRequest(f"{filename!r} is not a readable {suffix} file ({type(exc).__name__}: {exc})"[:500]) from None
 
 
 # Importing the modules registers their readers.
