@@ -1,0 +1,160 @@
+"""A render request turned into what the GL thread needs: program #defines, uniforms, the TF table, limits.
+
+Pure numpy (no GL), so it runs in the request handler and the GL thread only draws. Also the ONE place of
+the default sample distance and of the limits a scene is checked against (422 naming field and limit).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from server.config import Settings
+from server.core.camera import basis_from_schema, subpixel_offsets
+from server.core.transfer import TransferTable, build_table, evaluate
+from server.errors import InvalidRequest
+from server.render.shaders import variant
+from server.volumes.model import Volume
+
+# Default sample distance (scene.sample_distance = null): this fraction of the smallest spacing, i.e. two
+# samples per voxel along the finest axis (Nyquist for the trilinear reconstruction along that axis).
+# Tune it here from the speed-vs-error benchmark.
+DEFAULT_SAMPLES_PER_VOXEL = 2.0
+
+# The gradient counts as vanishing (shading falls back to min(c (ambient + diffuse), 1)) when
+# |grad v| (world) <= GRADIENT_EPSILON_REL * max|v| / max(spacing): a change of one millionth of the
+# data's magnitude per voxel, ten times above float32 filtering noise (~6e-8 relative).
+GRADIENT_EPSILON_REL = 1e-6
+
+MAX_SPP = 64  # the shader's u_offsets array
+
+
+def default_sample_distance(volume: Volume) -> float:
+    return min(volume.geometry.spacing) / DEFAULT_SAMPLES_PER_VOXEL
+
+
+def domain_diagonal(volume: Volume) -> float:
+    """World length of the domain's diagonal: no ray inside the domain is longer."""
+    m = volume.geometry.index_to_world_matrix()[:3, :3]
+    return float(np.linalg.norm(m @ (np.asarray(volume.dims, dtype=np.float64) - 1.0)))
+
+
+@dataclass
+class RenderPlan:
+    volume_id: str
+    width: int
+    height: int
+    sample_distance: float
+    defines: dict[str, str | int]
+    uniforms: dict[str, Any]
+    tf_key: str
+    tf_table: TransferTable
+    max_samples_per_ray: int
+    notes: dict[str, Any] = field(default_factory=dict)
+
+
+def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
+    """Refuse (InvalidRequest = 422) a scene over the service's limits; returns samples per ray (max)."""
+    pixels = scene.width * scene.height
+    if pixels > settings.max_image_pixels:
+        raise InvalidRequest(
+            f"width * height = {scene.width} * {scene.height} = {pixels} pixels is over this service's limit "
+            f"of {settings.max_image_pixels} pixels (max_image_pixels)"
+        )
+    diag = domain_diagonal(volume)
+    per_ray = math.ceil(diag / d) + 1
+    if per_ray > settings.max_samples_per_ray:
+        what = f"sample_distance = {d:g}" if given else f"the default sample_distance {d:g}"
+        raise InvalidRequest(
+            f"{what} needs up to {per_ray} samples per ray through this volume (its diagonal is {diag:g} world "
+            f"units), over the limit of {settings.max_samples_per_ray} (max_samples_per_ray); use "
+            f"sample_distance >= {diag / (settings.max_samples_per_ray - 1):.6g}"
+        )
+    per_frame = pixels * scene.samples_per_pixel * per_ray
+    if per_frame > settings.max_samples_per_frame:
+        raise InvalidRequest(
+            f"width * height * samples_per_pixel * samples per ray = {pixels} * {scene.samples_per_pixel} * "
+            f"{per_ray} = {per_frame:.4g} samples, over this service's limit of "
+            f"{settings.max_samples_per_frame:.4g} per frame (max_samples_per_frame); lower the image size or "
+            f"samples_per_pixel, or raise sample_distance"
+        )
+    return per_ray
+
+
+def tf_key(scene, volume: Volume) -> str:
+    tf = scene.transfer_function
+    blob = json.dumps([tf.color, tf.opacity, volume.value_range, volume.data.dtype.kind], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
+    """Everything the GL thread needs for this scene; raises InvalidRequest on limits."""
+    given = scene.sample_distance is not None
+    d = float(scene.sample_distance) if given else default_sample_distance(volume)
+    per_ray = check_limits(scene, volume, settings, d, given)
+
+    g = volume.geometry
+    m = g.index_to_world_matrix()
+    inv = np.linalg.inv(m)
+    try:
+        cam = basis_from_schema(scene.camera)
+    except ValueError as exc:
+        raise InvalidRequest(str(exc)) from None
+    tf = scene.transfer_function
+    table = build_table(tf.color, tf.opacity, volume.value_range, integer_data=volume.data.dtype.kind in "iu")
+    offsets = np.zeros((MAX_SPP, 2))
+    offsets[: scene.samples_per_pixel] = subpixel_offsets(scene.samples_per_pixel)
+    vmin, vmax = volume.value_range
+    shading = scene.shading
+    iso = scene.iso_value if scene.iso_value is not None else 0.0
+
+    uniforms: dict[str, Any] = {
+        "u_dims": tuple(float(n) for n in volume.dims),
+        "u_value_bounds": (float(vmin), float(vmax)),
+        "u_tf_affine": table.coord_affine(),
+        "u_unit_distance": float(tf.unit_distance),
+        "u_resolution": (float(scene.width), float(scene.height)),
+        "u_orthographic": cam.projection == "orthographic",
+        "u_eye": tuple((inv @ np.append(cam.position, 1.0))[:3]),
+        "u_forward": tuple(cam.forward),
+        "u_right": tuple(cam.right),
+        "u_up": tuple(cam.up),
+        "u_tan_half_fov": cam.tan_half_fov,
+        "u_half_height": cam.half_height,
+        "u_world_to_index": _mat3(inv[:3, :3]),
+        "u_step": d,
+        "u_max_steps": settings.max_samples_per_ray,
+        "u_spp": scene.samples_per_pixel,
+        "u_offsets": offsets,
+        "u_background": tuple(float(c) for c in scene.background),
+        "u_gradient_to_world": _mat3(np.linalg.inv(m[:3, :3]).T),
+        "u_gradient_epsilon": GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) / max(g.spacing),
+        "u_light": tuple(-cam.forward),
+        "u_ambient": shading.ambient if shading else 0.0,
+        "u_diffuse": shading.diffuse if shading else 0.0,
+        "u_specular": shading.specular if shading else 0.0,
+        "u_shininess": shading.shininess if shading else 1.0,
+        "u_iso_value": float(iso),
+        "u_iso_color": tuple(evaluate(tf.color, tf.opacity, [iso])[0, :3]),
+    }
+    return RenderPlan(
+        volume_id=volume.id,
+        width=scene.width,
+        height=scene.height,
+        sample_distance=d,
+        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None),
+        uniforms=uniforms,
+        tf_key=tf_key(scene, volume),
+        tf_table=table,
+        max_samples_per_ray=per_ray,
+    )
+
+
+def _mat3(a: np.ndarray) -> tuple[float, ...]:
+    """A 3x3 matrix as GLSL's column-major mat3 uniform expects it."""
+    return tuple(float(v) for v in np.asarray(a, dtype=np.float64).T.reshape(-1))

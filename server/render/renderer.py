@@ -1,0 +1,111 @@
+"""The renderer: owns every GL object (programs, volume textures, TF textures, the float framebuffer).
+
+Created ON the GL thread (`gl.call(lambda ctx: Renderer(ctx, settings))`) and only ever used there. A frame
+renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
+rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
+thread. Everything about the scene was decided in plan.py; this module only binds and draws.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import OrderedDict
+
+import moderngl
+import numpy as np
+
+from server.config import Settings
+from server.render.plan import RenderPlan
+from server.render.programs import ProgramCache
+from server.render.textures import TextureCache
+from server.volumes.model import Volume
+
+log = logging.getLogger("voxcast.gl")
+
+TF_TEXTURES_KEPT = 16
+
+
+class Renderer:
+    def __init__(self, ctx: moderngl.Context, settings: Settings, compile_all: bool = True):
+        self.ctx = ctx
+        self.settings = settings
+        self.programs = ProgramCache(ctx)
+        self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
+        self._tf: OrderedDict[str, moderngl.Texture] = OrderedDict()
+        self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
+        self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
+
+    # -- lifetimes ----------------------------------------------------------------------------------
+    def schedule_release(self, volume_id: str) -> None:
+        """Thread-safe (the store's delete hook): the texture goes at the GL thread's next chance."""
+        self.textures.schedule_release(volume_id)
+
+    def release_pending(self, _ctx=None) -> None:
+        self.textures.drain_releases()
+
+    def release(self) -> None:
+        self.textures.release_all()
+        for t in self._tf.values():
+            t.release()
+        self._tf.clear()
+        if self._fbo:
+            self._fbo[2].release()
+            self._fbo[1].release()
+            self._fbo = None
+        self.programs.release()
+
+    # -- pieces -------------------------------------------------------------------------------------
+    def _tf_texture(self, plan: RenderPlan) -> moderngl.Texture:
+        tex = self._tf.get(plan.tf_key)
+        if tex is None:
+            rgba = np.ascontiguousarray(plan.tf_table.rgba, dtype=np.float32)
+            tex = self.ctx.texture((rgba.shape[0], 1), 4, data=rgba, dtype="f4")
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+            self._tf[plan.tf_key] = tex
+            while len(self._tf) > TF_TEXTURES_KEPT:
+                self._tf.popitem(last=False)[1].release()
+        else:
+            self._tf.move_to_end(plan.tf_key)
+        return tex
+
+    def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
+        if self._fbo is None or self._fbo[0] != (width, height):
+            # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
+            # after creating one, and rebinding a released one is GL_INVALID_OPERATION
+            rb = self.ctx.renderbuffer((width, height), 4, dtype="f4")
+            fbo = self.ctx.framebuffer(color_attachments=[rb])
+            fbo.use()
+            old, self._fbo = self._fbo, ((width, height), rb, fbo)
+            if old:
+                old[2].release()
+                old[1].release()
+        return self._fbo[2]
+
+    # -- a frame ------------------------------------------------------------------------------------
+    def render(self, volume: Volume, plan: RenderPlan) -> tuple[np.ndarray, float]:
+        """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
+        t0 = time.perf_counter()
+        vol = self.textures.get(volume)
+        prog, vao = self.programs.get(plan.defines)
+        tf = self._tf_texture(plan)
+        fbo = self._framebuffer(plan.width, plan.height)
+
+        vol.texture.use(location=0)
+        tf.use(location=1)
+        uniforms = dict(plan.uniforms, u_value_affine=vol.value_affine, u_volume=0, u_tf=1)
+        for name, value in uniforms.items():
+            if name not in prog:  # compiled out of this variant
+                continue
+            if name == "u_offsets":
+                prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
+            else:
+                prog[name].value = value
+        fbo.use()
+        fbo.viewport = (0, 0, plan.width, plan.height)
+        self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+        raw = fbo.read(components=4, dtype="f4", alignment=1)
+        image = np.frombuffer(raw, dtype=np.float32).reshape(plan.height, plan.width, 4)[::-1].copy()
+        return image, (time.perf_counter() - t0) * 1e3

@@ -1,0 +1,109 @@
+"""Shader sources: the #include loader, error messages that name file:line, and the variant set.
+
+GLSL's `#line N S` takes a source-string NUMBER, not a file name, so the loader numbers the files it
+includes (0 = the entry file) and rewrites compile logs back to `shaders/<file>:<line>`, for both Mesa's
+`0:12(5): error` and NVIDIA's `0(12) : error` forms. Specialisation #defines are inserted right after the
+entry file's `#version` line. No moderngl here: programs are built and cached in programs.py.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders"
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$')
+_MESA = re.compile(r"\b(\d+):(\d+)\((\d+)\)")
+_NVIDIA = re.compile(r"\b(\d+)\((\d+)\) :")
+
+
+class ShaderError(RuntimeError):
+    """A shader failed to load or compile; the message names shaders/<file>:<line>."""
+
+
+@dataclass(frozen=True)
+class ShaderSource:
+    text: str
+    files: tuple[str, ...]  # source-string number -> path relative to SHADER_DIR
+
+    def annotate(self, log: str) -> str:
+        """Rewrite a driver's compile log so locations read shaders/<file>:<line>."""
+
+        def name(i: str) -> str:
+            k = int(i)
+            return f"shaders/{self.files[k]}" if k < len(self.files) else i
+
+        log = _MESA.sub(lambda m: f"{name(m.group(1))}:{m.group(2)}({m.group(3)})", log)
+        return _NVIDIA.sub(lambda m: f"{name(m.group(1))}:{m.group(2)} :", log)
+
+
+def load(entry: str, defines: dict[str, str | int] | None = None, root: Path = SHADER_DIR) -> ShaderSource:
+    """The entry file with its #includes resolved (each file once) and `defines` after #version."""
+    files: list[str] = [entry]
+    out: list[str] = []
+
+    def read(rel: str) -> list[str]:
+        path = (root / rel).resolve()
+        if root.resolve() not in path.parents:
+            raise ShaderError(f"shader include {rel!r} leaves {root}")
+        try:
+            return path.read_text().splitlines()
+        except OSError as exc:
+            raise ShaderError(f"cannot read shader {rel!r}: {exc}") from None
+
+    def emit(lines: list[str], number: int, first: int = 1) -> None:
+        for lineno, line in enumerate(lines, start=first):
+            m = _INCLUDE.match(line)
+            if not m:
+                out.append(line)
+                continue
+            inc = m.group(1)
+            if inc in files:  # included once; the line stays a comment to keep numbering
+                out.append(f"// (already included) {inc}")
+                continue
+            files.append(inc)
+            sub = read(inc)
+            if sub and sub[0].lstrip().startswith("#version"):
+                raise ShaderError(f"shaders/{inc}:1: an included file must not declare #version")
+            out.append(f"#line 1 {len(files) - 1}")
+            emit(sub, len(files) - 1)
+            out.append(f"#line {lineno + 1} {number}")
+
+    lines = read(entry)
+    if not lines or not lines[0].startswith("#version"):
+        raise ShaderError(f"shaders/{entry}:1: an entry shader must start with #version")
+    out.append(lines[0])
+    for k, v in sorted((defines or {}).items()):
+        out.append(f"#define {k} {v}")
+    out.append("#line 2 0")
+    emit(lines[1:], 0, first=2)
+    return ShaderSource("\n".join(out) + "\n", tuple(files))
+
+
+# -- the variant set -------------------------------------------------------------------------------
+MODES = {"composite": "MODE_COMPOSITE", "mip": "MODE_MIP", "minip": "MODE_MINIP",
+         "average": "MODE_AVERAGE", "isosurface": "MODE_ISOSURFACE"}
+MODELS = {"emission_absorption": "MODEL_EMISSION_ABSORPTION", "emission": "MODEL_EMISSION",
+          "absorption": "MODEL_ABSORPTION"}
+INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
+
+
+def variant(mode: str, volume_model: str, interpolation: str, shading: bool) -> dict[str, str | int]:
+    """The #defines of a scene, normalised so that fields that do not apply do not make new programs."""
+    d: dict[str, str | int] = {"MODE": MODES[mode], "INTERPOLATION": INTERPOLATIONS[interpolation]}
+    if mode == "composite":
+        d["MODEL"] = MODELS[volume_model]
+        shading = shading and volume_model != "absorption"  # absorption shows no colour
+    d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
+    return d
+
+
+def all_variants() -> list[dict[str, str | int]]:
+    """Every distinct program a scene can ask for (20 of them)."""
+    seen: dict[tuple, dict] = {}
+    for mode, model, interp, shading in itertools.product(MODES, MODELS, INTERPOLATIONS, (False, True)):
+        d = variant(mode, model, interp, shading)
+        seen.setdefault(tuple(sorted(d.items())), d)
+    return list(seen.values())

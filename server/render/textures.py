@@ -1,0 +1,136 @@
+"""Volume textures on the GPU in their native precision, uploaded once, evicted LRU under a byte budget.
+
+Formats (what a texel of each stored dtype becomes, and how the shader gets the data value back,
+value = texel * scale + offset):
+    uint8   -> R8 (unsigned normalised)                       255,   0
+    uint16  -> R16 (unsigned normalised)                      65535, 0
+    int8    -> R8 of v + 128 (the sign bit flipped)           255,   -128
+    int16   -> R16 of v + 32768 (the sign bit flipped)        65535, -32768
+    float32 -> R32F                                           1,     0
+Signed data is stored offset-binary in an UNSIGNED normalised format rather than as R8/R16_SNORM: SNORM
+maps both -32768 and -32767 to -1.0 (GL's rule max(c / 32767, -1)), so the most negative value, the
+padding value of much CT data, would not survive; offset binary is exact for every value, filters exactly
+like R16 (../shared/PLATFORM.md), and costs no float copy (a bit flip on an integer array of the same
+size, done per slab). The texture filter is always GL_LINEAR (the shader fetches nearest samples with
+texelFetch), and wraps clamp to the edge.
+
+Runs on the GL thread only.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import moderngl
+import numpy as np
+
+from server.errors import VolumeTooLarge
+from server.volumes.model import Volume
+
+log = logging.getLogger("voxcast.gl")
+
+UPLOAD_SLAB_BYTES = 64 << 20  # host memory touched per upload step (a bit-flipped copy for signed data)
+
+# dtype -> (moderngl dtype, bits to flip, scale, offset)
+FORMATS: dict[str, tuple[str, int, float, float]] = {
+    "uint8": ("f1", 0, 255.0, 0.0),
+    "int8": ("f1", 0x80, 255.0, -128.0),
+    "uint16": ("nu2", 0, 65535.0, 0.0),
+    "int16": ("nu2", 0x8000, 65535.0, -32768.0),
+    "float32": ("f4", 0, 1.0, 0.0),
+}
+
+
+@dataclass
+class VolumeTexture:
+    texture: moderngl.Texture3D
+    nbytes: int
+    value_affine: tuple[float, float]
+
+
+class TextureCache:
+    """Textures by volume id. `release` and `schedule_release` are the delete hook's two halves."""
+
+    def __init__(self, ctx: moderngl.Context, budget_bytes: int):
+        self.ctx = ctx
+        self.budget = int(budget_bytes)
+        self.max_dim = int(ctx.info["GL_MAX_3D_TEXTURE_SIZE"])
+        self._textures: OrderedDict[str, VolumeTexture] = OrderedDict()  # least recently used first
+        self._pending: set[str] = set()
+        self._lock = threading.Lock()  # only _pending is touched from other threads
+
+    @property
+    def bytes_used(self) -> int:
+        return sum(t.nbytes for t in self._textures.values())
+
+    def __contains__(self, volume_id: str) -> bool:
+        return volume_id in self._textures
+
+    def get(self, volume: Volume) -> VolumeTexture:
+        self.drain_releases()
+        tex = self._textures.get(volume.id)
+        if tex is not None:
+            self._textures.move_to_end(volume.id)
+            return tex
+        self._check_fits(volume)
+        while self._textures and self.bytes_used + volume.nbytes > self.budget:
+            old_id, _ = next(iter(self._textures.items()))
+            log.info("GPU budget: evicting volume %s", old_id)
+            self.release(old_id)
+        tex = self._upload(volume)
+        self._textures[volume.id] = tex
+        return tex
+
+    def _check_fits(self, volume: Volume) -> None:
+        if max(volume.dims) > self.max_dim:
+            raise VolumeTooLarge(
+                f"volume {volume.id} has dims {list(volume.dims)}; this GPU renders at most {self.max_dim} "
+                "samples per axis (GL_MAX_3D_TEXTURE_SIZE)"
+            )
+        if volume.nbytes > self.budget:
+            raise VolumeTooLarge(
+                f"volume {volume.id} needs {volume.nbytes} bytes of GPU memory, over the budget of "
+                f"{self.budget} bytes (VOXCAST_GPU_BUDGET_BYTES)"
+            )
+
+    def _upload(self, volume: Volume) -> VolumeTexture:
+        data = volume.data
+        mgl_dtype, flip, scale, offset = FORMATS[data.dtype.name]
+        nz, ny, nx = data.shape
+        tex = self.ctx.texture3d((nx, ny, nz), 1, dtype=mgl_dtype, alignment=1)
+        try:
+            slab = max(1, UPLOAD_SLAB_BYTES // max(1, nx * ny * data.dtype.itemsize))
+            for z0 in range(0, nz, slab):
+                part = np.ascontiguousarray(data[z0 : z0 + slab])
+                if flip:  # offset binary: reinterpret as unsigned and flip the sign bit (v + 2^(bits-1))
+                    part = part.view(np.dtype(f"u{data.dtype.itemsize}")) ^ flip
+                tex.write(part, viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
+        except BaseException:
+            tex.release()
+            raise
+        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        return VolumeTexture(tex, volume.nbytes, (scale, offset))
+
+    def release(self, volume_id: str) -> None:
+        tex = self._textures.pop(volume_id, None)
+        if tex is not None:
+            tex.texture.release()
+
+    def schedule_release(self, volume_id: str) -> None:
+        """Thread-safe: mark a volume's texture for release at the GL thread's next chance."""
+        with self._lock:
+            self._pending.add(volume_id)
+
+    def drain_releases(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, set()
+        for vid in pending:
+            self.release(vid)
+
+    def release_all(self) -> None:
+        for vid in list(self._textures):
+            self.release(vid)

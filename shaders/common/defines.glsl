@@ -1,0 +1,25 @@
+// Names of the structural #define values and the constants the techniques are documented with.
+#define MODE_COMPOSITE 1
+#define MODE_MIP 2
+#define MODE_MINIP 3
+#define MODE_AVERAGE 4
+#define MODE_ISOSURFACE 5
+
+#define MODEL_EMISSION_ABSORPTION 1
+#define MODEL_EMISSION 2
+#define MODEL_ABSORPTION 3
+
+#define INTERP_LINEAR 1
+#define INTERP_NEAREST 2
+
+// Early ray termination (composite): stop once the transmittance T < 1e-4. What is left of the ray can
+// add at most T * max(colour, background) <= 1e-4 per channel, and alpha = 1 - T is then >= 0.9999.
+#define ERT_TRANSMITTANCE 1e-4
+
+// Extinction used for alpha = 1 ("opaque at once"): exp(-SIGMA_OPAQUE * d) is 0 for any d > 1e-28.
+#define SIGMA_OPAQUE 1e30
+
+// Isosurface refinement: this many alternating secant / bisection steps between the bracketing samples,
+// then a final secant; exact for a field that is linear along the ray, and within sample_distance / 16
+// of the crossing for any field (four bisections).
+#define ISO_REFINE_STEPS 8

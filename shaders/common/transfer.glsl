@@ -1,0 +1,31 @@
+// The transfer function (a lookup table, see server/core/transfer.py for its resolution and error),
+// extinction and the contract's shading.
+
+vec4 transfer(float v) {
+    return texture(u_tf, vec2(v * u_tf_affine.x + u_tf_affine.y, 0.5));
+}
+
+// sigma(alpha) = -ln(1 - alpha) / unit_distance. A series below alpha = 0.01 keeps float32 precision
+// (-log(1 - a) loses it to cancellation; the series' first dropped term is a^5/5 < 2e-11).
+float extinction(float a) {
+    if (a >= 1.0) return SIGMA_OPAQUE;
+    float nl = a < 0.01 ? a * (1.0 + a * (0.5 + a * (1.0 / 3.0 + a * 0.25))) : -log(1.0 - a);
+    return nl / u_unit_distance;
+}
+
+// 1 - exp(-x) without cancellation for small optical depths x.
+float one_minus_exp(float x) {
+    return x < 1e-3 ? x * (1.0 - x * (0.5 - x * (1.0 / 6.0))) : 1.0 - exp(-x);
+}
+
+#if SHADING  // only shaded variants hold gradient code
+// min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess, 1), N = -grad v / |grad v|, L = V = H;
+// a vanishing gradient gives min(c (ambient + diffuse), 1).
+vec3 shade(vec3 c, vec3 p) {
+    vec3 g = gradient_world(p);
+    float len = length(g);
+    if (!(len > u_gradient_epsilon)) return min(c * (u_ambient + u_diffuse), vec3(1.0));
+    float nl = abs(dot(-g / len, u_light));
+    return min(c * (u_ambient + u_diffuse * nl) + u_specular * pow(nl, u_shininess), vec3(1.0));
+}
+#endif

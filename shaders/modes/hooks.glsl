@@ -1,0 +1,17 @@
+// Each mode plugs three hooks into the skeleton's march (raycast.frag):
+//   bool mode_begin(inout RayState s, float v, vec3 p)             the sample at the entry point
+//   bool mode_segment(inout RayState s, float v, vec3 p, float len) the sample closing a segment of
+//                                                                  WORLD length len (the last one shorter)
+//   vec4 mode_end(RayState s, float ray_length)                    the pixel: (linear rgb, alpha)
+// A hook returns false to end the march early. Only the selected mode is compiled.
+#if MODE == MODE_COMPOSITE
+#include "modes/composite.glsl"
+#elif MODE == MODE_MIP || MODE == MODE_MINIP
+#include "modes/extremum.glsl"
+#elif MODE == MODE_AVERAGE
+#include "modes/average.glsl"
+#elif MODE == MODE_ISOSURFACE
+#include "modes/isosurface.glsl"
+#else
+#error "unknown MODE"
+#endif

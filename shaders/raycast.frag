@@ -1,0 +1,68 @@
+#version 330 core
+// Ray casting of a volume, one fragment per pixel: the skeleton every mode shares.
+//
+// Technique: each pixel casts samples_per_pixel rays (the contract's camera; offsets from the host) and
+// averages them. A ray is clipped to the domain, the closed box [0, n-1] in INDEX space (samples at
+// vertices), starting at the eye when it is inside. It is marched in index space with WORLD-length
+// parameters: samples at t_enter + k * sample_distance and at t_exit, so the last segment is shorter and
+// the modes integrate it with its true length. The mode's hooks (modes/hooks.glsl) see every sample and
+// decide the pixel; opacity correction, compositing and early termination live there once per mode.
+//
+// Room to grow without a rewrite: empty-space skipping changes only how t advances (`next_t`),
+// precomputed gradients replace gradient_world(), pre-integration replaces a composite segment, and
+// adaptive quality scales u_step per ray.
+//
+// Defaults below let this file compile alone; the loader sets them per variant.
+#ifndef MODE
+#define MODE MODE_COMPOSITE
+#endif
+#ifndef MODEL
+#define MODEL MODEL_EMISSION_ABSORPTION
+#endif
+#ifndef INTERPOLATION
+#define INTERPOLATION INTERP_LINEAR
+#endif
+#ifndef SHADING
+#define SHADING 0
+#endif
+
+#include "common/defines.glsl"
+#include "common/uniforms.glsl"
+#include "common/camera.glsl"
+#include "common/box.glsl"
+#include "common/volume.glsl"
+#include "common/transfer.glsl"
+#include "modes/hooks.glsl"
+
+out vec4 f_color;
+
+float next_t(float t0, int k, int n, float t1) {
+    return k == n ? t1 : t0 + float(k) * u_step;
+}
+
+vec4 cast_ray(Ray r) {
+    vec2 span = ray_box(r, u_dims - 1.0);
+    if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
+    float t0 = span.x;
+    float t1 = span.y;
+    RayState s;
+    if (mode_begin(s, sample_value(r.origin + t0 * r.dir), r.origin + t0 * r.dir)) {
+        int n = min(int(ceil((t1 - t0) / u_step)), u_max_steps);
+        float ta = t0;
+        for (int k = 1; k <= n; ++k) {
+            float tb = next_t(t0, k, n, t1);
+            vec3 p = r.origin + tb * r.dir;
+            if (!mode_segment(s, sample_value(p), p, tb - ta)) break;
+            ta = tb;
+        }
+    }
+    return mode_end(s, t1 - t0);
+}
+
+void main() {
+    vec4 sum = vec4(0.0);
+    for (int i = 0; i < u_spp; ++i) {
+        sum += cast_ray(pixel_ray(u_offsets[i]));
+    }
+    f_color = sum / float(u_spp);
+}
