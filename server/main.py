@@ -77,7 +77,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
+TOOLS = {  # subcommands with their own argument parsers, imported only when used
+    "bench": ("server.bench", "speed-vs-error benchmark of the renderer against the reference"),
+    "load": ("server.tools.load", "concurrent-load benchmark of a running service"),
+}
+
+
 def cli(argv: list[str] | None = None) -> None:
+    import sys
+    from importlib import import_module
+
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in TOOLS:
+        raise SystemExit(import_module(TOOLS[argv[0]][0]).main(argv[1:]))
+
     parser = argparse.ArgumentParser(prog="voxcast", description="volume-rendering service")
     sub = parser.add_subparsers(dest="command", required=True)
     serve = sub.add_parser("serve", help="run the HTTP service")
@@ -85,14 +98,9 @@ def cli(argv: list[str] | None = None) -> None:
     serve.add_argument("--port", type=int, default=None, help="default 8000 (VOXCAST_PORT)")
     serve.add_argument("--data", type=Path, default=None, help="data directory, default ./data (VOXCAST_DATA_DIR)")
     serve.add_argument("--log-level", default="info")
-    bench = sub.add_parser("bench", help="speed-vs-error benchmark (see README)", add_help=False)
-    bench.add_argument("rest", nargs=argparse.REMAINDER)
+    for name, (_, text) in TOOLS.items():
+        sub.add_parser(name, help=text + " (--help for its options)")
     args = parser.parse_args(argv)
-
-    if args.command == "bench":
-        from server.bench import main as bench_main
-
-        raise SystemExit(bench_main(args.rest))
 
     import uvicorn
 
