@@ -77,4 +77,4 @@ def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: in
 
 
 # Importing the modules registers their readers.
-from server.volumes.readers import npy, nifti, nrrd  # noqa: E402,F401
+from server.volumes.readers import dicom, images, metaimage, nifti, npy, nrrd, raw, zipped  # noqa: E402,F401

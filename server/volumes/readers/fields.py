@@ -61,3 +61,85 @@ def affine_to_geometry(m: np.ndarray, what: str) -> tuple[list, list]:
             f"stores orthonormal directions only and will not silently orthogonalise: resample the volume first"
         )
     return spacing.tolist(), d.tolist()
+
+
+def float_field(fields: dict[str, str], name: str) -> float | None:
+    """A positive finite number, or None when the field is absent."""
+    raw = fields.get(name)
+    if raw is None or raw == "":
+        return None
+    try:
+        value = float(json.loads(raw))
+    except (json.JSONDecodeError, TypeError, ValueError):
+        raise InvalidRequest(f"{name} must be a number; got {raw[:60]!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise InvalidRequest(f"{name} must be finite and > 0; got {raw[:60]!r}")
+    return value
+
+
+def planar_spacing(fields: dict[str, str], default: list) -> list[float]:
+    """[dx, dy, dz] for images: `pixel_spacing` (mm, one number or [dx, dy]) or `ppi`, and `slice_spacing`.
+
+    Whatever is not given comes from `default` (the `spacing` field, else 1s).
+    """
+    spacing = [float(v) for v in default]
+    raw = fields.get("pixel_spacing")
+    ppi = float_field(fields, "ppi")
+    if raw not in (None, "") and ppi is not None:
+        raise InvalidRequest("give either pixel_spacing (mm) or ppi (pixels per inch), not both")
+    if raw not in (None, ""):
+        value = json_field(fields, "pixel_spacing")
+        pair = value if isinstance(value, list) else [value, value]
+        try:
+            dx, dy = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise InvalidRequest(f"pixel_spacing must be one number or [dx, dy] in mm; got {raw[:60]!r}") from None
+        if not (np.isfinite([dx, dy]).all() and dx > 0 and dy > 0):
+            raise InvalidRequest(f"pixel_spacing must be finite and > 0; got {raw[:60]!r}")
+        spacing[0], spacing[1] = dx, dy
+    elif ppi is not None:
+        spacing[0] = spacing[1] = 25.4 / ppi
+    dz = float_field(fields, "slice_spacing")
+    if dz is not None:
+        spacing[2] = dz
+    return spacing
+
+
+def check_claim(n_samples: int, stored_itemsize: int, max_bytes: int | None, what: str) -> None:
+    """Refuse (413) data whose header claims more than the stored-size limit, before allocating it."""
+    from server.errors import VolumeTooLarge
+
+    claimed = int(n_samples) * int(stored_itemsize)
+    if max_bytes is not None and claimed > max_bytes:
+        raise VolumeTooLarge(
+            f"the {what} claims {n_samples} samples ({claimed} bytes stored), over the limit of {max_bytes} bytes "
+            f"(VOXCAST_MAX_VOLUME_BYTES)"
+        )
+
+
+def stored_itemsize(dtype: np.dtype) -> int:
+    """Bytes per sample once stored: 64-bit floats and 32-bit integers become float32."""
+    dtype = np.dtype(dtype)
+    return 4 if dtype.itemsize > 4 or (dtype.kind in "iu" and dtype.itemsize == 4) else dtype.itemsize
+
+
+LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0])
+
+
+def lps_to_ras(origin, direction) -> tuple[list, list]:
+    """Origin and direction (columns = axes) from an LPS world to RAS: x and y change sign."""
+    return (LPS_TO_RAS @ np.asarray(origin, dtype=np.float64)).tolist(), (
+        LPS_TO_RAS @ np.asarray(direction, dtype=np.float64)
+    ).tolist()
+
+
+def pick_index(fields: dict[str, str], count: int, what: str) -> int:
+    """The `index` field for a file holding `count` volumes (a single volume needs none)."""
+    index = int_field(fields, "index")
+    if index is None:
+        if count == 1:
+            return 0
+        raise InvalidRequest(f"the {what} is 4-D with {count} volumes; give the field index in [0, {count - 1}]")
+    if not 0 <= index < count:
+        raise InvalidRequest(f"index must be in [0, {count - 1}] (the {what} holds {count} volumes); got {index}")
+    return index
