@@ -190,7 +190,11 @@ class _Rays:
         return self.o[idx, None, :] + t[..., None] * self.d[idx, None, :]
 
     def blocks(self, keep=None):
-        """Yield (idx, k (K,), a, b) segment blocks in ray order; `keep(idx)` may retire rays early."""
+        """Yield (idx, k (K,), a, b, valid) segment blocks in ray order; `keep(idx)` may retire rays early.
+
+        A block is rectangular: `valid` (R, K) marks the segments a ray really has (k < its nseg); the others
+        lie beyond t1 and have b - a <= 0.
+        """
         start = 0
         nmax = int(self.nseg.max()) if len(self.nseg) else 0
         idx = np.flatnonzero(self.nseg > 0)
@@ -199,7 +203,7 @@ class _Rays:
             k = start + np.arange(kk)
             a = self.t0[idx, None] + k * self.step
             b = np.minimum(a + self.step, self.t1[idx, None])
-            yield idx, k, a, b
+            yield idx, k, a, b, k[None, :] < self.nseg[idx, None]
             start += kk
             idx = idx[self.nseg[idx] > start]
             if keep is not None and len(idx):
@@ -214,7 +218,7 @@ def _composite(field, tf, scene, ray: _Rays, light, bg):
     shading = scene.shading
     thr = field.gradient_threshold()
     keep = None if model == "emission" else (lambda idx: tau[idx] < TAU_DONE)
-    for idx, _k, a, b in ray.blocks(keep):
+    for idx, _k, a, b, _valid in ray.blocks(keep):
         dl = np.maximum(b - a, 0.0)
         p = ray.points(idx, 0.5 * (a + b))
         if shading is not None and model != "absorption":
@@ -251,18 +255,19 @@ def _composite(field, tf, scene, ray: _Rays, light, bg):
 
 
 def _node_values(field, scene, ray: _Rays):
-    """Yield (idx, t, v, t_prev) at segment starts in ray order, then once at t1 for every ray.
+    """Yield (idx, t, v, t_prev, valid) at segment starts in ray order, then once at t1 for every ray.
 
-    t_prev is the node before each node (NaN for the first node, t0).
+    t_prev is the node before each node (NaN for the first node, t0); nodes where `valid` is False are
+    padding beyond the ray's end and must be ignored.
     """
-    for idx, k, a, _b in ray.blocks():
+    for idx, k, a, _b, valid in ray.blocks():
         prev = np.where(k > 0, a - ray.step, np.nan)
-        yield idx, a, field.value(ray.points(idx, a), scene.interpolation), prev
+        yield idx, a, field.value(ray.points(idx, a), scene.interpolation), prev, valid
     idx = np.arange(len(ray.t0))
     t = ray.t1[:, None]
     last_start = ray.t0 + (ray.nseg - 1) * ray.step
     prev = np.where(ray.nseg > 0, last_start, np.nan)[:, None]
-    yield idx, t, field.value(ray.points(idx, t), scene.interpolation), prev
+    yield idx, t, field.value(ray.points(idx, t), scene.interpolation), prev, np.ones(t.shape, bool)
 
 
 def _extreme(field, scene, ray: _Rays, mode):
@@ -270,8 +275,8 @@ def _extreme(field, scene, ray: _Rays, mode):
     n = len(ray.t0)
     best = np.full(n, -np.inf)
     best_t = ray.t0.copy()
-    for idx, t, v, _prev in _node_values(field, scene, ray):
-        sv = sign * v
+    for idx, t, v, _prev, valid in _node_values(field, scene, ray):
+        sv = np.where(valid, sign * v, -np.inf)
         j = np.argmax(sv, axis=1)
         cand = sv[np.arange(len(idx)), j]
         better = cand > best[idx]
@@ -307,7 +312,7 @@ def _extreme(field, scene, ray: _Rays, mode):
 def _average(field, scene, ray: _Rays):
     n = len(ray.t0)
     total = np.zeros(n)
-    for idx, _k, a, b in ray.blocks():
+    for idx, _k, a, b, _valid in ray.blocks():
         dl = np.maximum(b - a, 0.0)
         va = field.value(ray.points(idx, a), scene.interpolation)
         vm = field.value(ray.points(idx, 0.5 * (a + b)), scene.interpolation)
@@ -323,9 +328,9 @@ def _isosurface(field, tf, scene, ray: _Rays, light, bg):
     n = len(ray.t0)
     hit_hi = np.full(n, np.nan)  # first node with v >= iso
     hit_lo = np.full(n, np.nan)  # the node before it (NaN: entered above -> hit at that node)
-    for idx, t, v, prev in _node_values(field, scene, ray):
+    for idx, t, v, prev, valid in _node_values(field, scene, ray):
         todo = np.isnan(hit_hi[idx])
-        above = (v >= iso) & todo[:, None]
+        above = (v >= iso) & valid & todo[:, None]
         rows = np.flatnonzero(above.any(axis=1))
         if not len(rows):
             continue

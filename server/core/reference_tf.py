@@ -20,6 +20,8 @@ import numpy as np
 
 from server.volumes.model import Geometry
 
+GRADIENT_EPSILON_REL = 1e-6  # restated from the service's documentation, see FieldRef.gradient_threshold
+
 
 class PiecewiseLinear:
     """A piecewise-linear function of the data value with steps at repeated values (contract semantics)."""
@@ -153,10 +155,10 @@ class FieldRef:
     def gradient_threshold(self) -> float:
         """|grad v| (world units) at or below which the gradient counts as vanishing.
 
-        1e-6 of the data range per smallest spacing: scale-free in the data's units and far below any
-        gradient a real edge has; a constant volume (range 0) has every gradient exactly 0, so it vanishes.
+        The service's documented threshold (server/render/plan.py, GRADIENT_EPSILON_REL): 1e-6 of the
+        data's magnitude max|v| per largest spacing. A constant volume has every gradient exactly 0.
         """
-        return 1e-6 * (self.vmax - self.vmin) / float(self.spacing.min())
+        return GRADIENT_EPSILON_REL * max(abs(self.vmin), abs(self.vmax)) / float(self.spacing.max())
 
 
 def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading, threshold: float) -> np.ndarray:

@@ -353,3 +353,19 @@ def test_composite_converges_at_second_order():
     slope, errs = _convergence_slope(lambda h: render_reference(data, Geometry(), sc, step=h)[0, 0],
                                      exact, steps)
     assert slope > 1.9 and errs[-1] < 1e-4, (slope, errs)
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip", "minip", "average", "isosurface"])
+def test_rays_of_different_lengths_in_one_chunk_give_what_each_ray_gives_alone(mode):
+    # Blocks are rectangular over rays of different lengths: the padding beyond a short ray's end must not
+    # leak into it (it once did for mip: clamped points off the ray raised m).
+    x = np.linspace(-1, 1, 9)
+    zz, yy, xx = np.meshgrid(x, x, x, indexing="ij")
+    data = 100 * np.exp(-3 * (xx**2 + yy**2 + zz**2))
+    sc = scene(width=7, height=6, mode=mode, iso_value=40.0, shading={},
+               camera={"position": [20, 15, 12], "target": [4, 4, 4], "up": [0, 0, 1], "fov_deg": 40},
+               transfer_function={"color": [[0, 0, 0, 1], [100, 1, 1, 0]], "opacity": [[0, 0], [100, 0.3]]})
+    together = render_reference(data, Geometry(), sc, step=0.3)
+    alone = render_reference(data, Geometry(), sc, step=0.3, chunk=1)
+    assert together[..., 3].max() > 0.01
+    np.testing.assert_allclose(together, alone, rtol=0, atol=1e-12)
