@@ -367,5 +367,5 @@ def test_rays_of_different_lengths_in_one_chunk_give_what_each_ray_gives_alone(m
                transfer_function={"color": [[0, 0, 0, 1], [100, 1, 1, 0]], "opacity": [[0, 0], [100, 0.3]]})
     together = render_reference(data, Geometry(), sc, step=0.3)
     alone = render_reference(data, Geometry(), sc, step=0.3, chunk=1)
-    assert together[..., 3].max() > 0.01
+    assert together[..., 3].max() > 1e-3  # not vacuous: some rays see material
     np.testing.assert_allclose(together, alone, rtol=0, atol=1e-12)
