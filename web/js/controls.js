@@ -1,0 +1,95 @@
+// controls.js: the render controls (mode, iso value, volume model, shading, interpolation, quality,
+// background, projection) read into the Scene fields of the contract. Only the fields a control sets are
+// produced; the viewer adds camera, size and format.
+
+import { rgbOf } from "./tf-editor.js";
+
+const $ = (id) => document.getElementById(id);
+
+export class Controls {
+  /** hooks: {change(), projection(projection, fovDeg)} */
+  constructor(hooks) {
+    this.hooks = hooks;
+    this.range = [0, 1];
+    this.minSpacing = 1;
+    const ids = ["mode", "volume-model", "shading", "interpolation", "quality", "background",
+      "sh-ambient", "sh-diffuse", "sh-specular", "sh-shininess"];
+    for (const id of ids) $(id).addEventListener("input", () => this.changed());
+    $("iso").addEventListener("input", () => this.changed());
+    $("projection").addEventListener("input", () => this.projectionChanged());
+    $("fov").addEventListener("input", () => this.projectionChanged());
+    this.showOutputs();
+  }
+
+  setVolume(meta) {
+    const [lo, hi] = meta.range;
+    this.range = [lo, hi > lo ? hi : lo + 1];
+    this.minSpacing = Math.min(...meta.spacing);
+    const iso = $("iso");
+    iso.min = String(this.range[0]);
+    iso.max = String(this.range[1]);
+    iso.step = meta.dtype.includes("int") ? "1" : String((this.range[1] - this.range[0]) / 1000);
+    iso.value = String(this.range[0] + 0.35 * (this.range[1] - this.range[0]));
+    this.showOutputs();
+  }
+
+  setMode(mode) {
+    $("mode").value = mode;
+    this.showOutputs();
+  }
+
+  setShading(on) {
+    $("shading").checked = on;
+    this.showOutputs();
+  }
+
+  changed() {
+    this.showOutputs();
+    this.hooks.change();
+  }
+
+  projectionChanged() {
+    this.showOutputs();
+    this.hooks.projection($("projection").value, Number($("fov").value));
+  }
+
+  /** Show the values beside the sliders and only the rows that apply to the mode. */
+  showOutputs() {
+    const mode = $("mode").value;
+    document.querySelector(".iso-row").hidden = mode !== "isosurface";
+    document.querySelector(".composite-row").hidden = mode !== "composite";
+    const shadable = mode === "composite" || mode === "isosurface";
+    $("shading").closest("label").hidden = !shadable;
+    $("shading-params").hidden = !shadable || !$("shading").checked;
+    $("iso-out").textContent = (+Number($("iso").value).toPrecision(5)).toString();
+    $("fov-out").textContent = `${$("fov").value}°`;
+    document.querySelector(".fov-row").hidden = $("projection").value !== "perspective";
+    for (const input of $("shading-params").querySelectorAll("input")) {
+      input.previousElementSibling.textContent = input.value;
+    }
+  }
+
+  /** The Scene fields these controls define (contract names and defaults). */
+  sceneFields() {
+    const mode = $("mode").value;
+    const q = $("quality").value;
+    const fields = {
+      mode,
+      volume_model: $("volume-model").value,
+      interpolation: $("interpolation").value,
+      sample_distance: q === "auto" ? null : Number(q) * this.minSpacing,
+      shading: null,
+      background: rgbOf($("background").value),
+    };
+    if ($("shading").checked && (mode === "composite" || mode === "isosurface")) {
+      fields.shading = {
+        ambient: Number($("sh-ambient").value),
+        diffuse: Number($("sh-diffuse").value),
+        specular: Number($("sh-specular").value),
+        shininess: Number($("sh-shininess").value),
+      };
+    }
+    if (mode === "isosurface") fields.iso_value = Number($("iso").value);
+    return fields;
+  }
+}

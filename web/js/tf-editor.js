@@ -1,0 +1,329 @@
+// tf-editor.js: the transfer-function editor. The volume's histogram (linear or log) sits behind an
+// opacity curve (SVG points: click empty space to add, drag to move, double-click or Delete to remove),
+// and a colour bar below carries colour stops (click to add, drag to move, click a stop to pick its colour,
+// double-click or Delete to remove).
+//
+// The TF is the contract's: {color: [[value, r, g, b]], opacity: [[value, alpha]], unit_distance}, values in
+// the volume's data units, lists kept in non-decreasing value order (the editor never lets a point pass
+// its neighbour). Colours are linear RGB in [0, 1]; the service writes them to 8 bits with no transfer curve,
+// so a picker's hex/255 is exactly what appears on screen, and that is the mapping used here.
+
+const SVG = "http://www.w3.org/2000/svg";
+const PAD = 6; // px kept free around the curve so end points stay grabbable
+
+export const hexOf = (r, g, b) => "#" + [r, g, b].map((c) => Math.round(Math.max(0, Math.min(1, c)) * 255).toString(16).padStart(2, "0")).join("");
+export const rgbOf = (hex) => [1, 3, 5].map((n) => parseInt(hex.slice(n, n + 2), 16) / 255);
+
+/** Piecewise-linear interpolation of the colour list at value v (constant beyond the ends). */
+export function colourAt(color, v) {
+  if (v <= color[0][0]) return color[0].slice(1);
+  for (let n = 1; n < color.length; n++) {
+    const [a, b] = [color[n - 1], color[n]];
+    if (v <= b[0]) {
+      const t = b[0] > a[0] ? (v - a[0]) / (b[0] - a[0]) : 1;
+      return [1, 2, 3].map((c) => a[c] + t * (b[c] - a[c]));
+    }
+  }
+  return color[color.length - 1].slice(1);
+}
+
+export class TFEditor {
+  /**
+   * els: {root (data-testid=tf-editor), canvas, svg, bar, stops, picker (input type=color)}
+   * hooks: {begin(), change(), end()}: a drag started / the TF changed / the drag ended.
+   */
+  constructor(els, hooks) {
+    this.els = els;
+    this.hooks = hooks;
+    this.range = [0, 1];
+    this.hist = null;
+    this.log = true;
+    this.tf = { color: [[0, 1, 1, 1]], opacity: [[0, 0], [1, 1]], unit_distance: 1 };
+    this.selected = null; // {kind: "opacity" | "color", index}
+    this.drag = null;
+    this.bindCurve();
+    this.bindBar();
+    new ResizeObserver(() => this.draw()).observe(els.root);
+  }
+
+  setVolume(range, hist) {
+    this.range = range[1] > range[0] ? [...range] : [range[0], range[0] + 1];
+    this.hist = hist;
+    this.draw();
+  }
+
+  setTF(tf) {
+    this.tf = structuredClone(tf);
+    this.selected = null;
+    this.draw();
+  }
+
+  getTF() {
+    return structuredClone(this.tf);
+  }
+
+  setLog(on) {
+    this.log = on;
+    this.draw();
+  }
+
+  // ---- coordinates: value <-> x, alpha <-> y, in CSS pixels of the curve area
+  size() {
+    const r = this.els.svg.getBoundingClientRect();
+    return { w: Math.max(1, r.width), h: Math.max(1, r.height), left: r.left, top: r.top };
+  }
+  xOf(v, w) {
+    const [lo, hi] = this.range;
+    return PAD + ((v - lo) / (hi - lo)) * (w - 2 * PAD);
+  }
+  vOf(x, w) {
+    const [lo, hi] = this.range;
+    return lo + ((x - PAD) / (w - 2 * PAD)) * (hi - lo);
+  }
+  yOf(a, h) {
+    return PAD + (1 - a) * (h - 2 * PAD);
+  }
+  aOf(y, h) {
+    return 1 - (y - PAD) / (h - 2 * PAD);
+  }
+
+  /** Clamp value v of point n of `list` between its neighbours (and the range), keeping the order. */
+  clampValue(list, n, v) {
+    const lo = n > 0 ? list[n - 1][0] : Math.min(this.range[0], list[n][0]);
+    const hi = n < list.length - 1 ? list[n + 1][0] : Math.max(this.range[1], list[n][0]);
+    return Math.max(lo, Math.min(hi, v));
+  }
+
+  bindCurve() {
+    const { svg, root } = this.els;
+    svg.addEventListener("pointerdown", (e) => {
+      if (e.button !== 0) return;
+      const { w, h, left, top } = this.size();
+      const x = e.clientX - left;
+      const y = e.clientY - top;
+      let n = Number(e.target.dataset?.index);
+      if (!(e.target.classList.contains("tf-point") && Number.isInteger(n))) {
+        // Click on empty space: a new point there, grabbed at once so click-and-drag places it.
+        const v = Math.max(this.range[0], Math.min(this.range[1], this.vOf(x, w)));
+        const a = Math.max(0, Math.min(1, this.aOf(y, h)));
+        n = this.tf.opacity.findIndex((p) => p[0] > v);
+        if (n < 0) n = this.tf.opacity.length;
+        this.tf.opacity.splice(n, 0, [v, a]);
+        this.hooks.change();
+      }
+      this.selected = { kind: "opacity", index: n };
+      this.drag = { kind: "opacity", index: n, id: e.pointerId };
+      svg.setPointerCapture(e.pointerId);
+      root.focus({ preventScroll: true });
+      this.hooks.begin();
+      this.draw();
+      e.preventDefault();
+    });
+    svg.addEventListener("pointermove", (e) => {
+      if (this.drag?.kind !== "opacity" || this.drag.id !== e.pointerId) return;
+      const { w, h, left, top } = this.size();
+      const list = this.tf.opacity;
+      const n = this.drag.index;
+      list[n] = [this.clampValue(list, n, this.vOf(e.clientX - left, w)), Math.max(0, Math.min(1, this.aOf(e.clientY - top, h)))];
+      this.draw();
+      this.hooks.change();
+    });
+    const end = (e) => {
+      if (this.drag?.id !== e.pointerId) return;
+      this.drag = null;
+      this.hooks.end();
+    };
+    svg.addEventListener("pointerup", end);
+    svg.addEventListener("pointercancel", end);
+    svg.addEventListener("dblclick", (e) => {
+      const n = Number(e.target.dataset?.index);
+      if (e.target.classList.contains("tf-point") && Number.isInteger(n)) this.remove({ kind: "opacity", index: n });
+    });
+    root.addEventListener("keydown", (e) => {
+      if ((e.key === "Delete" || e.key === "Backspace") && this.selected) {
+        this.remove(this.selected);
+        e.preventDefault();
+      }
+    });
+  }
+
+  bindBar() {
+    const { bar, picker } = this.els;
+    const valueAt = (clientX) => {
+      const r = bar.getBoundingClientRect();
+      return Math.max(this.range[0], Math.min(this.range[1], this.vOf(clientX - r.left, r.width)));
+    };
+    bar.addEventListener("pointerdown", (e) => {
+      if (e.button !== 0) return;
+      let n = Number(e.target.dataset?.index);
+      const onStop = e.target.classList.contains("tf-stop") && Number.isInteger(n);
+      if (!onStop) {
+        const v = valueAt(e.clientX);
+        n = this.tf.color.findIndex((p) => p[0] > v);
+        if (n < 0) n = this.tf.color.length;
+        this.tf.color.splice(n, 0, [v, ...colourAt(this.tf.color, v)]);
+        this.hooks.change();
+      }
+      this.selected = { kind: "color", index: n };
+      this.drag = { kind: "color", index: n, id: e.pointerId, x0: e.clientX, moved: !onStop };
+      bar.setPointerCapture(e.pointerId);
+      this.els.root.focus({ preventScroll: true });
+      this.hooks.begin();
+      this.draw();
+      e.preventDefault();
+    });
+    bar.addEventListener("pointermove", (e) => {
+      if (this.drag?.kind !== "color" || this.drag.id !== e.pointerId) return;
+      if (Math.abs(e.clientX - this.drag.x0) < 3 && !this.drag.moved) return;
+      this.drag.moved = true;
+      const list = this.tf.color;
+      const n = this.drag.index;
+      list[n][0] = this.clampValue(list, n, valueAt(e.clientX));
+      this.draw();
+      this.hooks.change();
+    });
+    bar.addEventListener("pointerup", (e) => {
+      if (this.drag?.id !== e.pointerId) return;
+      const { index, moved } = this.drag;
+      this.drag = null;
+      this.hooks.end();
+      if (!moved) this.pickColour(index); // a click (no drag) on a stop opens the colour picker
+    });
+    bar.addEventListener("dblclick", (e) => {
+      const n = Number(e.target.dataset?.index);
+      if (e.target.classList.contains("tf-stop") && Number.isInteger(n)) this.remove({ kind: "color", index: n });
+    });
+    picker.addEventListener("input", () => {
+      const n = this.pickerIndex;
+      if (n == null || !this.tf.color[n]) return;
+      this.tf.color[n] = [this.tf.color[n][0], ...rgbOf(picker.value)];
+      this.draw();
+      this.hooks.change();
+    });
+  }
+
+  pickColour(n) {
+    const c = this.tf.color[n];
+    if (!c) return;
+    this.pickerIndex = n;
+    this.els.picker.value = hexOf(c[1], c[2], c[3]);
+    this.els.picker.click();
+  }
+
+  remove({ kind, index }) {
+    const list = kind === "opacity" ? this.tf.opacity : this.tf.color;
+    if (list.length <= 1) return; // the contract needs at least one point per list
+    list.splice(index, 1);
+    this.selected = null;
+    this.draw();
+    this.hooks.change();
+    this.hooks.end();
+  }
+
+  draw() {
+    this.drawHistogram();
+    this.drawCurve();
+    this.drawBar();
+  }
+
+  drawHistogram() {
+    const c = this.els.canvas;
+    const { w, h } = this.size();
+    const dpr = window.devicePixelRatio || 1;
+    c.width = Math.round(w * dpr);
+    c.height = Math.round(h * dpr);
+    const g = c.getContext("2d");
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
+    g.clearRect(0, 0, w, h);
+    // Area under the opacity curve, filled with the TF colours: the TF at a glance.
+    const grad = g.createLinearGradient(this.xOf(this.range[0], w), 0, this.xOf(this.range[1], w), 0);
+    for (const p of this.tf.color) {
+      const t = (p[0] - this.range[0]) / (this.range[1] - this.range[0]);
+      if (t >= 0 && t <= 1) grad.addColorStop(t, hexOf(p[1], p[2], p[3]));
+    }
+    const first = this.tf.color[0];
+    const last = this.tf.color[this.tf.color.length - 1];
+    if (first[0] > this.range[0]) grad.addColorStop(0, hexOf(first[1], first[2], first[3]));
+    if (last[0] < this.range[1]) grad.addColorStop(1, hexOf(last[1], last[2], last[3]));
+    if (this.hist) {
+      const { counts } = this.hist;
+      // Linear: scale to the second-tallest bin, since one bin (air, background) usually dwarfs the rest.
+      const sorted = [...counts].sort((a, b) => b - a);
+      const top = this.log ? Math.log1p(sorted[0]) : sorted[1] || sorted[0] || 1;
+      const bw = (w - 2 * PAD) / counts.length;
+      g.fillStyle = "rgba(150, 160, 175, 0.45)";
+      counts.forEach((n, i) => {
+        const f = Math.min(1, (this.log ? Math.log1p(n) : n) / (top || 1));
+        const bh = f * (h - 2 * PAD);
+        g.fillRect(PAD + i * bw, h - PAD - bh, Math.max(1, bw - 0.3), bh);
+      });
+    }
+    const pts = this.curvePoints(w, h);
+    g.beginPath();
+    g.moveTo(pts[0][0], h - PAD);
+    for (const [x, y] of pts) g.lineTo(x, y);
+    g.lineTo(pts[pts.length - 1][0], h - PAD);
+    g.closePath();
+    g.globalAlpha = 0.35;
+    g.fillStyle = grad;
+    g.fill();
+    g.globalAlpha = 1;
+  }
+
+  /** The opacity curve as screen points, extended flat to both edges (constant beyond the end points). */
+  curvePoints(w, h) {
+    const op = this.tf.opacity;
+    const pts = op.map(([v, a]) => [this.xOf(v, w), this.yOf(a, h)]);
+    return [[PAD, pts[0][1]], ...pts, [w - PAD, pts[pts.length - 1][1]]];
+  }
+
+  drawCurve() {
+    const { svg } = this.els;
+    const { w, h } = this.size();
+    svg.setAttribute("viewBox", `0 0 ${w} ${h}`);
+    svg.replaceChildren();
+    const line = document.createElementNS(SVG, "polyline");
+    line.setAttribute("points", this.curvePoints(w, h).map((p) => p.join(",")).join(" "));
+    line.setAttribute("class", "tf-line");
+    svg.append(line);
+    this.tf.opacity.forEach(([v, a], n) => {
+      const dot = document.createElementNS(SVG, "circle");
+      dot.setAttribute("cx", this.xOf(v, w));
+      dot.setAttribute("cy", this.yOf(a, h));
+      dot.setAttribute("r", 5);
+      const sel = this.selected?.kind === "opacity" && this.selected.index === n;
+      dot.setAttribute("class", "tf-point" + (sel ? " selected" : ""));
+      dot.dataset.index = String(n);
+      dot.dataset.testid = "tf-point";
+      const c = colourAt(this.tf.color, v);
+      dot.setAttribute("fill", hexOf(...c));
+      const tip = document.createElementNS(SVG, "title");
+      tip.textContent = `value ${+v.toPrecision(5)}, opacity ${a.toFixed(3)}`;
+      dot.append(tip);
+      svg.append(dot);
+    });
+  }
+
+  drawBar() {
+    const { bar, stops } = this.els;
+    const w = bar.getBoundingClientRect().width || 1;
+    const [lo, hi] = this.range;
+    const parts = [];
+    for (let n = 0; n <= 32; n++) {
+      const v = lo + ((hi - lo) * n) / 32;
+      parts.push(`${hexOf(...colourAt(this.tf.color, v))} ${((this.xOf(v, w) / w) * 100).toFixed(2)}%`);
+    }
+    bar.style.background = `linear-gradient(to right, ${parts.join(", ")})`;
+    stops.replaceChildren();
+    this.tf.color.forEach(([v, r, g, b], n) => {
+      const m = document.createElement("div");
+      const sel = this.selected?.kind === "color" && this.selected.index === n;
+      m.className = "tf-stop" + (sel ? " selected" : "");
+      m.dataset.index = String(n);
+      m.style.left = `${Math.max(0, Math.min(w, this.xOf(v, w)))}px`;
+      m.style.background = hexOf(r, g, b);
+      m.title = `value ${+v.toPrecision(5)}: click for the colour, drag to move, double-click to remove`;
+      stops.append(m);
+    });
+  }
+}
