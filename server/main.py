@@ -15,11 +15,12 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from server import __version__
-from server.api import health, metrics, volumes, web
+from server.api import health, metrics, render, volumes, web
 from server.config import Settings
 from server.errors import install_handlers
 from server.middleware import AccessLog, BearerToken, BodyLimit
 from server.render.gl_thread import GLThread
+from server.render.renderer import start_renderer
 from server.volumes.store import VolumeStore
 
 log = logging.getLogger("voxcast")
@@ -50,10 +51,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             gl.start()
         except Exception as exc:  # /healthz reports it; the volume API keeps working
             log.error("renderer unavailable: %s", exc)
+        # every shader variant compiles here: a shader bug fails the boot, not a user's request
+        app.state.renderer = start_renderer(gl, settings, store) if gl.ctx is not None else None
         app.state.settings, app.state.store, app.state.gl = settings, store, gl
         log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,
                  gl.info.get("gl_renderer", "unavailable"))
         yield
+        if app.state.renderer is not None:
+            gl.call(lambda ctx: app.state.renderer.release(), timeout=30)
         gl.stop()
 
     app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
@@ -63,6 +68,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(metrics.router)
     app.include_router(volumes.router)
+    app.include_router(render.router)
     web.mount(app)  # keep after the API routers: a mount at / shadows routes added after it
 
     # Outermost last: the access log sees every answer, 401s and 413s included.

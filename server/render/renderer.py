@@ -109,3 +109,26 @@ class Renderer:
         raw = fbo.read(components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(plan.height, plan.width, 4)[::-1].copy()
         return image, (time.perf_counter() - t0) * 1e3
+
+
+def start_renderer(gl, settings: Settings, store) -> Renderer:
+    """Create the renderer on the GL thread (compiling every shader variant: a shader bug fails here, at
+    boot) and hook volume deletion to texture release. Called from the app's lifespan."""
+    renderer = gl.call(lambda ctx: Renderer(ctx, settings), timeout=600)
+    store.on_delete.append(delete_hook(gl, renderer))
+    return renderer
+
+
+def delete_hook(gl, renderer: Renderer):
+    """store.on_delete callback: mark the texture for release and ask the GL thread to drop it now. If the
+    render queue is full, the release still happens: the next frame drains the marks first."""
+    from server.errors import RendererBusy, RendererUnavailable
+
+    def on_delete(volume_id: str) -> None:
+        renderer.schedule_release(volume_id)
+        try:
+            gl.submit(renderer.release_pending)
+        except (RendererBusy, RendererUnavailable):
+            pass
+
+    return on_delete

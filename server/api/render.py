@@ -1,0 +1,61 @@
+"""POST /volumes/{id}/render: a Scene in, an image out (../shared/CONTRACT.md, "Scene").
+
+The flow keeps the GL thread busy only with GL: the plan (limits, camera, TF table) is made here, the
+frame is drawn on the GL thread (`await gl.run`), and encoding runs on a worker thread. The same request
+gives the same bytes, so the body's hash is the ETag (and If-None-Match answers 304).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import time
+
+from fastapi import APIRouter, Request, Response
+
+from server.api.encode import encode
+from server.api.schemas import Scene
+from server.errors import RendererUnavailable, VolumeNotFound
+from server.render.plan import build_plan
+
+router = APIRouter(tags=["render"])
+
+
+@router.post(
+    "/volumes/{volume_id}/render",
+    summary="Render a volume (ray casting) and return the image",
+    response_class=Response,
+    responses={
+        200: {
+            "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
+            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, ETag",
+        },
+        304: {"description": "If-None-Match matched the image's ETag"},
+    },
+)
+async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:
+    state = request.app.state
+    volume = state.store.get(volume_id)
+    renderer = getattr(state, "renderer", None)
+    if renderer is None:
+        raise RendererUnavailable(f"the renderer is not available: {state.gl.error or 'no GL context'}")
+    plan = build_plan(scene, volume, state.settings)
+    frame, render_ms = await state.gl.run(lambda ctx: renderer.render(volume, plan))
+    try:  # deleted while it rendered: do not keep its texture until eviction
+        state.store.get(volume_id)
+    except VolumeNotFound:
+        renderer.schedule_release(volume_id)
+
+    t = time.perf_counter()
+    body, media_type = await asyncio.to_thread(encode, frame, scene.format, scene.jpeg_quality)
+    encode_ms = (time.perf_counter() - t) * 1e3
+    etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
+    headers = {
+        "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
+        "X-Sample-Distance": repr(float(plan.sample_distance)),
+        "ETag": etag,
+        "Cache-Control": "no-cache",
+    }
+    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+        return Response(status_code=304, headers=headers)
+    return Response(body, media_type=media_type, headers=headers)

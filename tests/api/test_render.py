@@ -1,0 +1,152 @@
+"""POST /volumes/{id}/render over HTTP: formats, headers, orientation, determinism, limits, lifetimes."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from PIL import Image
+
+from server.api.encode import quantise
+from server.config import Settings
+from server.errors import RendererBusy
+from server.main import create_app
+from tests.conftest import upload_array
+
+pytestmark = pytest.mark.gl
+
+N = 16
+TF = {"color": [[0, 0.9, 0.5, 0.2]], "opacity": [[0, 0.1]]}
+ORTHO_Z = {"position": [7.5, 7.5, 40], "target": [7.5, 7.5, 0], "up": [0, 1, 0], "projection": "orthographic",
+           "ortho_height": 10.0}
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    settings = Settings(data_dir=tmp_path_factory.mktemp("render-api"), demo_volume=False,
+                        max_image_pixels=128 * 128, max_samples_per_frame=2e7)
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def constant_id(client):
+    r = upload_array(client, np.full((N, N, N), 7, np.uint8))
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def post(client, vid, **scene):
+    body = {"width": 16, "height": 16, "camera": ORTHO_Z, "transfer_function": TF, **scene}
+    return client.post(f"/volumes/{vid}/render", json=body)
+
+
+def npy(resp) -> np.ndarray:
+    assert resp.status_code == 200, resp.text
+    assert resp.headers["content-type"] == "application/x-npy"
+    return np.load(io.BytesIO(resp.content), allow_pickle=False)
+
+
+def test_npy_is_the_exact_float_frame(client, constant_id):
+    img = npy(post(client, constant_id, format="npy", background=[0, 0, 1]))
+    assert img.shape == (16, 16, 4) and img.dtype == np.float32
+    T = 0.9**15  # every ray crosses the 15-unit depth
+    np.testing.assert_allclose(img[8, 8], [0.9 * (1 - T), 0.5 * (1 - T), 0.2 * (1 - T) + T, 1 - T], atol=1e-5)
+
+
+def test_headers_name_render_time_and_the_sample_distance_used(client):
+    vid = upload_array(client, np.zeros((4, 5, 6), np.uint8), spacing=[1.0, 2.0, 0.8]).json()["id"]
+    r = post(client, vid)
+    assert r.status_code == 200, r.text
+    assert re.match(r"render;dur=\d+(\.\d+)?", r.headers["server-timing"])
+    assert float(r.headers["x-sample-distance"]) == pytest.approx(0.4)  # half the smallest spacing
+    r = post(client, vid, sample_distance=0.25)
+    assert float(r.headers["x-sample-distance"]) == 0.25  # never changed
+
+
+def test_row_zero_is_the_top(client):
+    k = np.arange(N, dtype=np.float32)[:, None, None] * np.ones((N, N, N), np.float32)  # v = k (world z)
+    vid = upload_array(client, k).json()["id"]
+    cam = {"position": [7.5, -30, 7.5], "target": [7.5, 0, 7.5], "up": [0, 0, 1],
+           "projection": "orthographic", "ortho_height": 15.0}
+    tf = {"color": [[0, 0, 0, 0], [15, 1, 1, 1]], "opacity": [[0, 1]]}
+    img = npy(post(client, vid, camera=cam, transfer_function=tf, mode="mip", format="npy"))
+    col = img[:, 8, 0]
+    assert np.all(np.diff(col) < 0)  # brightest (highest z) at row 0
+    y = 1 - 2 * (np.arange(16) + 0.5) / 16  # the contract's pixel y
+    np.testing.assert_allclose(col, (7.5 + 7.5 * y) / 15, atol=1e-5)
+
+
+@pytest.mark.parametrize("fmt, media", [("png", "image/png"), ("jpeg", "image/jpeg"), ("webp", "image/webp")])
+def test_image_formats(client, constant_id, fmt, media):
+    r = post(client, constant_id, format=fmt, width=20, height=12)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == media
+    im = Image.open(io.BytesIO(r.content))
+    assert im.size == (20, 12) and im.mode == "RGB"
+
+
+def test_png_stores_round_255_clamp_of_the_frame(client, constant_id):
+    frame = npy(post(client, constant_id, format="npy", background=[0.3, 0.6, 1.0]))
+    png = np.asarray(Image.open(io.BytesIO(post(client, constant_id, format="png",
+                                                background=[0.3, 0.6, 1.0]).content)))
+    np.testing.assert_array_equal(png, quantise(frame))
+    np.testing.assert_array_equal(quantise(np.array([[[0.5 / 255, 1.5 / 255, -1, 2]]])), [[[1, 2, 0]]])
+
+
+def test_same_request_same_bytes_and_etag(client, constant_id):
+    a = post(client, constant_id, samples_per_pixel=4, shading={})
+    b = post(client, constant_id, samples_per_pixel=4, shading={})
+    assert a.content == b.content and a.headers["etag"] == b.headers["etag"]
+    c = client.post(f"/volumes/{constant_id}/render", headers={"If-None-Match": a.headers["etag"]},
+                    json={"width": 16, "height": 16, "camera": ORTHO_Z, "transfer_function": TF,
+                          "samples_per_pixel": 4, "shading": {}})
+    assert c.status_code == 304 and c.headers["etag"] == a.headers["etag"]
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"camera": {**ORTHO_Z, "up": [0, 0, 5]}}, ["camera.up", "parallel"]),
+        ({"camera": {**ORTHO_Z, "target": ORTHO_Z["position"]}}, ["camera.position"]),
+        ({"sample_distance": 0.001}, ["sample_distance", "max_samples_per_ray", "20000"]),
+        ({"width": 200, "height": 100}, ["width * height", "max_image_pixels", "16384"]),
+        ({"width": 128, "height": 128, "sample_distance": 0.01}, ["max_samples_per_frame", "samples_per_pixel"]),
+        ({"mode": "isosurface"}, ["iso_value"]),
+        ({"samples_per_pixel": 65}, ["samples_per_pixel"]),
+        ({"sample_distance": 0}, ["sample_distance"]),
+    ],
+)
+def test_limits_are_422_naming_the_field(client, constant_id, change, words):
+    r = post(client, constant_id, **change)
+    assert r.status_code == 422, r.text
+    for w in words:
+        assert w in r.json()["detail"], (w, r.json()["detail"])
+
+
+def test_bad_json_and_unknown_volume(client, constant_id):
+    r = client.post(f"/volumes/{constant_id}/render", content=b"{not json", headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    assert post(client, "0123456789abcdef").status_code == 404
+
+
+def test_busy_renderer_is_503_with_retry_after(client, constant_id, monkeypatch):
+    def busy(fn):
+        raise RendererBusy("the renderer is busy (8 renders waiting); retry shortly")
+
+    monkeypatch.setattr(client.app.state.gl, "submit", busy)
+    r = post(client, constant_id)
+    assert r.status_code == 503 and r.headers["retry-after"] == "1"
+
+
+def test_delete_releases_the_texture(client):
+    vid = upload_array(client, np.ones((N, N, N), np.int16)).json()["id"]
+    assert post(client, vid).status_code == 200
+    renderer, gl = client.app.state.renderer, client.app.state.gl
+    assert gl.call(lambda ctx: vid in renderer.textures)
+    assert client.delete(f"/volumes/{vid}").status_code == 204
+    assert not gl.call(lambda ctx: vid in renderer.textures)  # the release ran before this call
+    assert gl.call(lambda ctx: ctx.error) == "GL_NO_ERROR"
