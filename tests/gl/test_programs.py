@@ -1,0 +1,105 @@
+"""Shader loading and program caching: #include with #line markers, errors naming file:line, the variant
+set compiled at start-up, each variant holding only its mode's code; the texture cache's lifetimes."""
+
+import numpy as np
+import pytest
+
+from server.config import Settings
+from server.errors import VolumeTooLarge
+from server.render.programs import ProgramCache
+from server.render.renderer import Renderer
+from server.render.shaders import ShaderError, all_variants, load, variant
+from tests.gl.helpers import volume
+
+
+def test_compile_error_names_the_included_file_and_line(gl, tmp_path):
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "lib" / "good.glsl").write_text("float good() { return 1.0; }\n")
+    (tmp_path / "lib" / "bad.glsl").write_text("// a comment\n\nfloat bad() { return undefined_name; }\n")
+    (tmp_path / "main.frag").write_text(
+        '#version 330 core\n#include "lib/good.glsl"\n#include "lib/bad.glsl"\nout vec4 c;\n'
+        "void main() { c = vec4(good() + bad()); }\n"
+    )
+    src = load("main.frag", {"FOO": 1}, root=tmp_path)
+    assert src.text.splitlines()[:2] == ["#version 330 core", "#define FOO 1"]
+    vert = load("raycast.vert")
+
+    def build(ctx):
+        try:
+            ctx.program(vertex_shader=vert.text, fragment_shader=src.text)
+        except Exception as exc:  # moderngl.Error
+            return src.annotate(str(exc))
+        return "compiled?!"
+
+    msg = gl.call(build)
+    assert "shaders/lib/bad.glsl:3" in msg, msg
+
+
+def test_include_rules(tmp_path):
+    (tmp_path / "a.glsl").write_text("#version 330 core\n")
+    (tmp_path / "main.frag").write_text('#version 330 core\n#include "a.glsl"\n')
+    with pytest.raises(ShaderError, match="must not declare #version"):
+        load("main.frag", root=tmp_path)
+    (tmp_path / "x.frag").write_text('void main() {}\n')
+    with pytest.raises(ShaderError, match="must start with #version"):
+        load("x.frag", root=tmp_path)
+    (tmp_path / "y.frag").write_text('#version 330 core\n#include "../etc/passwd"\n')
+    with pytest.raises(ShaderError, match="leaves"):
+        load("y.frag", root=tmp_path)
+
+
+def test_every_variant_is_compiled_once_and_cached(renderer):
+    assert len(renderer.programs) == len(all_variants()) == 20
+    d = variant("mip", "emission", "nearest", True)  # fields that do not apply are normalised away
+    assert d == variant("mip", "absorption", "nearest", False)
+    key = ProgramCache.key(d)
+    assert key == ("raycast", tuple(sorted(d.items())))
+
+
+def test_variants_hold_only_their_mode(gl, renderer):
+    def active(defines):
+        prog, _ = renderer.programs.get(defines)
+        return {name for name in prog}
+
+    plain = gl.call(lambda ctx: active(variant("composite", "emission_absorption", "linear", False)))
+    shaded = gl.call(lambda ctx: active(variant("composite", "emission_absorption", "linear", True)))
+    mip = gl.call(lambda ctx: active(variant("mip", "emission_absorption", "linear", False)))
+    assert "u_gradient_to_world" not in plain and "u_gradient_to_world" in shaded  # no gradient code
+    assert "u_unit_distance" in plain and "u_unit_distance" not in mip  # a MIP does no compositing
+
+
+def test_texture_budget_evicts_least_recently_used_and_release(gl, gl_settings):
+    small = gl_settings.model_copy(update={"gpu_budget_bytes": 3 * 16**3 * 4})  # three float32 16^3 volumes
+    vols = [volume(np.full((16, 16, 16), i, np.float32)) for i in range(4)]
+
+    def run(ctx):
+        r = Renderer(ctx, small, compile_all=False)
+        try:
+            for v in vols[:3]:
+                r.textures.get(v)
+            r.textures.get(vols[0])  # touch: vols[1] is now the least recently used
+            r.textures.get(vols[3])
+            state = [v.id in r.textures for v in vols], r.textures.bytes_used
+            r.schedule_release(vols[3].id)
+            r.release_pending()
+            after = vols[3].id in r.textures
+            try:
+                r.textures.get(volume(np.zeros((32, 32, 32), np.float32)))
+                too_big = None
+            except VolumeTooLarge as exc:
+                too_big = str(exc)
+            return state, after, too_big
+        finally:
+            r.release()
+
+    (present, used), after, too_big = gl.call(run)
+    assert present == [True, False, True, True] and used == 3 * 16**3 * 4
+    assert not after
+    assert too_big and "VOXCAST_GPU_BUDGET_BYTES" in too_big
+
+
+def test_integer_data_is_not_copied_to_float(gl, renderer):
+    vol = volume(np.arange(16**3, dtype=np.uint16).reshape(16, 16, 16))
+    tex = gl.call(lambda ctx: renderer.textures.get(vol))
+    assert tex.texture.dtype == "nu2" and tex.nbytes == vol.data.nbytes  # R16, 2 bytes a sample
+    gl.call(lambda ctx: renderer.textures.release(vol.id))
