@@ -1,0 +1,213 @@
+"""The web client in Chromium against a real service: frames, TF editing, modes, camera, slices, upload.
+
+Every test loads the page fresh on the module's service (demo head, frames capped at 256 px). Frames are
+compared as the PNG bytes the page shows: the service gives the same bytes for the same request, so any
+difference is a real change of the picture.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+import time
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.conftest import npy_bytes, sphere_grid
+
+pytestmark = pytest.mark.browser
+
+FRAME = "[data-testid=frame]"
+STILL_TIMEOUT_MS = 90_000
+
+
+def wait_still(page, after: int = -1) -> int:
+    """Wait for a still (full-quality) frame newer than version `after`; returns its version."""
+    page.wait_for_function(
+        """(after) => { const f = document.querySelector('[data-testid=frame]');
+             return f.dataset.quality === 'still' && Number(f.dataset.version) > after && f.complete && f.naturalWidth > 0; }""",
+        arg=after,
+        timeout=STILL_TIMEOUT_MS,
+    )
+    return int(page.get_attribute(FRAME, "data-version"))
+
+
+def frame_bytes(page) -> bytes:
+    b64 = page.evaluate(
+        """async () => { const f = document.querySelector('[data-testid=frame]');
+             const buf = new Uint8Array(await (await fetch(f.src)).arrayBuffer());
+             let s = ''; for (const c of buf) s += String.fromCharCode(c); return btoa(s); }"""
+    )
+    return base64.b64decode(b64)
+
+
+def frame_image(page) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(frame_bytes(page))).convert("RGB"), dtype=np.float64)
+
+
+class RenderLog:
+    """Render requests the page makes: bodies in order, and the most that were ever in flight at once."""
+
+    def __init__(self, page):
+        self.bodies: list[dict] = []
+        self.in_flight = 0
+        self.max_in_flight = 0
+        page.on("request", self._start)
+        page.on("requestfinished", self._end)
+        page.on("requestfailed", self._end)
+
+    @staticmethod
+    def _is_render(req) -> bool:
+        return req.method == "POST" and req.url.endswith("/render")
+
+    def _start(self, req):
+        if self._is_render(req):
+            self.bodies.append(req.post_data_json)
+            self.in_flight += 1
+            self.max_in_flight = max(self.max_in_flight, self.in_flight)
+
+    def _end(self, req):
+        if self._is_render(req):
+            self.in_flight -= 1
+
+
+def drag(page, x0: float, y0: float, dx: float, dy: float, steps: int = 25, pause: float = 0.03, **down):
+    page.mouse.move(x0, y0)
+    page.mouse.down(**down)
+    for n in range(1, steps + 1):
+        page.mouse.move(x0 + dx * n / steps, y0 + dy * n / steps)
+        time.sleep(pause)
+    page.mouse.up(**down)
+
+
+def test_page_shows_a_frame_of_the_demo_volume(page):
+    log = RenderLog(page)
+    wait_still(page)
+    img = frame_image(page)
+    assert max(img.shape[:2]) <= 256
+    assert img.std() > 5, "the frame is blank"
+    assert re.fullmatch(r"\d+ ms", page.inner_text("[data-testid=render-time]"))
+    assert "181 × 217 × 181" in page.inner_text("#meta")
+    assert page.locator("[data-testid=volume-select] option").count() == 1
+    # Default camera: frames the world box from anterior (+y) towards its centre, up = +z.
+    cam = log.bodies[0]["camera"]
+    assert cam["up"] == [0, 0, 1]
+    assert cam["target"] == pytest.approx([0.0, -17.0, 19.0])  # centre of origin + [0, n-1] * spacing
+    assert cam["position"][0] == pytest.approx(0.0) and cam["position"][2] == pytest.approx(19.0)
+    assert cam["position"][1] > cam["target"][1] + 100
+    assert log.bodies[-1]["format"] == "png"
+    assert page.errors == []
+
+
+def test_dragging_an_opacity_point_changes_the_frame(page):
+    v0 = wait_still(page)
+    before = frame_bytes(page)
+    log = RenderLog(page)
+    points = page.locator("[data-testid=tf-editor] .tf-point")
+    n = points.count()
+    assert n >= 3
+    box = points.nth(n - 2).bounding_box()
+    drag(page, box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, 0, -70, steps=30, pause=0.04)
+    wait_still(page, v0)
+    assert frame_bytes(page) != before
+    formats = [b["format"] for b in log.bodies]
+    assert "jpeg" in formats, "no interactive frame while dragging"
+    assert formats[-1] == "png"
+    assert log.max_in_flight == 1
+    alphas = [a for _, a in log.bodies[-1]["transfer_function"]["opacity"]]
+    assert max(alphas) > 0.5  # MR default's point at 0.25 was dragged up
+    assert page.errors == []
+
+
+def test_switching_to_mip(page):
+    v0 = wait_still(page)
+    before = frame_bytes(page)
+    log = RenderLog(page)
+    page.select_option("[data-testid=mode]", "mip")
+    wait_still(page, v0)
+    assert log.bodies[-1]["mode"] == "mip"
+    assert log.bodies[-1]["shading"] is None  # MIP ignores shading; the page does not send it
+    assert frame_bytes(page) != before
+
+
+def test_orbit_drops_stale_states_and_refines(page):
+    v0 = wait_still(page)
+    log = RenderLog(page)
+    box = page.locator("#viewport").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    drag(page, cx, cy, 200, 40, steps=40, pause=0.02)
+    v1 = wait_still(page, v0)
+    assert log.max_in_flight == 1, "more than one render request in flight"
+    assert len(log.bodies) < 40, "every pointer move was sent: stale states are not being dropped"
+    assert v1 >= v0 + 40  # every move bumped the state version, even the ones never sent
+    last = log.bodies[-1]
+    assert last["format"] == "png"
+    interactive = [b for b in log.bodies if b["format"] == "jpeg"]
+    assert interactive and all(b["width"] < last["width"] for b in interactive)
+    assert all(b["sample_distance"] > 0 for b in interactive)
+    assert last["camera"]["position"][0] != pytest.approx(0.0)  # the eye moved round
+    pan = RenderLog(page)
+    page.keyboard.down("Shift")
+    drag(page, cx, cy, 40, 25, steps=8)
+    page.keyboard.up("Shift")
+    wait_still(page, v1)
+    moved = np.subtract(pan.bodies[-1]["camera"]["target"], last["camera"]["target"])
+    assert np.linalg.norm(moved) > 1.0, "shift-drag did not pan"
+
+
+def test_copied_scene_reproduces_the_frame(page, service):
+    wait_still(page)
+    shown = frame_bytes(page)
+    page.click("#copy-scene")
+    page.wait_for_function("() => !!window.lastCopiedScene")
+    req = json.loads(page.evaluate("window.lastCopiedScene"))
+    resp = httpx.post(service.url + req["path"], json=req["scene"], timeout=60.0)
+    assert resp.status_code == 200, resp.text
+    assert resp.content == shown
+
+
+def test_moving_a_slice_and_window_level(page):
+    wait_still(page)
+    slider = page.locator("[data-testid=slice-axial-index]")
+    assert slider.get_attribute("max") == "180"
+    urls: list[str] = []
+    page.on("request", lambda r: "/slice?" in r.url and urls.append(r.url))
+    slider.focus()
+    for _ in range(3):
+        page.keyboard.press("ArrowRight")
+    page.wait_for_function("() => document.querySelector('[data-testid=slice-axial] .slice-pos').textContent.startsWith('93 /')")
+    assert any("axis=k" in u and "index=93" in u for u in urls)
+    canvas = page.locator("[data-testid=slice-coronal] canvas")
+    b = canvas.bounding_box()
+    drag(page, b["x"] + b["width"] * 0.3, b["y"] + b["height"] / 2, 60, -20, steps=6)
+    page.wait_for_function("() => !document.querySelector('#wl-readout').textContent.startsWith('W 254 ')")
+    assert any("axis=j" in u and "window=254" not in u for u in urls[-6:])
+
+
+def test_upload_lists_the_new_volume(page):
+    wait_still(page)
+    data = npy_bytes(sphere_grid(24, 9.0, 200))
+    page.set_input_files("[data-testid=upload]", files=[{"name": "tiny-sphere.npy", "mimeType": "application/octet-stream", "buffer": data}])
+    page.wait_for_function(
+        """() => { const s = document.querySelector('[data-testid=volume-select]');
+             return s.selectedOptions.length && s.selectedOptions[0].textContent.includes('tiny-sphere.npy'); }""",
+        timeout=30_000,
+    )
+    assert page.locator("[data-testid=volume-select] option").count() == 2
+    assert "24 × 24 × 24" in page.inner_text("#meta")
+    wait_still(page)
+    assert frame_image(page).std() > 1  # the sphere, not an empty frame
+
+
+def test_refused_upload_shows_the_service_detail(page, service):
+    wait_still(page)
+    bad = b"this is not a numpy file"
+    expected = httpx.post(service.url + "/volumes", files={"file": ("broken.npy", bad)}).json()["detail"]
+    page.set_input_files("[data-testid=upload]", files=[{"name": "broken.npy", "mimeType": "application/octet-stream", "buffer": bad}])
+    page.wait_for_selector("#upload-status.error")
+    assert expected in page.inner_text("#upload-status")
