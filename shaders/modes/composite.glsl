@@ -48,7 +48,7 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
 #elif MODEL == MODEL_EMISSION_ABSORPTION
         s.color += s.T * ((s.cs + cs) / sum) * one_minus_exp(tau);
 #endif
-        s.T *= exp(-tau);
+        s.T -= s.T * one_minus_exp(tau);  // not T *= exp(-tau): exp(-tau) near 1 rounds to 2^-24 steps, biasing tiny tau
     }
     s.cs = cs;
     s.sigma = sigma;
