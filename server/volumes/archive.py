@@ -13,6 +13,7 @@ from __future__ import annotations
 import posixpath
 import zipfile
 from pathlib import Path
+from typing import Self
 
 from server.errors import BadRequest, VolumeTooLarge
 
@@ -27,7 +28,9 @@ HEADER_ALLOWANCE = 64 << 20
 def _ignored(name: str) -> bool:
     """Directory entries and the litter of desktop archivers (__MACOSX/, .DS_Store, ._resource forks)."""
     parts = name.split("/")
-    return name.endswith("/") or parts[0] == "__MACOSX" or parts[-1].startswith(".") or parts[-1] == "Thumbs.db"
+    return (
+        name.endswith("/") or parts[0] == "__MACOSX" or parts[-1].startswith(".") or parts[-1] == "Thumbs.db"
+    )
 
 
 class ZipMembers:
@@ -46,7 +49,9 @@ class ZipMembers:
         total = 0
         for info in self._infos.values():
             if info.flag_bits & 0x1:
-                raise BadRequest(f"the archive member {info.filename!r} is encrypted; upload an unencrypted .zip")
+                raise BadRequest(
+                    f"the archive member {info.filename!r} is encrypted; upload an unencrypted .zip"
+                )
             total += info.file_size
             if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(info.compress_size, 1):
                 raise BadRequest(
@@ -63,7 +68,7 @@ class ZipMembers:
     def close(self) -> None:
         self._zip.close()
 
-    def __enter__(self) -> ZipMembers:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -76,7 +81,9 @@ class ZipMembers:
         try:
             return self._zip.read(self._infos[name])
         except (zipfile.BadZipFile, EOFError, OSError, NotImplementedError, RuntimeError) as exc:
-            raise BadRequest(f"the archive member {name!r} could not be read (damaged or truncated?): {exc}") from None
+            raise BadRequest(
+                f"the archive member {name!r} could not be read (damaged or truncated?): {exc}"
+            ) from None
 
     def find(self, wanted: str, beside: str) -> str | None:
         """The member a header names as its data file (`wanted`, relative to the header `beside`)."""

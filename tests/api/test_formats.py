@@ -68,7 +68,9 @@ def as_dicom(tmp_path) -> bytes:
     lps = LPS_TO_RAS @ D  # columns: i, j, normal (a rotation, so the normal is i x j)
     ori = np.concatenate([lps[:, 0], lps[:, 1]])
     origin = LPS_TO_RAS @ ORIGIN
-    files = dicom_series(VOL, origin=origin, orientation=ori, dz=SPACING[2], pixel_spacing=(SPACING[1], SPACING[0]))
+    files = dicom_series(
+        VOL, origin=origin, orientation=ori, dz=SPACING[2], pixel_spacing=(SPACING[1], SPACING[0])
+    )
     return zip_bytes(files)
 
 
@@ -90,9 +92,19 @@ FORMATS = {
     "v.mha": (as_mha, {}),
     "dicom.zip": (as_dicom, {}),
     "v.tif": (as_tiff, GEOMETRY),
-    "png.zip": (as_png_stack, {"pixel_spacing": json.dumps(SPACING[:2].tolist()), "slice_spacing": "2.0",
-                                "origin": GEOMETRY["origin"], "direction": GEOMETRY["direction"]}),  # fmt: skip
-    "v.raw": (lambda _: VOL.astype(">u2").tobytes(), {**GEOMETRY, "dims": "[9, 7, 6]", "dtype": "uint16", "byte_order": "big"}),
+    "png.zip": (
+        as_png_stack,
+        {
+            "pixel_spacing": json.dumps(SPACING[:2].tolist()),
+            "slice_spacing": "2.0",
+            "origin": GEOMETRY["origin"],
+            "direction": GEOMETRY["direction"],
+        },
+    ),
+    "v.raw": (
+        lambda _: VOL.astype(">u2").tobytes(),
+        {**GEOMETRY, "dims": "[9, 7, 6]", "dtype": "uint16", "byte_order": "big"},
+    ),
 }
 
 
@@ -144,7 +156,9 @@ def test_real_volumes_match_nibabel(client, path):
     rng = np.random.default_rng(2)
     ijk = rng.integers(0, np.array(img.shape) - 1, size=(50, 3))
     world = (img.affine @ np.c_[ijk, np.ones(len(ijk))].T).T[:, :3]
-    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": world.tolist(), "interpolation": "nearest"})
+    got = client.post(
+        f"/volumes/{meta['id']}/probe", json={"points": world.tolist(), "interpolation": "nearest"}
+    )
     assert got.json()["values"] == [float(data[i, j, k]) for i, j, k in ijk]
 
 
@@ -172,7 +186,11 @@ def test_errors_over_http(client, tmp_path):
     assert r.status_code == 422 and "1.2.3.1" in r.json()["detail"] and "1.2.3.2" in r.json()["detail"]
     r = post(client, "bomb.zip", zip_bytes({"a.raw": b"\0" * (16 << 20)}))
     assert r.status_code == 400 and "zip bomb" in r.json()["detail"]
-    r = post(client, "t.mha", b"NDims = 3\nDimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n" + b"\0" * 60)
+    r = post(
+        client,
+        "t.mha",
+        b"NDims = 3\nDimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n" + b"\0" * 60,
+    )
     assert r.status_code == 400 and "truncated" in r.json()["detail"]
     r = post(client, "v.bmp", b"BM")
     assert r.status_code == 415 and ".zip" in r.json()["detail"] and ".mha" in r.json()["detail"]

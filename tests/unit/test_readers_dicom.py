@@ -52,7 +52,9 @@ def test_axial_ct_series_in_hounsfield_units(tmp_path):
     loaded = load(tmp_path, files)
     assert loaded.data.dtype == np.int16
     assert np.array_equal(loaded.data, vol.astype(np.int32) - 1024)
-    assert loaded.spacing == pytest.approx([0.6, 0.8, 2.5])  # PixelSpacing[1] along i; positions, not SliceThickness
+    assert loaded.spacing == pytest.approx(
+        [0.6, 0.8, 2.5]
+    )  # PixelSpacing[1] along i; positions, not SliceThickness
     assert loaded.origin == pytest.approx([-10, 20, 30])  # LPS -> RAS
     assert np.allclose(loaded.direction, np.diag([-1, -1, 1]))
     assert loaded.name == "test series"
@@ -152,7 +154,9 @@ def test_undecodable_syntax_is_refused_by_name(tmp_path):
 
     files = {}
     for k in range(2):
-        ds = pydicom.dcmread(io.BytesIO(dicom_slice(np.zeros((4, 4), np.uint16), (0, 0, k), (1, 0, 0, 0, 1, 0))))
+        ds = pydicom.dcmread(
+            io.BytesIO(dicom_slice(np.zeros((4, 4), np.uint16), (0, 0, k), (1, 0, 0, 0, 1, 0)))
+        )
         ds.file_meta.TransferSyntaxUID = MPEG2MPML
         ds.PixelData = encapsulate([b"\0" * 16])
         ds["PixelData"].VR = "OB"

@@ -104,7 +104,12 @@ def expected_dicom_world(ijk, origin, orientation, pixel_spacing, dz_vector) -> 
     """RAS world point of sample (i, j, k) straight from the DICOM attributes (PS3.3 C.7.6.2.1.1)."""
     ori = np.asarray(orientation, dtype=np.float64)
     i, j, k = ijk
-    lps = np.asarray(origin) + i * pixel_spacing[1] * ori[:3] + j * pixel_spacing[0] * ori[3:] + k * np.asarray(dz_vector)
+    lps = (
+        np.asarray(origin)
+        + i * pixel_spacing[1] * ori[:3]
+        + j * pixel_spacing[0] * ori[3:]
+        + k * np.asarray(dz_vector)
+    )
     return LPS_TO_RAS @ lps
 
 
@@ -131,4 +136,3 @@ def asymmetric_volume(shape=(6, 7, 9), dtype=np.int16, seed: int = 3) -> np.ndar
     rng = np.random.default_rng(seed)
     base = np.arange(np.prod(shape)).reshape(shape) * 7 % 1000
     return (base + rng.integers(0, 5, size=shape)).astype(dtype)
-

@@ -69,7 +69,10 @@ def test_nrrd_detached_header_in_zip(tmp_path):
     nrrd.write(str(tmp_path / "v.nhdr"), vol, nrrd_header("gzip"), index_order="C")
     header = nrrd.read_header(str(tmp_path / "v.nhdr"))
     data_name = header["data file"]
-    members = {"v/v.nhdr": (tmp_path / "v.nhdr").read_bytes(), f"v/{data_name}": (tmp_path / data_name).read_bytes()}
+    members = {
+        "v/v.nhdr": (tmp_path / "v.nhdr").read_bytes(),
+        f"v/{data_name}": (tmp_path / data_name).read_bytes(),
+    }
     (tmp_path / "v.zip").write_bytes(zip_bytes(members))
     loaded = read(tmp_path / "v.zip")
     assert np.array_equal(loaded.data, vol)
@@ -183,7 +186,9 @@ def test_metaimage_truncated_and_detached_alone(tmp_path):
     path.write_bytes(path.read_bytes()[:-10])
     with pytest.raises(Exception, match="truncated"):
         read(path)
-    (tmp_path / "d.mhd").write_text("NDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = /etc/hostname\n")
+    (tmp_path / "d.mhd").write_text(
+        "NDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = /etc/hostname\n"
+    )
     with pytest.raises(Exception, match=r"\.zip"):
         read(tmp_path / "d.mhd")
 
@@ -233,7 +238,9 @@ def test_nifti_scaling_becomes_float32(tmp_path):
 
 
 def test_nifti_4d_index_and_truncation(tmp_path):
-    data = np.stack([asymmetric_volume((3, 4, 5), np.uint8, seed=s).transpose(2, 1, 0) for s in range(3)], axis=-1)
+    data = np.stack(
+        [asymmetric_volume((3, 4, 5), np.uint8, seed=s).transpose(2, 1, 0) for s in range(3)], axis=-1
+    )
     path = nifti(tmp_path, data)
     with pytest.raises(Exception) as err:
         read(path)
@@ -256,7 +263,9 @@ def test_multipage_tiff_stack(tmp_path):
     vol = asymmetric_volume((5, 6, 7), np.uint16)
     tifffile.imwrite(tmp_path / "s.tif", vol)
     assert np.array_equal(tifffile.imread(tmp_path / "s.tif"), vol)
-    loaded = read(tmp_path / "s.tif", {"pixel_spacing": "[0.2, 0.3]", "slice_spacing": "1.5", "origin": "[1, 2, 3]"})
+    loaded = read(
+        tmp_path / "s.tif", {"pixel_spacing": "[0.2, 0.3]", "slice_spacing": "1.5", "origin": "[1, 2, 3]"}
+    )
     assert loaded.data.dtype == np.uint16 and np.array_equal(loaded.data, vol)
     assert_geometry(loaded, [0.2, 0.3, 1.5], [1, 2, 3], np.eye(3))
 
@@ -311,7 +320,9 @@ def test_png_stack_8_and_16_bit_natural_order(tmp_path):
 
 
 def test_rgb_stack_luminance_component_and_ppi(tmp_path):
-    rgb = np.stack([asymmetric_volume((3, 5, 6), np.uint16, seed=s) % 256 for s in range(3)], axis=-1).astype(np.uint8)
+    rgb = np.stack([asymmetric_volume((3, 5, 6), np.uint16, seed=s) % 256 for s in range(3)], axis=-1).astype(
+        np.uint8
+    )
     path = stack_zip(tmp_path, list(rgb))
     from PIL import Image
 

@@ -73,7 +73,9 @@ def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: in
         # Parsers of untrusted bytes fail in many ways (tokenizer, zlib, struct, ...): each one means
         # "this file is not readable as that format", a 400 for the client, and a log line for us.
         log.warning("reader for %s failed on %r: %s", suffix, filename, exc, exc_info=True)
-        raise BadRequest(f"{filename!r} is not a readable {suffix} file ({type(exc).__name__}: {exc})"[:500]) from None
+        raise BadRequest(
+            f"{filename!r} is not a readable {suffix} file ({type(exc).__name__}: {exc})"[:500]
+        ) from None
 
 
 # Importing the modules registers their readers.

@@ -27,7 +27,9 @@ def read_exact(fh: BinaryIO, nbytes: int, what: str) -> bytearray:
     buf = bytearray(nbytes)
     got = fh.readinto(memoryview(buf))
     if got is None or got < nbytes:
-        raise BadRequest(f"the {what} is truncated: its header claims {nbytes} bytes of data, the file holds {got or 0}")
+        raise BadRequest(
+            f"the {what} is truncated: its header claims {nbytes} bytes of data, the file holds {got or 0}"
+        )
     return buf
 
 
@@ -67,7 +69,9 @@ def inflate(fh: BinaryIO, nbytes: int, codec: str, what: str, skip: int = 0) -> 
     return out
 
 
-def read_block(fh: BinaryIO, dtype: np.dtype, count: int, encoding: str, what: str, skip: int = 0) -> np.ndarray:
+def read_block(
+    fh: BinaryIO, dtype: np.dtype, count: int, encoding: str, what: str, skip: int = 0
+) -> np.ndarray:
     """`count` samples of `dtype` from `fh` (at its current position), after `skip` decoded bytes."""
     nbytes = int(count) * np.dtype(dtype).itemsize
     if encoding == "raw":

@@ -72,8 +72,11 @@ def _dcmread(data: bytes, name: str, headers_only: bool):
                 return None
             if "TransferSyntaxUID" not in ds.file_meta:  # a bare dataset: say how it was encoded
                 implicit, little = ds.original_encoding
-                ds.file_meta.TransferSyntaxUID = pydicom.uid.ImplicitVRLittleEndian if implicit else (
-                    pydicom.uid.ExplicitVRLittleEndian if little else pydicom.uid.ExplicitVRBigEndian)
+                ds.file_meta.TransferSyntaxUID = (
+                    pydicom.uid.ImplicitVRLittleEndian
+                    if implicit
+                    else (pydicom.uid.ExplicitVRLittleEndian if little else pydicom.uid.ExplicitVRBigEndian)
+                )
             return ds
         except Exception as exc:
             raise BadRequest(f"{name} is not a readable DICOM file (truncated?): {exc}") from None
@@ -108,7 +111,9 @@ def _frames(ds, name: str) -> list[Frame]:
     shared = ds.get("SharedFunctionalGroupsSequence", [None])[0]
     per = ds.get("PerFrameFunctionalGroupsSequence")
     if per is None or len(per) != nframes:
-        raise InvalidRequest(f"{name} has {nframes} frames but no per-frame positions (PerFrameFunctionalGroupsSequence)")
+        raise InvalidRequest(
+            f"{name} has {nframes} frames but no per-frame positions (PerFrameFunctionalGroupsSequence)"
+        )
 
     def item(group, seq):
         for g in (group, shared):
@@ -119,8 +124,15 @@ def _frames(ds, name: str) -> list[Frame]:
     out = []
     for f, group in enumerate(per):
         where = f"{name} frame {f}"
-        pos, ori, meas, pvt = (item(group, s) for s in ("PlanePositionSequence", "PlaneOrientationSequence",
-                                                         "PixelMeasuresSequence", "PixelValueTransformationSequence"))
+        pos, ori, meas, pvt = (
+            item(group, s)
+            for s in (
+                "PlanePositionSequence",
+                "PlaneOrientationSequence",
+                "PixelMeasuresSequence",
+                "PixelValueTransformationSequence",
+            )
+        )
         if pos is None or ori is None or meas is None:
             raise InvalidRequest(f"{where} lacks its plane position, orientation or pixel measures")
         slope, inter = _rescale(pvt) if pvt is not None else _rescale(ds)
@@ -139,17 +151,25 @@ def _describe(ds, count: int) -> str:
 def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[float], np.ndarray]:
     """Sort the frames along the slice normal; spacing, origin (LPS) and D (LPS) of the grid they form."""
     if len(frames) < 2:
-        raise InvalidRequest("the DICOM upload holds a single image; a volume needs at least 2 slices (upload the series as a .zip)")
+        raise InvalidRequest(
+            "the DICOM upload holds a single image; a volume needs at least 2 slices (upload the series as a .zip)"
+        )
     ori = frames[0].orientation
     for f in frames:
         if np.max(np.abs(f.orientation - ori)) > ORIENTATION_TOL:
-            raise InvalidRequest(f"the slices have differing orientations ({f.source}: {f.orientation.tolist()} vs {ori.tolist()}); one stack needs one orientation")
+            raise InvalidRequest(
+                f"the slices have differing orientations ({f.source}: {f.orientation.tolist()} vs {ori.tolist()}); one stack needs one orientation"
+            )
         if np.max(np.abs(f.pixel_spacing - frames[0].pixel_spacing)) > 1e-6 * frames[0].pixel_spacing.max():
-            raise InvalidRequest(f"the slices have differing PixelSpacing ({f.source}: {f.pixel_spacing.tolist()} vs {frames[0].pixel_spacing.tolist()})")
+            raise InvalidRequest(
+                f"the slices have differing PixelSpacing ({f.source}: {f.pixel_spacing.tolist()} vs {frames[0].pixel_spacing.tolist()})"
+            )
     d = np.stack([ori[:3], ori[3:], np.cross(ori[:3], ori[3:])], axis=1)
     err = float(np.max(np.abs(d.T @ d - np.eye(3))))
     if err > 1e-3:
-        raise InvalidRequest(f"ImageOrientationPatient {ori.tolist()} is not two orthonormal vectors (error {err:.2g})")
+        raise InvalidRequest(
+            f"ImageOrientationPatient {ori.tolist()} is not two orthonormal vectors (error {err:.2g})"
+        )
     u, _, vt = np.linalg.svd(d)
     d = u @ vt  # the nearest orthonormal matrix: removes the rounding of the printed cosines only
     normal = d[:, 2]
@@ -234,21 +254,32 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
         raise BadRequest(f"no DICOM images found among the {len(names)} files")
     if len(series) > 1:
         listed = "; ".join(_describe(v[0][1], len(v)) for v in series.values())
-        raise InvalidRequest(f"the upload mixes {len(series)} DICOM series: {listed}; upload one series at a time")
+        raise InvalidRequest(
+            f"the upload mixes {len(series)} DICOM series: {listed}; upload one series at a time"
+        )
     items = next(iter(series.values()))
     first = items[0][1]
     for name, ds in items:
         for key in ("Rows", "Columns", "BitsAllocated", "PixelRepresentation", "SamplesPerPixel"):
             if ds.get(key) != first.get(key):
-                raise InvalidRequest(f"the slices differ in {key} ({name}: {ds.get(key)}, {items[0][0]}: {first.get(key)})")
+                raise InvalidRequest(
+                    f"the slices differ in {key} ({name}: {ds.get(key)}, {items[0][0]}: {first.get(key)})"
+                )
     if len(items) > 1 and any(int(ds.get("NumberOfFrames", 1) or 1) > 1 for _, ds in items):
-        raise InvalidRequest("the series mixes several multi-frame files; upload one multi-frame file, or single-frame slices")
+        raise InvalidRequest(
+            "the series mixes several multi-frame files; upload one multi-frame file, or single-frame slices"
+        )
 
     frames: list[Frame] = [f for name, ds in items for f in _frames(ds, name)]
     frames, spacing, origin, d = plan_series(frames)
     dtype = _value_type(frames, first)
     ny, nx = int(first.Rows), int(first.Columns)
-    check_claim(nx * ny * len(frames), min(dtype.itemsize, 4), max_bytes, f"DICOM series ({len(frames)} slices of {nx}x{ny})")
+    check_claim(
+        nx * ny * len(frames),
+        min(dtype.itemsize, 4),
+        max_bytes,
+        f"DICOM series ({len(frames)} slices of {nx}x{ny})",
+    )
     _check_decodable(first, items[0][0])
 
     # pass 2: pixels, slice by slice, into the sorted grid
@@ -267,7 +298,9 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
         if int(ds.get("SamplesPerPixel", 1)) > 1:
             pixels = pick_component(pixels, fields, "DICOM image")
         if pixels.shape[1:] != (ny, nx):
-            raise BadRequest(f"the pixel data of {name} has shape {list(pixels.shape)}; its header says {ny}x{nx}")
+            raise BadRequest(
+                f"the pixel data of {name} has shape {list(pixels.shape)}; its header says {ny}x{nx}"
+            )
         for f_index, plane in enumerate(pixels):
             k = slot.get((name, None), slot.get((name, f_index)))
             f = frames[k]

@@ -93,7 +93,9 @@ def planar_spacing(fields: dict[str, str], default: list) -> list[float]:
         try:
             dx, dy = (float(v) for v in pair)
         except (TypeError, ValueError):
-            raise InvalidRequest(f"pixel_spacing must be one number or [dx, dy] in mm; got {raw[:60]!r}") from None
+            raise InvalidRequest(
+                f"pixel_spacing must be one number or [dx, dy] in mm; got {raw[:60]!r}"
+            ) from None
         if not (np.isfinite([dx, dy]).all() and dx > 0 and dy > 0):
             raise InvalidRequest(f"pixel_spacing must be finite and > 0; got {raw[:60]!r}")
         spacing[0], spacing[1] = dx, dy
@@ -139,7 +141,11 @@ def pick_index(fields: dict[str, str], count: int, what: str) -> int:
     if index is None:
         if count == 1:
             return 0
-        raise InvalidRequest(f"the {what} is 4-D with {count} volumes; give the field index in [0, {count - 1}]")
+        raise InvalidRequest(
+            f"the {what} is 4-D with {count} volumes; give the field index in [0, {count - 1}]"
+        )
     if not 0 <= index < count:
-        raise InvalidRequest(f"index must be in [0, {count - 1}] (the {what} holds {count} volumes); got {index}")
+        raise InvalidRequest(
+            f"index must be in [0, {count - 1}] (the {what} holds {count} volumes); got {index}"
+        )
     return index

@@ -25,7 +25,13 @@ import numpy as np
 
 from server.errors import BadRequest, InvalidRequest, VolumeTooLarge
 from server.volumes.readers import Loaded, register
-from server.volumes.readers.fields import check_claim, geometry_fields, pick_index, planar_spacing, stored_itemsize
+from server.volumes.readers.fields import (
+    check_claim,
+    geometry_fields,
+    pick_index,
+    planar_spacing,
+    stored_itemsize,
+)
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
 LUMA = np.array([0.299, 0.587, 0.114])
@@ -49,7 +55,9 @@ def pick_component(arr: np.ndarray, fields: dict[str, str], what: str) -> np.nda
             except ValueError:
                 c = -1
         if not 0 <= c < channels:
-            raise InvalidRequest(f"component must be r, g, b or a channel number in [0, {channels - 1}] for this {what}; got {raw[:20]!r}")
+            raise InvalidRequest(
+                f"component must be r, g, b or a channel number in [0, {channels - 1}] for this {what}; got {raw[:20]!r}"
+            )
         return arr[..., c]
     if channels < 3:
         return arr[..., 0]
@@ -106,7 +114,9 @@ def _tiff_page(data: bytes, name: str, fields: dict[str, str]) -> np.ndarray:
     try:
         with tifffile.TiffFile(io.BytesIO(data)) as tif:
             if len(tif.pages) != 1:
-                raise InvalidRequest(f"{name} has {len(tif.pages)} pages; a slice of a stack must be one image")
+                raise InvalidRequest(
+                    f"{name} has {len(tif.pages)} pages; a slice of a stack must be one image"
+                )
             page = tif.pages[0]
             arr = page.asarray()
     except InvalidRequest:
@@ -140,8 +150,13 @@ def read_image_stack(members, names: list[str], fields: dict[str, str], max_byte
         (w, h), dtype = _tiff_size(first, names[0])
     else:
         img = _open_pillow(first, names[0])
-        (w, h), dtype = img.size, np.dtype(np.uint16 if img.mode.startswith("I;16") or img.mode == "I" else np.uint8)
-    check_claim(w * h * len(names), stored_itemsize(dtype), max_bytes, f"image stack ({len(names)} slices of {w}x{h})")
+        (w, h), dtype = (
+            img.size,
+            np.dtype(np.uint16 if img.mode.startswith("I;16") or img.mode == "I" else np.uint8),
+        )
+    check_claim(
+        w * h * len(names), stored_itemsize(dtype), max_bytes, f"image stack ({len(names)} slices of {w}x{h})"
+    )
 
     out = None
     for k, name in enumerate(names):
@@ -151,10 +166,14 @@ def read_image_stack(members, names: list[str], fields: dict[str, str], max_byte
         else:
             img = _open_pillow(data, posixpath.basename(name))
             if img.size != (w, h):
-                raise InvalidRequest(f"slices differ in size: {name} is {img.size[0]}x{img.size[1]}, {names[0]} is {w}x{h}")
+                raise InvalidRequest(
+                    f"slices differ in size: {name} is {img.size[0]}x{img.size[1]}, {names[0]} is {w}x{h}"
+                )
             arr = _pillow_array(img, posixpath.basename(name), fields)
         if arr.shape != (h, w):
-            raise InvalidRequest(f"slices differ in size: {name} is {arr.shape[1]}x{arr.shape[0]}, {names[0]} is {w}x{h}")
+            raise InvalidRequest(
+                f"slices differ in size: {name} is {arr.shape[1]}x{arr.shape[0]}, {names[0]} is {w}x{h}"
+            )
         if out is None:
             out = np.empty((len(names), h, w), dtype=arr.dtype)
         elif np.result_type(out.dtype, arr.dtype) != out.dtype:
@@ -176,15 +195,21 @@ def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Load
     with tif:
         if len(tif.series) != 1:
             shapes = ", ".join(str(list(s.shape)) for s in tif.series)
-            raise InvalidRequest(f"the TIFF holds {len(tif.series)} image series of differing shapes ({shapes}); pages of a stack must all be the same size")
+            raise InvalidRequest(
+                f"the TIFF holds {len(tif.series)} image series of differing shapes ({shapes}); pages of a stack must all be the same size"
+            )
         series = tif.series[0]
         axes, shape = series.axes, list(series.shape)
         comp = next((a for a in "SC" if a in axes), None)
         page_axes = [a for a in axes if a not in "YX" and a != comp]
         if len(page_axes) == 0:
-            raise InvalidRequest("the TIFF holds a single image; a volume needs several pages (or upload a .zip of slices)")
+            raise InvalidRequest(
+                "the TIFF holds a single image; a volume needs several pages (or upload a .zip of slices)"
+            )
         if len(page_axes) > 2:
-            raise InvalidRequest(f"the TIFF's axes are {axes} {shape}; voxcast reads a 3-D stack, or 4-D with index")
+            raise InvalidRequest(
+                f"the TIFF's axes are {axes} {shape}; voxcast reads a 3-D stack, or 4-D with index"
+            )
         nz = shape[axes.index(page_axes[-1])]
         volumes = shape[axes.index(page_axes[0])] if len(page_axes) == 2 else 1
         index = pick_index(fields, volumes, "TIFF stack")

@@ -79,24 +79,31 @@ def _flag(keys: dict[str, str], key: str) -> bool:
     return keys.get(key, "false").strip().lower() in ("true", "1", "yes")
 
 
-def read_metaimage(head_and_data: bytes | io.BufferedIOBase, fields: dict[str, str], max_bytes: int | None,
-                   data_file=None) -> Loaded:
+def read_metaimage(
+    head_and_data: bytes | io.BufferedIOBase, fields: dict[str, str], max_bytes: int | None, data_file=None
+) -> Loaded:
     """Read a MetaImage. `data_file(name) -> bytes` resolves a non-LOCAL ElementDataFile (zip members only)."""
     fh = io.BytesIO(head_and_data) if isinstance(head_and_data, (bytes, bytearray)) else head_and_data
     head = fh.read(MAX_HEADER)
     keys, data_start = parse_header(head)
     ndims = int_field({"NDims": keys.get("ndims", "")}, "NDims")
     if ndims not in (3, 4):
-        raise InvalidRequest(f"the MetaImage has NDims = {keys.get('ndims')}; voxcast reads 3-D (or 4-D with index)")
+        raise InvalidRequest(
+            f"the MetaImage has NDims = {keys.get('ndims')}; voxcast reads 3-D (or 4-D with index)"
+        )
     try:
         sizes = [int(v) for v in keys.get("dimsize", "").split()]
     except ValueError:
         sizes = []
     if len(sizes) != ndims or min(sizes) < 1:
-        raise BadRequest(f"the MetaImage DimSize must be {ndims} positive integers; got {keys.get('dimsize')!r}")
+        raise BadRequest(
+            f"the MetaImage DimSize must be {ndims} positive integers; got {keys.get('dimsize')!r}"
+        )
     etype = keys.get("elementtype", "").upper()
     if etype not in ELEMENT_TYPES:
-        raise InvalidRequest(f"the MetaImage ElementType {etype!r} is not supported; use one of {', '.join(ELEMENT_TYPES)}")
+        raise InvalidRequest(
+            f"the MetaImage ElementType {etype!r} is not supported; use one of {', '.join(ELEMENT_TYPES)}"
+        )
     dtype = np.dtype((">" if _flag(keys, "binarydatabyteordermsb") else "<") + ELEMENT_TYPES[etype])
     channels = int(keys.get("elementnumberofchannels", "1") or 1)
 
@@ -126,8 +133,14 @@ def read_metaimage(head_and_data: bytes | io.BufferedIOBase, fields: dict[str, s
         data_fh.seek(header_size, io.SEEK_CUR)
     # only the chosen volume of a 4-D file is kept (the volumes before it are skipped, not held)
     per_volume = count // volumes
-    flat = read_block(data_fh, dtype, per_volume, "zlib" if compressed else "raw", "MetaImage data",
-                      skip=index * per_volume * dtype.itemsize)
+    flat = read_block(
+        data_fh,
+        dtype,
+        per_volume,
+        "zlib" if compressed else "raw",
+        "MetaImage data",
+        skip=index * per_volume * dtype.itemsize,
+    )
     arr = flat.reshape([*sizes[:3][::-1], channels])  # C order: slowest axis first, channels fastest
     if channels > 1:
         from server.volumes.readers.images import pick_component

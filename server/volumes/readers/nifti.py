@@ -52,7 +52,9 @@ def read_nifti(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loa
     try:
         arr = np.asanyarray(img.dataobj[..., index] if len(shape) == 4 else img.dataobj)
     except Exception as exc:
-        raise BadRequest(f"the NIfTI data could not be read (the file is truncated or damaged): {exc}") from None
+        raise BadRequest(
+            f"the NIfTI data could not be read (the file is truncated or damaged): {exc}"
+        ) from None
     if scaled or arr.dtype == np.float64:
         arr = arr.astype(np.float32)
 

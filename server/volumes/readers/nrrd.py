@@ -77,12 +77,16 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     sizes = [int(s) for s in header.get("sizes", [])]
     code = TYPE_OF.get(str(header.get("type", "")).strip().lower())
     if code is None:
-        raise InvalidRequest(f"NRRD type {header.get('type')!r} is not supported (int64 and block types are not)")
+        raise InvalidRequest(
+            f"NRRD type {header.get('type')!r} is not supported (int64 and block types are not)"
+        )
     endian = str(header.get("endian", "little")).lower()
     dtype = np.dtype(("<" if endian == "little" else ">") + code)
     encoding = ENCODINGS.get(str(header.get("encoding", "")).lower())
     if encoding is None:
-        raise BadRequest(f"NRRD encoding {header.get('encoding')!r} is not supported; use raw, gzip, bzip2 or ascii")
+        raise BadRequest(
+            f"NRRD encoding {header.get('encoding')!r} is not supported; use raw, gzip, bzip2 or ascii"
+        )
 
     dirs = header.get("space directions")
     if dirs is not None:
@@ -96,12 +100,19 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     elif len(sizes) == 3:
         extra, index = None, 0
     else:
-        raise InvalidRequest(f"the NRRD file must be 3-D (or 4-D with index over a non-spatial axis); it has sizes {sizes}")
+        raise InvalidRequest(
+            f"the NRRD file must be 3-D (or 4-D with index over a non-spatial axis); it has sizes {sizes}"
+        )
     count = int(np.prod(sizes, dtype=np.int64))
     check_claim(int(np.prod([sizes[a] for a in spatial[:3]] if extra is not None else sizes)),
                 stored_itemsize(dtype), max_bytes, f"NRRD header (sizes {sizes})")  # fmt: skip
     if extra is not None:
-        check_claim(count, dtype.itemsize, 4 * max_bytes if max_bytes else None, f"4-D NRRD file (sizes {sizes}, all volumes)")
+        check_claim(
+            count,
+            dtype.itemsize,
+            4 * max_bytes if max_bytes else None,
+            f"4-D NRRD file (sizes {sizes}, all volumes)",
+        )
 
     name = header.get("data file", header.get("datafile"))
     if name is not None:
@@ -126,7 +137,9 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
             raise BadRequest("NRRD byte skip -1 is supported for raw data only")
         fh.seek(0, io.SEEK_END)
         if fh.tell() < count * dtype.itemsize:
-            raise BadRequest(f"the NRRD data is truncated: {count * dtype.itemsize} bytes claimed, {fh.tell()} held")
+            raise BadRequest(
+                f"the NRRD data is truncated: {count * dtype.itemsize} bytes claimed, {fh.tell()} held"
+            )
         fh.seek(-count * dtype.itemsize, io.SEEK_END)
         flat = read_block(fh, dtype, count, "raw", what)
     else:
@@ -139,7 +152,9 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     if dirs is not None:
         m = dirs[spatial].T  # rows in the header are axes; columns of M are axes
         if m.shape != (3, 3):
-            raise InvalidRequest(f"the NRRD space directions must be 3 vectors of 3 numbers; got {dirs.tolist()}")
+            raise InvalidRequest(
+                f"the NRRD space directions must be 3 vectors of 3 numbers; got {dirs.tolist()}"
+            )
         spacing, direction = affine_to_geometry(m, "NRRD space directions")
         origin = np.asarray(header.get("space origin", [0, 0, 0]), dtype=np.float64)
     else:

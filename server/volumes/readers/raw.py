@@ -41,7 +41,9 @@ def parse_dims(fields: dict[str, str]) -> list[int]:
     dims = json_field(fields, "dims")
     ok = isinstance(dims, list) and len(dims) == 3 and all(isinstance(d, int) and d >= 1 for d in dims)
     if not ok:
-        raise InvalidRequest(f"a .raw upload needs the field dims: JSON [nx, ny, nz] of positive integers; got {dims!r:.60}")
+        raise InvalidRequest(
+            f"a .raw upload needs the field dims: JSON [nx, ny, nz] of positive integers; got {dims!r:.60}"
+        )
     return dims
 
 

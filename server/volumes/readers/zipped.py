@@ -23,7 +23,9 @@ def _data_file(members: ZipMembers, header: str):
     def resolve(name: str) -> bytes:
         found = members.find(name, beside=header)
         if found is None:
-            raise BadRequest(f"the header {header!r} names the data file {name[:80]!r}, which is not in the archive")
+            raise BadRequest(
+                f"the header {header!r} names the data file {name[:80]!r}, which is not in the archive"
+            )
         return members.read(found)
 
     return resolve
@@ -32,7 +34,9 @@ def _data_file(members: ZipMembers, header: str):
 def _one(names: list[str], suffix: str) -> str | None:
     found = [n for n in names if n.lower().endswith(suffix)]
     if len(found) > 1:
-        raise BadRequest(f"the archive holds {len(found)} {suffix} headers ({', '.join(found[:5])}); upload one volume at a time")
+        raise BadRequest(
+            f"the archive holds {len(found)} {suffix} headers ({', '.join(found[:5])}); upload one volume at a time"
+        )
     return found[0] if found else None
 
 
@@ -45,9 +49,13 @@ def read_zip(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loade
         if not names:
             raise BadRequest("the archive is empty")
         if header := _one(names, ".mhd"):
-            return metaimage.read_metaimage(members.read(header), fields, max_bytes, _data_file(members, header))
+            return metaimage.read_metaimage(
+                members.read(header), fields, max_bytes, _data_file(members, header)
+            )
         if header := _one(names, ".nhdr"):
-            return nrrd.read_nrrd_file(io.BytesIO(members.read(header)), fields, max_bytes, _data_file(members, header))
+            return nrrd.read_nrrd_file(
+                io.BytesIO(members.read(header)), fields, max_bytes, _data_file(members, header)
+            )
         pictures = images.image_names(names)
         others = [n for n in names if n not in pictures]
         if pictures and all(n.lower().endswith(NOTES) for n in others):
