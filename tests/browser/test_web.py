@@ -189,8 +189,43 @@ def test_moving_a_slice_and_window_level(page):
     assert any("axis=j" in u and "window=254" not in u for u in urls[-6:])
 
 
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_overlay_projection_agrees_with_the_renderer(page, service, projection):
+    """The slice outlines are drawn with geometry.js; the box they project must be the box the service renders."""
+    arr = np.full((10, 20, 30), 200, np.uint8)
+    c, s = np.cos(0.4), np.sin(0.4)
+    direction = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    meta = httpx.post(service.url + "/volumes", files={"file": ("box.npy", npy_bytes(arr))},
+                      data={"spacing": "[2, 1, 1.5]", "origin": "[5, -3, 2]", "direction": json.dumps(direction)}).json()
+    try:
+        w, h = 200, 150
+        cam = {"position": [60, 80, 40], "target": [20, 5, 8], "up": [0, 0, 1], "projection": projection,
+               "fov_deg": 40, "ortho_height": 60}
+        scene = {"width": w, "height": h, "camera": cam, "mode": "mip",
+                 "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]}}
+        resp = httpx.post(service.url + f"/volumes/{meta['id']}/render", json=scene, timeout=60.0)
+        assert resp.status_code == 200, resp.text
+        mask = np.asarray(Image.open(io.BytesIO(resp.content)).convert("L")) > 128
+        rows, cols = np.nonzero(mask)
+        pts = page.evaluate(
+            """async ([meta, cam, w, h]) => { const g = await import('/js/geometry.js');
+                 return g.worldCorners(meta).map((p) => g.projectToFrame(cam, p, w, h)); }""",
+            [meta, cam, w, h],
+        )
+        u = [p["u"] for p in pts]
+        v = [p["v"] for p in pts]
+        # Pixel edges of the rendered silhouette vs the projected corners, within a pixel (clipped to the frame).
+        assert cols.min() == pytest.approx(max(0, min(u)), abs=1.0)
+        assert cols.max() + 1 == pytest.approx(min(w, max(u)), abs=1.0)
+        assert rows.min() == pytest.approx(max(0, min(v)), abs=1.0)
+        assert rows.max() + 1 == pytest.approx(min(h, max(v)), abs=1.0)
+    finally:
+        httpx.delete(service.url + f"/volumes/{meta['id']}")
+
+
 def test_upload_lists_the_new_volume(page):
     wait_still(page)
+    listed = page.locator("[data-testid=volume-select] option").count()
     data = npy_bytes(sphere_grid(24, 9.0, 200))
     page.set_input_files("[data-testid=upload]", files=[{"name": "tiny-sphere.npy", "mimeType": "application/octet-stream", "buffer": data}])
     page.wait_for_function(
@@ -198,7 +233,7 @@ def test_upload_lists_the_new_volume(page):
              return s.selectedOptions.length && s.selectedOptions[0].textContent.includes('tiny-sphere.npy'); }""",
         timeout=30_000,
     )
-    assert page.locator("[data-testid=volume-select] option").count() == 2
+    assert page.locator("[data-testid=volume-select] option").count() == listed + 1
     assert "24 × 24 × 24" in page.inner_text("#meta")
     wait_still(page)
     assert frame_image(page).std() > 1  # the sphere, not an empty frame

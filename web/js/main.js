@@ -28,7 +28,8 @@ const viewer = new Viewer(
 );
 
 const tf = new TFEditor(
-  { root: $("tf-editor"), canvas: $("tf-canvas"), svg: $("tf-svg"), bar: $("tf-bar"), stops: $("tf-stops"), picker: $("tf-picker") },
+  { root: $("tf-editor"), canvas: $("tf-canvas"), svg: $("tf-svg"), bar: $("tf-bar"), stops: $("tf-stops"), picker: $("tf-picker"),
+    readout: $("tf-readout") },
   {
     begin: () => viewer.beginInteraction(),
     change: () => {

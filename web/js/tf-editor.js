@@ -29,7 +29,7 @@ export function colourAt(color, v) {
 
 export class TFEditor {
   /**
-   * els: {root (data-testid=tf-editor), canvas, svg, bar, stops, picker (input type=color)}
+   * els: {root (data-testid=tf-editor), canvas, svg, bar, stops, picker (input type=color), readout}
    * hooks: {begin(), change(), end()}: a drag started / the TF changed / the drag ended.
    */
   constructor(els, hooks) {
@@ -224,6 +224,15 @@ export class TFEditor {
     this.drawHistogram();
     this.drawCurve();
     this.drawBar();
+    this.showSelected();
+  }
+
+  showSelected() {
+    const sel = this.selected;
+    const p = sel && (sel.kind === "opacity" ? this.tf.opacity : this.tf.color)[sel.index];
+    const v = p ? +p[0].toPrecision(5) : null;
+    this.els.readout.textContent = !p ? ""
+      : sel.kind === "opacity" ? `value ${v} · opacity ${p[1].toFixed(3)}` : `value ${v} · colour ${hexOf(p[1], p[2], p[3])}`;
   }
 
   drawHistogram() {

@@ -14,7 +14,7 @@
 
 import * as api from "./api.js";
 import { attachGestures, OrbitCamera } from "./camera.js";
-import { indexToWorld, projectToFrame } from "./geometry.js";
+import { cameraBasis, directionLetter, indexToWorld, projectToFrame, scale } from "./geometry.js";
 
 const SETTLE_MS = 220;
 const INTERACTIVE_TARGET_MS = 100;
@@ -39,6 +39,7 @@ export class Viewer {
     this.pointerDown = false;
     this.settleTimer = null;
     this.interactiveScale = 0.5;
+    this.interactiveStep = 2; // interactive sample distance = this x the still one
     this.stillDistance = null; // X-Sample-Distance of the last still frame (the service's default step)
     this.planes = {}; // axis -> index, drawn on the overlay
     this.showPlanes = true;
@@ -152,7 +153,7 @@ export class Viewer {
     if (quality === "interactive") {
       const minSpacing = Math.min(...this.volume.spacing);
       const base = o.sample_distance ?? this.stillDistance ?? 0.5 * minSpacing;
-      scene.sample_distance = 2 * base;
+      scene.sample_distance = this.interactiveStep * base;
     }
     return scene;
   }
@@ -185,9 +186,15 @@ export class Viewer {
       if (scene.sample_distance == null && result.sampleDistance) this.stillDistance = result.sampleDistance;
     } else {
       this.frameTimes = [...this.frameTimes.slice(-29), ms];
-      // Aim interactive frames at the target time: image area scales the cost, so adjust the side gently.
-      if (ms > INTERACTIVE_TARGET_MS * 1.3) this.interactiveScale = Math.max(0.25, this.interactiveScale * 0.85);
-      else if (ms < INTERACTIVE_TARGET_MS * 0.6) this.interactiveScale = Math.min(1, this.interactiveScale * 1.12);
+      // Aim interactive frames at the target time. Image area scales the cost, so shrink the frame first
+      // (blur in motion is hardly seen); only at the smallest size coarsen the step, up to 4x the still's.
+      if (ms > INTERACTIVE_TARGET_MS * 1.3) {
+        if (this.interactiveScale > 0.25) this.interactiveScale = Math.max(0.25, this.interactiveScale * 0.85);
+        else this.interactiveStep = Math.min(4, this.interactiveStep * 1.25);
+      } else if (ms < INTERACTIVE_TARGET_MS * 0.6) {
+        if (this.interactiveStep > 2) this.interactiveStep = Math.max(2, this.interactiveStep / 1.25);
+        else this.interactiveScale = Math.min(1, this.interactiveScale * 1.12);
+      }
     }
     this.els.renderTime.textContent = result.renderMs === null ? "–" : `${result.renderMs.toFixed(0)} ms`;
     this.els.frameInfo.textContent = `${result.width}×${result.height} ${result.format} · ${(result.bytes / 1024).toFixed(1)} kB`
@@ -218,7 +225,7 @@ export class Viewer {
     const g = canvas.getContext("2d");
     g.clearRect(0, 0, canvas.width, canvas.height);
     const s = this.shown;
-    if (!s || !this.volume || !this.showPlanes) return;
+    if (!s || !this.volume) return;
     const { camera, width, height } = s.scene;
     const k = canvas.width / width;
     const [nx, ny, nz] = this.volume.dims;
@@ -227,6 +234,8 @@ export class Viewer {
       j: (n) => [[0, n, 0], [nx - 1, n, 0], [nx - 1, n, nz - 1], [0, n, nz - 1]],
       i: (n) => [[n, 0, 0], [n, ny - 1, 0], [n, ny - 1, nz - 1], [n, 0, nz - 1]],
     };
+    this.drawLetters(g, camera, canvas.width, canvas.height, dpr);
+    if (!this.showPlanes) return;
     g.lineWidth = 1.5 * dpr;
     for (const [axis, index] of Object.entries(this.planes)) {
       const pts = quad[axis](index).map((ijk) => projectToFrame(camera, indexToWorld(this.volume, ijk), width, height));
@@ -238,6 +247,20 @@ export class Viewer {
       g.closePath();
       g.stroke();
     }
+  }
+
+  /** Patient-direction letters at the edges of the view (R/L, A/P, S/I of the screen axes). */
+  drawLetters(g, camera, w, h, dpr) {
+    const { right, up } = cameraBasis(camera);
+    g.font = `${11 * dpr}px system-ui, sans-serif`;
+    g.fillStyle = "rgba(240, 198, 116, 0.9)";
+    g.textAlign = "center";
+    g.textBaseline = "middle";
+    const m = 12 * dpr;
+    g.fillText(directionLetter(up), w / 2, m);
+    g.fillText(directionLetter(scale(up, -1)), w / 2, h - m);
+    g.fillText(directionLetter(scale(right, -1)), m, h / 2);
+    g.fillText(directionLetter(right), w - m, h / 2);
   }
 
   /** The current frame as PNG: the one on screen when it is a still PNG of the current state, else a fresh one. */
