@@ -14,6 +14,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -39,7 +40,7 @@ ENV_NAMES = [f"VOXCAST_{name.upper()}" for name in FIELDS]
 def instructions(keyword: str) -> list[str]:
     """Arguments of every Dockerfile instruction `keyword`, with line continuations joined."""
     joined = re.sub(r"\\\n", " ", DOCKERFILE)
-    return [m.group(1).strip() for m in re.finditer(rf"^{keyword}\s+(.*)$", joined, re.M)]
+    return [m.group(1).strip() for m in re.finditer(rf"^{keyword}\s+(.*)$", joined, re.MULTILINE)]
 
 
 def image_env() -> dict[str, str]:
@@ -47,6 +48,11 @@ def image_env() -> dict[str, str]:
     for args in instructions("ENV"):
         env.update(dict(pair.split("=", 1) for pair in shlex.split(args)))
     return env
+
+
+def run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
+    """Run a command, capturing text output; the test reads the exit status itself."""
+    return subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=60, **kw)
 
 
 def tool(name: str) -> str:
@@ -58,7 +64,7 @@ def tool(name: str) -> str:
 
 # ---- the Dockerfile and scripts/setup.sh share one install -------------------------------------------------
 def runtime_list() -> str:
-    lists = re.search(r"^lists=\((\S+)\)", SETUP_SH, re.M)
+    lists = re.search(r"^lists=\((\S+)\)", SETUP_SH, re.MULTILINE)
     assert lists, "scripts/setup.sh no longer names its runtime package list as lists=(...)"
     return lists.group(1)
 
@@ -72,22 +78,21 @@ def test_dockerfile_installs_the_setup_scripts_package_list():
     assert re.search(rf"{re.escape(dest)}\s*\|[^&]*\|\s*xargs[^&]*apt-get install", install[0]), install[0]
     packages = (ROOT / runtime_list()).read_text()
     for pkg in ("libegl1", "libegl-mesa0", "libgl1-mesa-dri"):  # glvnd EGL + Mesa EGL/llvmpipe
-        assert re.search(rf"^{re.escape(pkg)}\s*$", packages, re.M), pkg
+        assert re.search(rf"^{re.escape(pkg)}\s*$", packages, re.MULTILINE), pkg
 
 
 def test_the_dockerfile_reads_the_list_exactly_as_setup_sh_does(tmp_path):
     """Both filters, cut out of the two files and run by bash, give the same packages."""
     setup_cmd = re.search(r"for pkg in \$\((grep [^)]*)\)", SETUP_SH).group(1)
     dest = next(a.split()[-1] for a in instructions("COPY") if runtime_list() in a.split())
-    run = next(r for r in instructions("RUN") if "apt-get install" in r)
-    docker_cmd = re.search(rf"(grep [^|]*{re.escape(dest)}(?:\s*\|\s*awk '[^']*')?)", run).group(1)
+    install = next(r for r in instructions("RUN") if "apt-get install" in r)
+    docker_cmd = re.search(rf"(grep [^|]*{re.escape(dest)}(?:\s*\|\s*awk '[^']*')?)", install).group(1)
     tricky = tmp_path / "list.txt"
     tricky.write_text("# comment\n  # indented comment\n\nlibfoo1\n  \nlibbar2  \n\tlibbaz3\n")
     for source in (ROOT / runtime_list(), tricky):
         q = shlex.quote(str(source))
-        ours = subprocess.run(["bash", "-c", docker_cmd.replace(dest, q)], capture_output=True, text=True)
-        theirs = subprocess.run(["bash", "-c", setup_cmd.replace('"${lists[@]}"', q)], capture_output=True,
-                                text=True)
+        ours = run(["bash", "-c", docker_cmd.replace(dest, q)])
+        theirs = run(["bash", "-c", setup_cmd.replace('"${lists[@]}"', q)])
         assert ours.stdout.split() == theirs.stdout.split() and ours.stdout.split(), (ours, theirs)
 
 
@@ -105,7 +110,7 @@ def test_the_project_is_pip_installed_as_setup_sh_installs_it():
 
 
 def test_base_image_is_pinned_and_the_user_is_not_root():
-    base = re.search(r"^ARG PYTHON_IMAGE=(\S+)$", DOCKERFILE, re.M).group(1)
+    base = re.search(r"^ARG PYTHON_IMAGE=(\S+)$", DOCKERFILE, re.MULTILINE).group(1)
     assert re.fullmatch(r"python:3\.11\.\d+-slim-bookworm", base), base
     assert instructions("FROM") == ["${PYTHON_IMAGE} AS build", "${PYTHON_IMAGE} AS runtime"]
     user = instructions("USER")
@@ -148,16 +153,15 @@ def test_dockerignore_keeps_local_state_and_secrets_out_but_not_what_copy_needs(
 
 def test_hadolint_passes_and_can_fail(tmp_path):
     hadolint = tool("hadolint")
-    ok = subprocess.run([hadolint, str(DOCKER / "Dockerfile")], capture_output=True, text=True)
+    ok = run([hadolint, str(DOCKER / "Dockerfile")])
     assert ok.returncode == 0, ok.stdout + ok.stderr
     bad = tmp_path / "Dockerfile"
     bad.write_text("FROM python:latest\nRUN apt-get install curl\n")
-    assert subprocess.run([hadolint, str(bad)], capture_output=True).returncode != 0
+    assert run([hadolint, str(bad)]).returncode != 0
 
 
 def test_shellcheck_passes_on_the_entrypoint():
-    out = subprocess.run([tool("shellcheck"), "-s", "sh", str(DOCKER / "entrypoint.sh")], capture_output=True,
-                         text=True)
+    out = run([tool("shellcheck"), "-s", "sh", str(DOCKER / "entrypoint.sh")])
     assert out.returncode == 0, out.stdout
 
 
@@ -168,7 +172,9 @@ def test_compose_has_both_profiles_the_named_volume_and_the_healthcheck():
     for svc in services.values():
         assert "voxcast-data:/data" in svc["volumes"] and svc["environment"]["VOXCAST_DATA_DIR"] == "/data"
         assert "healthcheck.py" in svc["healthcheck"]["test"][-1]
-        assert (DOCKER / svc["build"]["context"] / svc["build"]["dockerfile"]).resolve() == DOCKER / "Dockerfile"
+        assert (
+            DOCKER / svc["build"]["context"] / svc["build"]["dockerfile"]
+        ).resolve() == DOCKER / "Dockerfile"
     assert "voxcast-data" in COMPOSE["volumes"]
     gpu = next(s for s in services.values() if s["profiles"] == ["gpu"])
     (device,) = gpu["deploy"]["resources"]["reservations"]["devices"]
@@ -199,10 +205,12 @@ def test_readme_documents_every_setting_with_its_default():
     readme = (DOCKER / "README.md").read_text()
     image = image_env()
     for name, env_name in zip(FIELDS, ENV_NAMES):
-        row = re.search(rf"^\| `{env_name}` \|([^\n]*)$", readme, re.M)
+        row = re.search(rf"^\| `{env_name}` \|([^\n]*)$", readme, re.MULTILINE)
         assert row, f"docker/README.md has no table row for {env_name}"
         default = image.get(env_name, Settings.model_fields[name].get_default(call_default_factory=True))
-        assert f"`{shown(default)}`" in row.group(1), f"{env_name}: `{shown(default)}` not in {row.group(0)!r}"
+        assert f"`{shown(default)}`" in row.group(1), (
+            f"{env_name}: `{shown(default)}` not in {row.group(0)!r}"
+        )
 
 
 # ---- entrypoint.sh, with a fake voxcast on PATH -------------------------------------------------------------
@@ -215,12 +223,11 @@ def entrypoint(tmp_path):
     (bin_dir / "voxcast").chmod(0o755)
     (bin_dir / "python3").symlink_to(sys.executable)
 
-    def run(*args: str, **env: str) -> subprocess.CompletedProcess:
+    def start(*args: str, **env: str) -> subprocess.CompletedProcess:
         base = {"PATH": f"{bin_dir}:/usr/sbin:/usr/bin:/sbin:/bin", "VOXCAST_DATA_DIR": str(tmp_path / "d")}
-        return subprocess.run([str(DOCKER / "entrypoint.sh"), *args], env={**base, **env}, capture_output=True,
-                              text=True, timeout=30)
+        return run([str(DOCKER / "entrypoint.sh"), *args], env={**base, **env})
 
-    return run
+    return start
 
 
 def served(result: subprocess.CompletedProcess) -> list[str]:
@@ -232,12 +239,38 @@ def served(result: subprocess.CompletedProcess) -> list[str]:
 def test_entrypoint_maps_the_environment_to_serve_flags(entrypoint, tmp_path):
     env = image_env()
     assert served(entrypoint(VOXCAST_DATA_DIR=str(tmp_path))) == [
-        "serve", "--host", env["VOXCAST_HOST"], "--port", env["VOXCAST_PORT"], "--data", str(tmp_path),
-        "--log-level", "info"]
+        "serve",
+        "--host",
+        env["VOXCAST_HOST"],
+        "--port",
+        env["VOXCAST_PORT"],
+        "--data",
+        str(tmp_path),
+        "--log-level",
+        "info",
+    ]
     data = tmp_path / "new" / "store"
-    got = served(entrypoint("--extra", VOXCAST_HOST="::", VOXCAST_PORT="9123", VOXCAST_DATA_DIR=str(data),
-                            VOXCAST_LOG_LEVEL="debug"))
-    assert got == ["serve", "--host", "::", "--port", "9123", "--data", str(data), "--log-level", "debug", "--extra"]
+    got = served(
+        entrypoint(
+            "--extra",
+            VOXCAST_HOST="::",
+            VOXCAST_PORT="9123",
+            VOXCAST_DATA_DIR=str(data),
+            VOXCAST_LOG_LEVEL="debug",
+        )
+    )
+    assert got == [
+        "serve",
+        "--host",
+        "::",
+        "--port",
+        "9123",
+        "--data",
+        str(data),
+        "--log-level",
+        "debug",
+        "--extra",
+    ]
     assert data.is_dir()  # created for the server
 
 
@@ -247,9 +280,16 @@ def test_entrypoint_execs_another_command(entrypoint):
 
 
 def test_entrypoint_treats_empty_as_unset_and_keeps_valid_settings(entrypoint):
-    ok = entrypoint(VOXCAST_PORT="", VOXCAST_TOKEN="", VOXCAST_GL_DEVICE="", VOXCAST_MAX_SAMPLES_PER_FRAME="2.5e9",
-                    VOXCAST_DEMO_VOLUME="FALSE", VOXCAST_CORS_ORIGINS='["https://a.example"]',
-                    VOXCAST_RENDER_QUEUE_SIZE="4", VOXCAST_GL_DEVICE_X="1")
+    ok = entrypoint(
+        VOXCAST_PORT="",
+        VOXCAST_TOKEN="",
+        VOXCAST_GL_DEVICE="",
+        VOXCAST_MAX_SAMPLES_PER_FRAME="2.5e9",
+        VOXCAST_DEMO_VOLUME="FALSE",
+        VOXCAST_CORS_ORIGINS='["https://a.example"]',
+        VOXCAST_RENDER_QUEUE_SIZE="4",
+        VOXCAST_GL_DEVICE_X="1",
+    )
     assert served(ok)[3:5] == ["--port", "8000"]
     assert "auth: off" in ok.stderr and "VOXCAST_GL_DEVICE_X is not a voxcast setting" in ok.stderr
     gpu = "NVIDIA device" if os.path.exists("/dev/nvidiactl") else "no NVIDIA device visible"
@@ -257,14 +297,27 @@ def test_entrypoint_treats_empty_as_unset_and_keeps_valid_settings(entrypoint):
     assert "auth: on" in entrypoint(VOXCAST_TOKEN="s3cret-long-enough-token").stderr
 
 
-@pytest.mark.parametrize("name, value", [
-    ("VOXCAST_PORT", "http"), ("VOXCAST_PORT", "0"), ("VOXCAST_PORT", "65536"), ("VOXCAST_PORT", "-1"),
-    ("VOXCAST_HOST", "a b"), ("VOXCAST_LOG_LEVEL", "loud"), ("VOXCAST_MAX_VOLUME_BYTES", "1GB"),
-    ("VOXCAST_MAX_UPLOAD_BYTES", "-5"), ("VOXCAST_RENDER_QUEUE_SIZE", "0"), ("VOXCAST_MAX_IMAGE_PIXELS", "1e6"),
-    ("VOXCAST_MAX_SAMPLES_PER_FRAME", "lots"), ("VOXCAST_MAX_SAMPLES_PER_FRAME", "0e5"),
-    ("VOXCAST_DEMO_VOLUME", "maybe"), ("VOXCAST_GL_DEVICE", "gpu0"), ("VOXCAST_CORS_ORIGINS", "https://a"),
-    ("VOXCAST_CORS_ORIGINS", '{"a": 1}'),
-])
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("VOXCAST_PORT", "http"),
+        ("VOXCAST_PORT", "0"),
+        ("VOXCAST_PORT", "65536"),
+        ("VOXCAST_PORT", "-1"),
+        ("VOXCAST_HOST", "a b"),
+        ("VOXCAST_LOG_LEVEL", "loud"),
+        ("VOXCAST_MAX_VOLUME_BYTES", "1GB"),
+        ("VOXCAST_MAX_UPLOAD_BYTES", "-5"),
+        ("VOXCAST_RENDER_QUEUE_SIZE", "0"),
+        ("VOXCAST_MAX_IMAGE_PIXELS", "1e6"),
+        ("VOXCAST_MAX_SAMPLES_PER_FRAME", "lots"),
+        ("VOXCAST_MAX_SAMPLES_PER_FRAME", "0e5"),
+        ("VOXCAST_DEMO_VOLUME", "maybe"),
+        ("VOXCAST_GL_DEVICE", "gpu0"),
+        ("VOXCAST_CORS_ORIGINS", "https://a"),
+        ("VOXCAST_CORS_ORIGINS", '{"a": 1}'),
+    ],
+)
 def test_entrypoint_refuses_bad_values_with_a_clear_message(entrypoint, name, value):
     out = entrypoint(**{name: value})
     assert out.returncode == 64 and "ARGS:" not in out.stdout, out
@@ -278,7 +331,9 @@ def test_entrypoint_refuses_a_data_dir_that_is_a_file(entrypoint, tmp_path):
 
 
 def test_entrypoint_knows_exactly_the_settings():
-    known = re.search(r'^KNOWN="([^"]*)"', (DOCKER / "entrypoint.sh").read_text(), re.M | re.S).group(1)
+    known = re.search(
+        r'^KNOWN="([^"]*)"', (DOCKER / "entrypoint.sh").read_text(), re.MULTILINE | re.DOTALL
+    ).group(1)
     assert set(known.replace("\\\n", " ").split()) == {n.upper() for n in FIELDS} | {"LOG_LEVEL"}
 
 
@@ -310,26 +365,36 @@ def healthz():
 
 
 def check(port: str, **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(DOCKER / "healthcheck.py")], capture_output=True, text=True,
-                          env={"PATH": os.environ["PATH"], "VOXCAST_PORT": port, **env}, timeout=30)
+    return run(
+        [sys.executable, str(DOCKER / "healthcheck.py")],
+        env={"PATH": os.environ["PATH"], "VOXCAST_PORT": port, **env},
+    )
 
 
 def test_healthcheck_is_healthy_only_on_status_ok(healthz):
-    healthz["body"] = json.dumps({"status": "ok", "gl_renderer": "llvmpipe (LLVM 15.0.6, 256 bits)",
-                                  "gl_version": "4.5 (Core Profile) Mesa 22.3.6"}).encode()
+    healthz["body"] = json.dumps(
+        {
+            "status": "ok",
+            "gl_renderer": "llvmpipe (LLVM 15.0.6, 256 bits)",
+            "gl_version": "4.5 (Core Profile) Mesa 22.3.6",
+        }
+    ).encode()
     # An HTTP proxy in the environment must not take the loopback check elsewhere.
     ok = check(healthz["port"], http_proxy="http://127.0.0.1:9", HTTP_PROXY="http://127.0.0.1:9")
     assert ok.returncode == 0 and "llvmpipe" in ok.stdout, ok
     assert healthz["paths"] == ["/healthz"]
 
 
-@pytest.mark.parametrize("code, body, reason", [
-    (503, {"status": "degraded", "detail": "GL context not up"}, "GL context not up"),
-    (200, {"status": "degraded"}, "'degraded'"),
-    (200, {"status": "starting"}, "'starting'"),
-    (500, b"<html>oops</html>", "not JSON"),
-    (200, [1, 2], "not an object"),
-])
+@pytest.mark.parametrize(
+    "code, body, reason",
+    [
+        (503, {"status": "degraded", "detail": "GL context not up"}, "GL context not up"),
+        (200, {"status": "degraded"}, "'degraded'"),
+        (200, {"status": "starting"}, "'starting'"),
+        (500, b"<html>oops</html>", "not JSON"),
+        (200, [1, 2], "not an object"),
+    ],
+)
 def test_healthcheck_is_unhealthy_otherwise(healthz, code, body, reason):
     healthz["code"], healthz["body"] = code, body if isinstance(body, bytes) else json.dumps(body).encode()
     out = check(healthz["port"])
@@ -344,3 +409,51 @@ def test_healthcheck_without_a_server_or_with_a_bad_port():
     assert out.returncode == 1 and "no answer" in out.stdout, out
     out = check("80a")
     assert out.returncode == 1 and "not a port number" in out.stdout, out
+
+
+# ---- the real thing, minus the container: entrypoint -> voxcast serve -> healthcheck ------------------------
+def test_the_entrypoints_flags_are_the_real_clis():
+    help_text = subprocess.run(
+        [str(Path(sys.executable).parent / "voxcast"), "serve", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    flags = re.findall(r'(--[a-z-]+) "\$', (DOCKER / "entrypoint.sh").read_text())
+    assert flags == ["--host", "--port", "--data", "--log-level"]
+    for flag in flags:
+        assert f"{flag} " in help_text, flag
+
+
+@pytest.mark.gl
+def test_entrypoint_starts_the_real_service_and_the_healthcheck_sees_its_renderer(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    env = {
+        "PATH": f"{Path(sys.executable).parent}:/usr/sbin:/usr/bin:/sbin:/bin",
+        "HOME": str(tmp_path),
+        "VOXCAST_HOST": "127.0.0.1",
+        "VOXCAST_PORT": port,
+        "VOXCAST_DATA_DIR": str(tmp_path / "d"),
+        "VOXCAST_DEMO_VOLUME": "false",
+    }
+    log = tmp_path / "log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [str(DOCKER / "entrypoint.sh")], env=env, stdout=out, stderr=subprocess.STDOUT
+        )
+    try:
+        for _ in range(120):
+            health = check(port)
+            if health.returncode == 0 or proc.poll() is not None:
+                break
+            threading.Event().wait(0.25)
+        assert health.returncode == 0, (health.stdout, log.read_text())
+        renderer = health.stdout.removeprefix("ok: ").split(" | ")[0]
+        assert f"GL context: {renderer} |" in log.read_text()
+    finally:
+        proc.terminate()  # the entrypoint exec'd: this SIGTERM reaches the server itself
+        # uvicorn shuts down gracefully, then re-raises the signal: death by SIGTERM (143 in Docker) is normal
+        assert proc.wait(timeout=20) in (0, -signal.SIGTERM), log.read_text()
+    assert "Application shutdown complete" in log.read_text()
