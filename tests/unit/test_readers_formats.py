@@ -270,6 +270,19 @@ def test_multipage_tiff_stack(tmp_path):
     assert_geometry(loaded, [0.2, 0.3, 1.5], [1, 2, 3], np.eye(3))
 
 
+def test_tiff_pages_appended_one_by_one(tmp_path):
+    import tifffile
+
+    vol = asymmetric_volume((4, 5, 6), np.float32)
+    for page in vol:
+        tifffile.imwrite(tmp_path / "a.tif", page, append=True)
+    assert len(tifffile.TiffFile(tmp_path / "a.tif").series) == 4  # what the library makes of it
+    assert np.array_equal(read(tmp_path / "a.tif").data, vol)
+    tifffile.imwrite(tmp_path / "a.tif", np.zeros((3, 3), np.float32), append=True)
+    with pytest.raises(Exception, match="differing shapes"):
+        read(tmp_path / "a.tif")
+
+
 def test_tiff_hyperstack_index_and_rgb(tmp_path):
     import tifffile
 
@@ -360,3 +373,18 @@ def test_differing_slice_sizes_are_refused(tmp_path):
     with pytest.raises(Exception) as err:
         read(stack_zip(tmp_path, slices, order=[0, 1, 2]))
     assert err.value.status == 422 and "differ in size" in err.value.message
+
+
+def test_single_file_inside_a_zip(tmp_path):
+    import nibabel as nib
+
+    vol = asymmetric_volume((3, 4, 5), np.int16)
+    nib.save(
+        nib.Nifti1Image(vol.transpose(2, 1, 0), affine(OBLIQUE, SPACING, ORIGIN)), str(tmp_path / "v.nii.gz")
+    )
+    members = {"export/v.nii.gz": (tmp_path / "v.nii.gz").read_bytes(), "export/notes.txt": b"hello"}
+    (tmp_path / "v.zip").write_bytes(zip_bytes(members))
+    loaded = read(tmp_path / "v.zip")
+    assert np.array_equal(loaded.data, vol)
+    assert_geometry(loaded, SPACING, ORIGIN, OBLIQUE)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.nii.gz", "v.zip"]  # the temporary copy is gone

@@ -193,13 +193,24 @@ def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Load
     except Exception as exc:
         raise BadRequest(f"not a readable TIFF file: {exc}") from None
     with tif:
-        if len(tif.series) != 1:
-            shapes = ", ".join(str(list(s.shape)) for s in tif.series)
-            raise InvalidRequest(
-                f"the TIFF holds {len(tif.series)} image series of differing shapes ({shapes}); pages of a stack must all be the same size"
-            )
-        series = tif.series[0]
-        axes, shape = series.axes, list(series.shape)
+        if len(tif.series) == 1:
+            series = tif.series[0]
+            axes, shape, dtype, load = series.axes, list(series.shape), series.dtype, series.asarray
+        else:
+            # pages appended one by one form one series each: a stack when they all agree
+            first = tif.series[0]
+            same = all(s.shape == first.shape and s.dtype == first.dtype for s in tif.series)
+            if not same or any(a not in "YXS" for a in first.axes):
+                shapes = ", ".join(f"{list(s.shape)} {s.dtype}" for s in tif.series[:6])
+                raise InvalidRequest(
+                    f"the TIFF holds {len(tif.series)} images of differing shapes ({shapes}); the pages of a "
+                    f"stack must all be the same size and type"
+                )
+            axes, shape, dtype = "Q" + first.axes, [len(tif.series), *first.shape], first.dtype
+
+            def load():
+                return np.stack([s.asarray() for s in tif.series])
+
         comp = next((a for a in "SC" if a in axes), None)
         page_axes = [a for a in axes if a not in "YX" and a != comp]
         if len(page_axes) == 0:
@@ -214,9 +225,13 @@ def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Load
         volumes = shape[axes.index(page_axes[0])] if len(page_axes) == 2 else 1
         index = pick_index(fields, volumes, "TIFF stack")
         ny, nx = shape[axes.index("Y")], shape[axes.index("X")]
-        check_claim(nx * ny * nz, stored_itemsize(series.dtype), max_bytes, f"TIFF stack ({axes} {shape})")
+        check_claim(nx * ny * nz, stored_itemsize(dtype), max_bytes, f"TIFF stack ({axes} {shape})")
+        if max_bytes is not None:  # a 4-D file is decoded whole: bound that too
+            check_claim(
+                int(np.prod(shape)), np.dtype(dtype).itemsize, 4 * max_bytes, f"TIFF file ({axes} {shape})"
+            )
         try:
-            arr = series.asarray()
+            arr = load()
         except Exception as exc:
             raise BadRequest(f"the TIFF data could not be read (truncated?): {exc}") from None
     order = [axes.index(a) for a in page_axes] + [axes.index("Y"), axes.index("X")]

@@ -3,6 +3,8 @@
 - one `.mhd` header (+ its data file): MetaImage;
 - one `.nhdr` header (+ its data file): detached NRRD;
 - images (PNG, TIFF, JPEG), perhaps with notes (.txt, .json, ...): an image stack, slices in natural file-name order;
+- one file of another format (.nii.gz, .nrrd, .mha, .tif, ...), perhaps with notes: that file, copied
+  to a server-made temporary name (only its suffix comes from the archive);
 - otherwise: a DICOM series (files that are not DICOM, such as a DICOMDIR or notes, are skipped).
 Members are read into memory through archive.ZipMembers, with its limits; nothing is extracted.
 """
@@ -10,11 +12,12 @@ Members are read into memory through archive.ZipMembers, with its limits; nothin
 from __future__ import annotations
 
 import io
+import tempfile
 from pathlib import Path
 
 from server.errors import BadRequest
 from server.volumes.archive import ZipMembers
-from server.volumes.readers import Loaded, register
+from server.volumes.readers import Loaded, read_volume, register, suffix_of, supported_suffixes
 
 NOTES = (".txt", ".md", ".json", ".xml", ".csv", ".html", ".pdf")  # may sit beside an image stack
 
@@ -56,6 +59,13 @@ def read_zip(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loade
             return nrrd.read_nrrd_file(
                 io.BytesIO(members.read(header)), fields, max_bytes, _data_file(members, header)
             )
+        real = [n for n in names if not n.lower().endswith(NOTES)]
+        single = suffix_of(real[0]) if len(real) == 1 else None
+        if single in supported_suffixes() and single not in (".zip", ".dcm"):
+            with tempfile.NamedTemporaryFile(suffix=single, dir=path.parent) as tmp:
+                tmp.write(members.read(real[0]))
+                tmp.flush()
+                return read_volume(Path(tmp.name), real[0], fields, max_bytes)
         pictures = images.image_names(names)
         others = [n for n in names if n not in pictures]
         if pictures and all(n.lower().endswith(NOTES) for n in others):
