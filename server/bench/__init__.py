@@ -1,0 +1,13 @@
+"""Speed-vs-error benchmark of the GL renderer against the float64 reference renderer.
+
+`voxcast bench` (or `python -m server.bench`) renders a fixed set of scenes — a synthetic CT-like head
+phantom and the real Colin27 MRI head of ../shared/data — in composite (unshaded and shaded), MIP and
+isosurface modes, sweeping sample_distance and samples_per_pixel. For each point it measures the warm GL
+render time (median of several frames) and the error against the converged reference image
+(server/core/reference.py, same scene and sub-pixel pattern): RMSE and max abs over the float RGBA output.
+It prints a table and writes results.json and speed_vs_error.png (matplotlib, the `bench` extra).
+"""
+
+from server.bench.run import main
+
+__all__ = ["main"]

@@ -1,0 +1,3 @@
+from server.bench.run import main
+
+raise SystemExit(main())

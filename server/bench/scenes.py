@@ -1,0 +1,108 @@
+"""The benchmark's fixed scenes: volumes (synthetic CT-like phantom, real MRI) and the scenes rendered of them.
+
+Everything is deterministic: the phantom is analytic, the MRI is read byte for byte from ../shared/data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from server.volumes.model import Geometry
+
+MRI_PATH = Path(__file__).resolve().parents[3] / "shared" / "data" / "colin27_ch2_mricron" / "ch2.nii.gz"
+
+
+@dataclass(frozen=True)
+class BenchVolume:
+    name: str
+    data: np.ndarray  # (nz, ny, nx)
+    geometry: Geometry
+
+
+@dataclass(frozen=True)
+class BenchScene:
+    name: str
+    volume: str  # BenchVolume.name
+    scene: dict  # a Scene body without width/height/sample_distance/samples_per_pixel
+
+
+def ct_phantom(n: int = 96) -> BenchVolume:
+    """A CT-like head in Hounsfield units (int16): air, scalp, a bone shell, brain, ventricles, calcifications.
+
+    Edges are smooth over ~1 voxel (a logistic profile), as a scanner's point spread makes them.
+    """
+    nz = int(n * 0.75)
+    z, y, x = np.meshgrid(np.linspace(-1, 1, nz), np.linspace(-1, 1, n), np.linspace(-1, 1, n), indexing="ij")
+    r = np.sqrt((x / 0.85) ** 2 + (y / 0.95) ** 2 + (z / 0.9) ** 2)
+    edge = 1.5 / n  # ~1 voxel in these units
+
+    def inside(rr, radius):
+        return 1.0 / (1.0 + np.exp(np.clip((rr - radius) / edge, -50, 50)))
+
+    hu = -1000.0 + 1040.0 * inside(r, 0.92)  # soft tissue (40 HU)
+    shell = inside(r, 0.86) - inside(r, 0.78)
+    hu += 960.0 * shell  # bone ~1000 HU
+    brain = inside(r, 0.78)
+    hu += (30.0 - 40.0) * brain + 8.0 * np.sin(9 * x) * np.sin(7 * y) * brain  # grey/white texture
+    vent = np.sqrt(((np.abs(x) - 0.15) / 0.1) ** 2 + (y / 0.3) ** 2 + ((z - 0.1) / 0.15) ** 2)
+    hu -= 30.0 * inside(vent, 1.0)  # CSF (~0 HU)
+    for cx, cy, cz in ((0.3, -0.2, 0.2), (-0.25, 0.35, -0.1), (0.05, 0.1, 0.45)):
+        d = np.sqrt((x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2)
+        hu += 700.0 * inside(d, 0.05)  # calcifications
+    return BenchVolume("ct_phantom", np.round(hu).astype(np.int16), Geometry(spacing=(1.0, 1.0, 1.5)))
+
+
+def mri_head() -> BenchVolume:
+    """Colin27 'ch2' T1 head (181 x 217 x 181, uint8, 1 mm, RAS), read with nibabel."""
+    import nibabel as nib
+
+    img = nib.load(str(MRI_PATH))
+    vol = np.asanyarray(img.dataobj)  # (i, j, k)
+    a = img.affine
+    spacing = np.linalg.norm(a[:3, :3], axis=0)
+    direction = a[:3, :3] / spacing
+    geometry = Geometry(spacing=tuple(map(float, spacing)), origin=tuple(map(float, a[:3, 3])),
+                        direction=tuple(tuple(map(float, row)) for row in direction))
+    return BenchVolume("mri_ch2", np.ascontiguousarray(vol.transpose(2, 1, 0)), geometry)
+
+
+def camera_for(vol: BenchVolume, azimuth_deg: float = 35.0, elevation_deg: float = 20.0,
+               distance: float = 2.2, fov_deg: float = 30.0) -> dict:
+    nz, ny, nx = vol.data.shape
+    g = vol.geometry
+    centre = g.index_to_world(np.array([nx - 1, ny - 1, nz - 1]) / 2.0)
+    diag = float(np.linalg.norm((np.array([nx, ny, nz]) - 1) * np.asarray(g.spacing)))
+    az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
+    # RAS: look at the face (+y anterior) from the front-right, slightly above
+    eye = centre + distance * diag * np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
+    return {"position": eye.tolist(), "target": centre.tolist(), "up": [0, 0, 1], "fov_deg": fov_deg}
+
+
+SHADING = {"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 24}
+
+
+def bench_scenes(volumes: dict[str, BenchVolume]) -> list[BenchScene]:
+    ct, mri = volumes["ct_phantom"], volumes["mri_ch2"]
+    ct_tf = {"color": [[-1000, 0, 0, 0], [-100, 0.8, 0.45, 0.3], [100, 0.95, 0.75, 0.6], [300, 1, 1, 0.95]],
+             "opacity": [[-1000, 0], [-200, 0], [20, 0.02], [80, 0.03], [250, 0.3], [1200, 0.8]],
+             "unit_distance": 1.0}
+    mri_tf = {"color": [[0, 0, 0, 0], [60, 0.9, 0.6, 0.5], [120, 1, 0.9, 0.8], [255, 1, 1, 1]],
+              "opacity": [[0, 0], [30, 0], [70, 0.05], [140, 0.15], [255, 0.5]], "unit_distance": 1.0}
+    mip_tf = {"color": [[-1000, 0, 0, 0], [1800, 1, 1, 1]], "opacity": [[-1000, 0], [1800, 1]]}
+    iso_tf = {"color": [[0, 0.95, 0.9, 0.8]], "opacity": [[0, 1]]}
+    cam_ct, cam_mri = camera_for(ct), camera_for(mri)
+    return [
+        BenchScene("ct_composite", "ct_phantom", {"camera": cam_ct, "transfer_function": ct_tf}),
+        BenchScene("ct_composite_shaded", "ct_phantom",
+                   {"camera": cam_ct, "transfer_function": ct_tf, "shading": SHADING}),
+        BenchScene("ct_mip", "ct_phantom", {"camera": cam_ct, "transfer_function": mip_tf, "mode": "mip"}),
+        BenchScene("ct_iso_bone", "ct_phantom", {"camera": cam_ct, "transfer_function": iso_tf,
+                                                 "mode": "isosurface", "iso_value": 300.0, "shading": SHADING}),
+        BenchScene("mri_composite_shaded", "mri_ch2",
+                   {"camera": cam_mri, "transfer_function": mri_tf, "shading": SHADING}),
+        BenchScene("mri_iso_skin", "mri_ch2", {"camera": cam_mri, "transfer_function": iso_tf,
+                                               "mode": "isosurface", "iso_value": 60.0, "shading": SHADING}),
+    ]
