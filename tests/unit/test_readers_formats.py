@@ -388,3 +388,14 @@ def test_single_file_inside_a_zip(tmp_path):
     assert np.array_equal(loaded.data, vol)
     assert_geometry(loaded, SPACING, ORIGIN, OBLIQUE)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["v.nii.gz", "v.zip"]  # the temporary copy is gone
+
+
+def test_nifti_units_in_metres_become_mm(tmp_path):
+    data = asymmetric_volume((3, 4, 5), np.uint8).transpose(2, 1, 0)
+    path = nifti(tmp_path, data, "m.nii", sform=(affine(np.eye(3), [0.001, 0.002, 0.003], [0.1, 0, 0]), 1))
+    import nibabel as nib
+
+    img = nib.load(str(path))
+    img.header.set_xyz_units("meter")
+    nib.save(img, str(path))
+    assert_geometry(read(path), [1, 2, 3], [100, 0, 0], np.eye(3))

@@ -75,6 +75,17 @@ def _numbers(keys: dict[str, str], key: str, count: int, default: list[float]) -
     return values
 
 
+def _int(keys: dict[str, str], key: str, default: int, minimum: int) -> int:
+    raw = keys.get(key, "").strip()
+    try:
+        value = int(raw) if raw else default
+    except ValueError:
+        value = minimum - 1
+    if value < minimum:
+        raise BadRequest(f"the MetaImage {key} must be an integer >= {minimum}; got {raw[:40]!r}")
+    return value
+
+
 def _flag(keys: dict[str, str], key: str) -> bool:
     return keys.get(key, "false").strip().lower() in ("true", "1", "yes")
 
@@ -105,7 +116,7 @@ def read_metaimage(
             f"the MetaImage ElementType {etype!r} is not supported; use one of {', '.join(ELEMENT_TYPES)}"
         )
     dtype = np.dtype((">" if _flag(keys, "binarydatabyteordermsb") else "<") + ELEMENT_TYPES[etype])
-    channels = int(keys.get("elementnumberofchannels", "1") or 1)
+    channels = _int(keys, "elementnumberofchannels", 1, minimum=1)
 
     count = int(np.prod(sizes, dtype=np.int64)) * channels
     volumes = sizes[3] if ndims == 4 else 1
@@ -126,7 +137,7 @@ def read_metaimage(
     else:
         data_fh = io.BytesIO(data_file(name))
     compressed = _flag(keys, "compresseddata")
-    header_size = int(keys.get("headersize", "0") or 0)
+    header_size = _int(keys, "headersize", 0, minimum=-1)
     if header_size == -1 and not compressed:
         data_fh.seek(-count * dtype.itemsize, io.SEEK_END)
     elif header_size > 0:
