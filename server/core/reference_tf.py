@@ -112,7 +112,7 @@ class FieldRef:
         p = self._clamp(p)
         if interpolation == "nearest":
             idx = np.minimum(np.floor(p + 0.5).astype(np.int64), self.n - 1)
-            return self.flat[idx @ self.stride]
+            return self.flat.take(idx[..., 0] + idx[..., 1] * self.stride[1] + idx[..., 2] * self.stride[2])
         return self._trilinear(p, gradient=False)[0]
 
     def value_and_gradient(self, p: np.ndarray, interpolation: str = "linear") -> tuple[np.ndarray, np.ndarray]:
@@ -128,8 +128,8 @@ class FieldRef:
     def _trilinear(self, p: np.ndarray, gradient: bool):
         i0 = np.minimum(np.floor(p).astype(np.int64), self.n - 2)
         f = p - i0
-        base = i0 @ self.stride
         sx, sy, sz = (int(s) for s in self.stride)
+        base = i0[..., 0] + i0[..., 1] * sy + i0[..., 2] * sz  # (an integer matmul is slow in numpy)
         take = self.flat.take
         c000, c100 = take(base), take(base + sx)
         c010, c110 = take(base + sy), take(base + sy + sx)
