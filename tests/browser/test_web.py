@@ -55,6 +55,7 @@ class RenderLog:
 
     def __init__(self, page):
         self.bodies: list[dict] = []
+        self.failed: list[dict] = []
         self.in_flight = 0
         self.max_in_flight = 0
         page.on("request", self._start)
@@ -74,6 +75,8 @@ class RenderLog:
     def _end(self, req):
         if self._is_render(req):
             self.in_flight -= 1
+            if req.failure:
+                self.failed.append(req.post_data_json)
 
 
 def drag(page, x0: float, y0: float, dx: float, dy: float, steps: int = 25, pause: float = 0.03, **down):
@@ -158,6 +161,80 @@ def test_orbit_drops_stale_states_and_refines(page):
     wait_still(page, v1)
     moved = np.subtract(pan.bodies[-1]["camera"]["target"], last["camera"]["target"])
     assert np.linalg.norm(moved) > 1.0, "shift-drag did not pan"
+
+
+def test_a_still_in_flight_is_aborted_when_interaction_resumes(page):
+    v0 = wait_still(page)
+    log = RenderLog(page)
+    box = page.locator("#viewport").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
+    page.wait_for_function("() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.inflight?.quality === 'still'")
+    drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
+    wait_still(page, v0)
+    # (No in-flight count here: the browser reports the aborted request's end after the next one began.)
+    assert [b["format"] for b in log.failed] == ["png"], "the stale still was not aborted"
+    assert log.bodies[-1]["format"] == "png"
+
+
+def test_tf_editor_add_delete_colour_and_presets(page):
+    v0 = wait_still(page)
+    points = page.locator("[data-testid=tf-editor] .tf-point")
+    n0 = points.count()
+    box = page.locator("[data-testid=tf-editor] svg").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.3)
+    assert points.count() == n0 + 1
+    page.keyboard.press("Delete")
+    assert points.count() == n0
+    p = points.nth(2).bounding_box()
+    page.mouse.dblclick(p["x"] + p["width"] / 2, p["y"] + p["height"] / 2)
+    assert points.count() == n0 - 1
+    stops = page.locator(".tf-stop")
+    s0 = stops.count()
+    bar = page.locator("#tf-bar").bounding_box()
+    page.mouse.click(bar["x"] + bar["width"] * 0.7, bar["y"] + bar["height"] / 2)
+    assert stops.count() == s0 + 1
+    # A click on a stop arms the colour picker for it; picking a colour changes that stop.
+    page.evaluate("""() => { const t = window.voxcast.tf; t.pickColour(1);
+                      const p = document.getElementById('tf-picker'); p.value = '#00ff00'; p.dispatchEvent(new Event('input')); }""")
+    assert page.evaluate("window.voxcast.tf.getTF().color[1]")[1:] == [0, 1, 0]
+    wait_still(page, v0)
+    page.select_option("#preset", "mip-greyscale.json")
+    assert page.input_value("[data-testid=mode]") == "mip"
+    tf = page.evaluate("window.voxcast.tf.getTF()")
+    assert tf["color"][0][0] == 0 and tf["color"][-1][0] == 254  # built for the demo's range 0..254
+    urls: list[str] = []
+    page.on("request", lambda r: "/slice?" in r.url and urls.append(r.url))
+    page.check("#threshold-on")
+    page.wait_for_function("() => document.querySelector('#threshold-out').textContent !== ''")
+    page.wait_for_timeout(300)
+    assert any("threshold=" in u for u in urls)
+    assert page.errors == []
+
+
+def test_touch_orbit_and_pinch(page):
+    v0 = wait_still(page)
+    cdp = page.context.new_cdp_session(page)
+    b = page.locator("#viewport").bounding_box()
+    cx, cy = b["x"] + b["width"] / 2, b["y"] + b["height"] / 2
+    cam = "window.voxcast.viewer.camera"
+    az0, d0 = page.evaluate(f"[{cam}.azimuth, {cam}.distance]")
+
+    def touch(kind, pts):
+        cdp.send("Input.dispatchTouchEvent", {"type": kind, "touchPoints": pts})
+
+    touch("touchStart", [{"x": cx, "y": cy}])
+    for k in range(1, 10):
+        touch("touchMove", [{"x": cx + 10 * k, "y": cy}])
+    touch("touchEnd", [])
+    assert page.evaluate(f"{cam}.azimuth") < az0 - 10
+    touch("touchStart", [{"x": cx - 20, "y": cy, "id": 1}, {"x": cx + 20, "y": cy, "id": 2}])
+    for k in range(1, 10):
+        touch("touchMove", [{"x": cx - 20 - 6 * k, "y": cy, "id": 1}, {"x": cx + 20 + 6 * k, "y": cy, "id": 2}])
+    touch("touchEnd", [])
+    assert page.evaluate(f"{cam}.distance") < 0.5 * d0  # fingers spread: closer
+    wait_still(page, v0)
 
 
 def test_copied_scene_reproduces_the_frame(page, service):

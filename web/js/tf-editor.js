@@ -10,6 +10,7 @@
 
 const SVG = "http://www.w3.org/2000/svg";
 const PAD = 6; // px kept free around the curve so end points stay grabbable
+const DOUBLE_MS = 400;
 
 export const hexOf = (r, g, b) => "#" + [r, g, b].map((c) => Math.round(Math.max(0, Math.min(1, c)) * 255).toString(16).padStart(2, "0")).join("");
 export const rgbOf = (hex) => [1, 3, 5].map((n) => parseInt(hex.slice(n, n + 2), 16) / 255);
@@ -102,7 +103,12 @@ export class TFEditor {
       const x = e.clientX - left;
       const y = e.clientY - top;
       let n = Number(e.target.dataset?.index);
-      if (!(e.target.classList.contains("tf-point") && Number.isInteger(n))) {
+      const onPoint = e.target.classList.contains("tf-point") && Number.isInteger(n);
+      if (onPoint && this.isDoubleClick("opacity", n)) {
+        this.remove({ kind: "opacity", index: n });
+        return;
+      }
+      if (!onPoint) {
         // Click on empty space: a new point there, grabbed at once so click-and-drag places it.
         const v = Math.max(this.range[0], Math.min(this.range[1], this.vOf(x, w)));
         const a = Math.max(0, Math.min(1, this.aOf(y, h)));
@@ -135,10 +141,6 @@ export class TFEditor {
     };
     svg.addEventListener("pointerup", end);
     svg.addEventListener("pointercancel", end);
-    svg.addEventListener("dblclick", (e) => {
-      const n = Number(e.target.dataset?.index);
-      if (e.target.classList.contains("tf-point") && Number.isInteger(n)) this.remove({ kind: "opacity", index: n });
-    });
     root.addEventListener("keydown", (e) => {
       if ((e.key === "Delete" || e.key === "Backspace") && this.selected) {
         this.remove(this.selected);
@@ -157,6 +159,11 @@ export class TFEditor {
       if (e.button !== 0) return;
       let n = Number(e.target.dataset?.index);
       const onStop = e.target.classList.contains("tf-stop") && Number.isInteger(n);
+      if (onStop && this.isDoubleClick("color", n)) {
+        clearTimeout(this.pickTimer);
+        this.remove({ kind: "color", index: n });
+        return;
+      }
       if (!onStop) {
         const v = valueAt(e.clientX);
         n = this.tf.color.findIndex((p) => p[0] > v);
@@ -187,11 +194,9 @@ export class TFEditor {
       const { index, moved } = this.drag;
       this.drag = null;
       this.hooks.end();
-      if (!moved) this.pickColour(index); // a click (no drag) on a stop opens the colour picker
-    });
-    bar.addEventListener("dblclick", (e) => {
-      const n = Number(e.target.dataset?.index);
-      if (e.target.classList.contains("tf-stop") && Number.isInteger(n)) this.remove({ kind: "color", index: n });
+      // A click (no drag) on a stop opens the colour picker, once it is clear it was not a double click.
+      clearTimeout(this.pickTimer);
+      if (!moved) this.pickTimer = setTimeout(() => this.pickColour(index), DOUBLE_MS);
     });
     picker.addEventListener("input", () => {
       const n = this.pickerIndex;
@@ -200,6 +205,20 @@ export class TFEditor {
       this.draw();
       this.hooks.change();
     });
+  }
+
+  /** A second press on the same point within DOUBLE_MS. Detected by hand rather than with `dblclick`,
+   * because every draw replaces the SVG nodes (the browser then sees two different targets), and so
+   * that a double tap works on touch screens too. */
+  isDoubleClick(kind, index) {
+    const now = performance.now();
+    const last = this.lastPress;
+    this.lastPress = { kind, index, t: now };
+    if (last && last.kind === kind && last.index === index && now - last.t < DOUBLE_MS) {
+      this.lastPress = null;
+      return true;
+    }
+    return false;
   }
 
   pickColour(n) {
