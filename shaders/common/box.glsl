@@ -9,7 +9,7 @@ vec2 ray_box(Ray r, vec3 hi) {
         float o = r.origin[a];
         float d = r.dir[a];
         if (abs(d) < 1e-12) {
-            if (o < 0.0 || o > hi[a]) return vec2(1.0, 0.0);
+            if (o < -1e-5 || o > hi[a] + 1e-5) return vec2(1.0, 0.0);  // slack: float32 pixel positions
         } else {
             float ta = (0.0 - o) / d;
             float tb = (hi[a] - o) / d;

@@ -45,17 +45,18 @@ def test_rays_parallel_to_an_axis_in_faces_and_along_edges_exact_positions(gl, r
 
 
 def test_rays_in_faces_when_pixel_positions_round(gl, renderer):
-    # Pixel centres (2(col + .5)/9 - 1) * 4.5 are integers in exact arithmetic but not in floating point:
-    # the rays meant to lie in the faces y = 0, y = 4, z = 0, z = 4 land within ~1e-6 voxel of them, on
-    # either side. The contract's rays lie exactly in the faces (closed box): the reference allows 1e-9
-    # voxel; a float32 renderer needs ~1e-5 voxel of slack on an axis the ray is parallel to.
+    # Pixel centres (2(col + .5)/9 - 1) * 4.5 are the integers -4..4 in exact arithmetic, but in float32
+    # they round towards 0 (e.g. 0.99999994). With the image centre outside the box (y = z = -1), the rays
+    # meant to lie in the faces y = 0 and z = 0 (offset +1) land ~6e-8 voxel OUTSIDE them. The contract's
+    # rays lie exactly in the faces (closed box): the reference allows 1e-9 voxel of slack on an axis the
+    # ray is parallel to; a float32 renderer needs ~1e-5.
     vol = volume(np.full((5, 5, 5), 100.0, np.float32))
     sc = scene(width=9, height=9, transfer_function=constant_tf(0.2), background=BG, sample_distance=0.25,
-               camera={"position": [-3, 2, 2], "target": [0, 2, 2], "up": [0, 0, 1],
+               camera={"position": [-3, -1, -1], "target": [0, -1, -1], "up": [0, 0, 1],
                        "projection": "orthographic", "ortho_height": 9.0})
     img = render(gl, renderer, vol, sc)
     ref = render_reference(vol.data, vol.geometry, sc)
-    assert (ref[..., 3] > 0).sum() == 25
+    assert (ref[..., 3] > 0).sum() == 16  # y, z in {0, 1, 2, 3}
     bad = np.argwhere(np.abs(img - ref).max(axis=-1) > 2e-6)
     assert not len(bad), f"pixels (row, col) {bad.tolist()} differ: rays in a face are missed"
 
