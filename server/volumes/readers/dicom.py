@@ -306,6 +306,12 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
             f = frames[k]
             if f.slope == 1 and f.intercept == 0:
                 out[k] = plane
+            elif out.dtype.kind in "iu":  # an integral rescale (see _value_type): exact in int32
+                v = plane.astype(np.int32) * int(f.slope) + int(f.intercept)
+                info = np.iinfo(out.dtype)
+                if v.size and (v.min() < info.min or v.max() > info.max):
+                    out = out.astype(np.int32)  # values beyond BitsStored: widen, narrowed again below
+                out[k] = v
             else:
                 out[k] = plane.astype(np.float64) * f.slope + f.intercept
     if out.dtype == np.int32:
