@@ -61,6 +61,27 @@ def test_rays_in_faces_when_pixel_positions_round(gl, renderer):
     assert not len(bad), f"pixels (row, col) {bad.tolist()} differ: rays in a face are missed"
 
 
+def test_rays_in_a_face_of_a_rotated_volume(gl, renderer):
+    # The same face rays through a volume whose direction matrix turns it 30 degrees about z. In index
+    # space the rays' j component is ~1e-17 in float64 but ~1e-8 after a float32 matrix product, and
+    # their j coordinate ~1e-7 off the face: a slab test that treats that as a real crossing cuts the
+    # chord at t = -o/d, anywhere along the ray.
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    d = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    vol = volume(np.full((5, 5, 5), 100.0, np.float32), direction=d)
+    fwd = d[:, 0]
+    centre = d @ np.array([-3.0, -1.0, -1.0])  # index (-3, -1, -1): outside, in line with j = k = -1
+    sc = scene(width=9, height=9, transfer_function=constant_tf(0.2), background=BG, sample_distance=0.25,
+               camera={"position": centre.tolist(), "target": (centre + fwd).tolist(), "up": [0, 0, 1],
+                       "projection": "orthographic", "ortho_height": 9.0})
+    img = render(gl, renderer, vol, sc)
+    ref = render_reference(vol.data, vol.geometry, sc)
+    assert (ref[..., 3] > 0).sum() == 16
+    bad = np.argwhere(np.abs(img - ref).max(axis=-1) > 2e-5)
+    assert not len(bad), (f"pixels (row, col) {bad.tolist()} differ, e.g. GL {img[tuple(bad[0])]} vs "
+                          f"reference {ref[tuple(bad[0])]}" if len(bad) else "")
+
+
 @pytest.mark.parametrize("where", ["on_face", "inside"])
 def test_camera_on_a_face_and_inside_the_volume(gl, renderer, where):
     vol = volume(blob(), spacing=(1.0, 1.5, 0.8))
