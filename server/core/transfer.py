@@ -7,25 +7,32 @@ extinction `sigma = -ln(1 - alpha) / unit_distance`, so a step of length d has o
 `1 - (1 - alpha)^(d / unit_distance)` (alpha = 1 is opaque at once).
 
 About the lookup table (what the shader samples with linear filtering):
-- It spans [lo, hi] = the data range narrowed to the span of the TF's points (constant beyond them),
-  widened by one cell on each side so a step at an end point keeps its limit from below.
-- It has N = clamp(4 * (hi - lo) + 1, 4096, 16384) entries for integer data (at least 4 entries per data
-  unit up to the 16384 every GL 4.5 implementation supports) and 4096 for float data; resolution
-  h = (hi - lo) / (N - 1). For uint8 data h <= 0.0625 data units; for full-range uint16 data h = 4 units.
-- Error: entries are the exact TF, and between entries the table is linear, so the table is EXACT on every
-  piece whose end points fall on entries; within one cell h of a point the error is at most
-  |slope change| * h / 4 at a kink, and a step of height J becomes a ramp of width h (error up to J only
-  for values within h of the step). On NVIDIA the filter weights are 8-bit (1/256 of a cell), adding at
-  most |slope| * h / 512.
-"""
+- It spans the data range narrowed to the span of the TF's points (the TF is constant beyond them),
+  widened by one cell on each side so a step at an end point keeps its limit from below / above.
+- Its entries sit on a DYADIC grid when the range's ends allow it: value = e * h for integers e, with h
+  a power of two, so every TF point at a multiple of h (every integer point whenever h <= 1) is an entry
+  exactly, and the entry AT a step holds the last point's value, as the contract says. When an end of
+  the range is not a multiple of h (e.g. full-range 16-bit data), a uniform grid whose first and last
+  inner entries are exactly the ends is used instead.
+- Size: a budget of max(8192, 4 per data unit) entries for integer data, 8192 for float data, never more
+  than 16384 (the GL_MAX_TEXTURE_SIZE every GL 4.5 driver has); h is the smallest power of two within
+  the budget (dyadic grid) or exactly the budget (uniform grid). A TF over the full range of uint8
+  data: h = 1/32; 12-bit data [0, 4095]: h = 4095/16379 (uniform; [0, 4096] would be dyadic with h = 1/2);
+  full-range 16-bit data: h = 65535/16379 ~ 4.
+- Error: entries are the exact TF, and between entries the table is linear, so it is EXACT on every
+  piece whose end points are entries (always, for integer points when h <= 1); a point between entries
+  costs at most |slope change| * h / 4 within that cell, and a step at a non-entry value becomes a ramp
+  over the one cell holding it. A step at an entry s ramps over [s - h, s): values there blend the two
+  limits. On NVIDIA the filter weights are 8-bit (1/256 of a cell), adding at most |slope| * h / 512."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-MIN_TABLE_SIZE = 4096
+TABLE_BUDGET = 8192  # entries at most for float data (the dyadic grid then has 4096 to 8192)
 MAX_TABLE_SIZE = 16384  # GL 4.5's minimum GL_MAX_TEXTURE_SIZE: portable to every driver
 ENTRIES_PER_UNIT_INTEGER = 4
 
@@ -83,10 +90,11 @@ class TransferTable:
 
 
 def table_size(lo: float, hi: float, integer_data: bool) -> int:
+    """The most entries the table may have for data spanning [lo, hi] (before the dyadic rounding)."""
     if not integer_data:
-        return MIN_TABLE_SIZE
+        return TABLE_BUDGET
     want = int(np.ceil(ENTRIES_PER_UNIT_INTEGER * (hi - lo))) + 1
-    return int(np.clip(want, MIN_TABLE_SIZE, MAX_TABLE_SIZE))
+    return int(np.clip(want, TABLE_BUDGET, MAX_TABLE_SIZE - 2))
 
 
 def build_table(color, opacity, value_range: tuple[float, float], integer_data: bool) -> TransferTable:
@@ -101,11 +109,18 @@ def build_table(color, opacity, value_range: tuple[float, float], integer_data: 
         lo, hi = dmin, dmax
     if not hi > lo:  # constant volume
         lo, hi = dmin - 0.5, dmin + 0.5
-    n = table_size(lo, hi, integer_data)
-    h = (hi - lo) / (n - 3)
-    lo, hi = lo - h, hi + h  # one cell of margin: an end-point step keeps its limit from below/above
-    x = np.linspace(lo, hi, n)
-    return TransferTable(lo, hi, evaluate(c, o, x).astype(np.float32))
+    budget = table_size(lo, hi, integer_data)
+    # (A) a dyadic grid, entries at multiples of a power of two h: every TF point that is a multiple of
+    # h (every integer point when h <= 1) is an entry, so steps there are exact. Used when both ends are
+    # entries too; otherwise (B) a uniform grid from lo to hi, exact at both ends.
+    h = 2.0 ** math.ceil(math.log2((hi - lo) / (budget - 5)))
+    if lo % h == 0 and hi % h == 0:
+        x = np.arange(round(lo / h) - 1, round(hi / h) + 2, dtype=np.float64) * h
+    else:
+        h = (hi - lo) / (budget - 3)
+        x = lo + (np.arange(budget, dtype=np.float64) - 1) * h
+        x[1], x[-2] = lo, hi  # exactly, whatever the rounding of the products
+    return TransferTable(float(x[0]), float(x[-1]), evaluate(c, o, x).astype(np.float32))
 
 
 def extinction(alpha, unit_distance: float) -> np.ndarray:

@@ -28,7 +28,8 @@ DEFAULT_SAMPLES_PER_VOXEL = 2.0
 
 # The gradient counts as vanishing (shading falls back to min(c (ambient + diffuse), 1)) when
 # |grad v| (world) <= GRADIENT_EPSILON_REL * max|v| / max(spacing): a change of one millionth of the
-# data's magnitude per voxel, ten times above float32 filtering noise (~6e-8 relative).
+# data's magnitude per voxel. The gradient comes from exactly fetched samples, so a constant region has
+# exactly 0; the threshold sits ~10x above float32 rounding of differences of values near max|v|.
 GRADIENT_EPSILON_REL = 1e-6
 
 MAX_SPP = 64  # the shader's u_offsets array
@@ -116,7 +117,8 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     uniforms: dict[str, Any] = {
         "u_dims": tuple(float(n) for n in volume.dims),
         "u_value_bounds": (float(vmin), float(vmax)),
-        "u_tf_affine": table.coord_affine(),
+        "u_tf_affine": _split_affine(*table.coord_affine()),
+        "u_value_norm": value_norm(vmin, vmax),
         "u_unit_distance": float(tf.unit_distance),
         "u_resolution": (float(scene.width), float(scene.height)),
         "u_orthographic": cam.projection == "orthographic",
@@ -133,7 +135,9 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_offsets": offsets,
         "u_background": tuple(float(c) for c in scene.background),
         "u_gradient_to_world": _mat3(np.linalg.inv(m[:3, :3]).T),
-        "u_gradient_epsilon": GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) / max(g.spacing),
+        # in units of u_value_norm; the renderer adds u_gradient_scale (it knows the texel format)
+        "u_gradient_epsilon": GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) * value_norm(vmin, vmax)
+        / max(g.spacing),
         "u_light": tuple(-cam.forward),
         "u_ambient": shading.ambient if shading else 0.0,
         "u_diffuse": shading.diffuse if shading else 0.0,
@@ -153,6 +157,21 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         tf_table=table,
         max_samples_per_ray=per_ray,
     )
+
+
+def value_norm(vmin: float, vmax: float) -> float:
+    """A power of two close to 1 / max|v| that stays a normal float32 (values up to 2^128 map to <= 4)."""
+    top = max(abs(vmin), abs(vmax))
+    if top == 0.0:
+        return 1.0
+    return float(2.0 ** max(-math.ceil(math.log2(top)), -126))
+
+
+def _split_affine(a: float, b: float) -> tuple[float, float, float]:
+    """x * a + b as (x * a1) * a2 + b with a1 a power of two ~ sqrt(a): both factors are normal float32
+    numbers even when a is not (a TF over values near 3e38 has a ~ 1e-39)."""
+    a1 = 2.0 ** round(math.log2(a) / 2)
+    return (a1, a / a1, b)
 
 
 def _mat3(a: np.ndarray) -> tuple[float, ...]:

@@ -2,7 +2,7 @@
 // extinction and the contract's shading.
 
 vec4 transfer(float v) {
-    return texture(u_tf, vec2(v * u_tf_affine.x + u_tf_affine.y, 0.5));
+    return texture(u_tf, vec2((v * u_tf_affine.x) * u_tf_affine.y + u_tf_affine.z, 0.5));
 }
 
 // sigma(alpha) = -ln(1 - alpha) / unit_distance. A series below alpha = 0.01 keeps float32 precision

@@ -4,9 +4,11 @@ uniform sampler3D u_volume;      // the volume at its native precision, GL_LINEA
 uniform vec3 u_dims;             // (nx, ny, nz)
 uniform vec2 u_value_affine;     // data value = texel * x + y (undoes normalisation, and int bias)
 uniform vec2 u_value_bounds;     // (min, max) of the data: lets MIP / MinIP stop early
+uniform float u_value_norm;      // 1 / max|v| (1 for all-zero data): keeps sums of values finite
 
 uniform sampler2D u_tf;          // (N x 1) RGBA32F lookup table of the transfer function
-uniform vec2 u_tf_affine;        // texture coordinate = value * x + y
+uniform vec3 u_tf_affine;        // texture coordinate = (value * x) * y + z (a split so that the scale
+                                 // stays a normal float32 for data near the float32 limits)
 uniform float u_unit_distance;   // the TF's unit_distance (world)
 
 uniform vec2 u_resolution;       // (width, height) of the image
@@ -26,7 +28,8 @@ uniform vec2 u_offsets[64];      // their offsets from the pixel's top-left corn
 uniform vec3 u_background;
 
 uniform mat3 u_gradient_to_world; // index-space gradient -> world gradient: D diag(1 / spacing)
-uniform float u_gradient_epsilon; // |grad v| (world) at or below this counts as vanishing
+uniform float u_gradient_scale;   // texel differences -> data differences * u_value_norm
+uniform float u_gradient_epsilon; // |grad v| (world, times u_value_norm) at or below this vanishes
 uniform vec3 u_light;             // headlight, WORLD: L = V = H = -forward
 uniform float u_ambient;
 uniform float u_diffuse;

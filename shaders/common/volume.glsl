@@ -3,8 +3,7 @@
 //   linear:  GL's trilinear filter at (p + 0.5) / n
 //   nearest: the sample floor(p + 0.5) per axis, fetched exactly (texelFetch, no filter ambiguity)
 // The gradient is always that of the trilinear reconstruction (the contract says so whatever the
-// interpolation): central differences one index unit apart, one-sided on the domain's faces, converted
-// to WORLD units.
+// interpolation), in WORLD units.
 
 float to_data(float texel) { return texel * u_value_affine.x + u_value_affine.y; }
 
@@ -26,13 +25,28 @@ float sample_value(vec3 p) {
 }
 
 #if SHADING
+// The gradient of the trilinear reconstruction itself: the exact derivative of the interpolant in the
+// cell floor(p) (clamped to the last cell, so it is one-sided on the domain's faces), from the cell's 8
+// samples fetched exactly (no filtering error). In units of u_gradient_scale (a power-of-ten-free
+// rescale of the data: only the direction and the vanishing test use it, so no overflow with huge values).
+float texel_at(ivec3 i) { return texelFetch(u_volume, i, 0).r; }
+
 vec3 gradient_world(vec3 p) {
-    vec3 hi = min(p + 1.0, u_dims - 1.0);
-    vec3 lo = max(p - 1.0, vec3(0.0));
+    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
+    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
+    vec3 f = q - vec3(i0);
+    float c000 = texel_at(i0);
+    float c100 = texel_at(i0 + ivec3(1, 0, 0));
+    float c010 = texel_at(i0 + ivec3(0, 1, 0));
+    float c110 = texel_at(i0 + ivec3(1, 1, 0));
+    float c001 = texel_at(i0 + ivec3(0, 0, 1));
+    float c101 = texel_at(i0 + ivec3(1, 0, 1));
+    float c011 = texel_at(i0 + ivec3(0, 1, 1));
+    float c111 = texel_at(i0 + ivec3(1, 1, 1));
     vec3 g = vec3(
-        value_linear(vec3(hi.x, p.y, p.z)) - value_linear(vec3(lo.x, p.y, p.z)),
-        value_linear(vec3(p.x, hi.y, p.z)) - value_linear(vec3(p.x, lo.y, p.z)),
-        value_linear(vec3(p.x, p.y, hi.z)) - value_linear(vec3(p.x, p.y, lo.z))) / (hi - lo);
-    return u_gradient_to_world * g;
+        mix(mix(c100 - c000, c110 - c010, f.y), mix(c101 - c001, c111 - c011, f.y), f.z),
+        mix(mix(c010 - c000, c110 - c100, f.x), mix(c011 - c001, c111 - c101, f.x), f.z),
+        mix(mix(c001 - c000, c101 - c100, f.x), mix(c011 - c010, c111 - c110, f.x), f.y));
+    return u_gradient_to_world * (g * u_gradient_scale);
 }
 #endif

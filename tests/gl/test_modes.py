@@ -126,30 +126,29 @@ def test_isosurface_plane_of_a_linear_field(gl, renderer, shaded):
 
 
 def test_isosurface_refinement_leaves_no_terraces(gl, renderer):
-    """v = i + q (j - c)^2 with oblique rays: the shaded colour depends on where along the ray the hit is,
-    so a hit placed at a sample (a terrace) shows. Expected: the exact first crossing of the trilinear
-    reconstruction (piecewise linear along these rays, found here by dense search + bisection in float64)
-    and the normal from central differences of it, which for this field is (1, 2q(j - c), 0) exactly."""
-    q, c, iso = 0.1, 7.5, 9.0
+    """v = i + q j k (multilinear, so the trilinear reconstruction is the field itself and its gradient
+    (1, q k, q j) is exact), oblique rays: the shaded colour depends on where along the ray the hit is,
+    so a hit placed at a sample (a terrace) shows. Expected: the first crossing, found here by dense search
+    + bisection in float64, and the contract's shading with that gradient."""
+    q, iso = 0.06, 9.0
     k, j, i = np.mgrid[0:N, 0:N, 0:N].astype(np.float64)
-    vol = volume((i + q * (j - c) ** 2).astype(np.float32))
+    vol = volume((i + q * j * k).astype(np.float32))
     tfn = {"color": [[0, 0.8, 0.6, 0.4]], "opacity": [[0, 1.0]]}
     shading = {"ambient": 0.1, "diffuse": 0.8, "specular": 0.3, "shininess": 4}
     fwd = np.array([1.0, 0.35, 0.15])
     eye = np.array([-15.0, 3.5, 4.5])
     cam = {"position": eye.tolist(), "target": (eye + fwd).tolist(), "up": [0, 0, 1],
-           "projection": "orthographic", "ortho_height": 6.0}
+           "projection": "orthographic", "ortho_height": 8.0}
     sc = scene(camera=cam, transfer_function=tfn, mode="isosurface", iso_value=iso, shading=shading,
                sample_distance=1.0, width=24, height=24)
     img = render(gl, renderer, vol, sc)
 
     o, d = to_index(vol, *pixel_rays(sc))
     t0, t1, hit = chord(vol, *pixel_rays(sc))
-    grid_j = np.arange(N, dtype=np.float64)
 
     def f(t):
         p = o + t[..., None] * d
-        return p[..., 0] + np.interp(p[..., 1], grid_j, q * (grid_j - c) ** 2) - iso
+        return p[..., 0] + q * p[..., 1] * p[..., 2] - iso
 
     ts = t0[..., None] + np.linspace(0, 1, 4001) * (t1 - t0)[..., None]
     fs = f(np.moveaxis(ts, -1, 0))
@@ -162,16 +161,16 @@ def test_isosurface_refinement_leaves_no_terraces(gl, renderer):
         up = f(tm) >= 0
         ta, tb = np.where(up, ta, tm), np.where(up, tm, tb)
     p = o + tb[..., None] * d
-    g = np.stack([np.ones_like(p[..., 1]), 2 * q * (p[..., 1] - c), np.zeros_like(p[..., 1])], -1)
+    g = np.stack([np.ones_like(p[..., 1]), q * p[..., 2], q * p[..., 1]], -1)
     ln = np.abs(g @ (-fwd / np.linalg.norm(fwd))) / np.linalg.norm(g, axis=-1)
     want = np.minimum(np.array([0.8, 0.6, 0.4]) * (0.1 + 0.8 * ln)[..., None] + 0.3 * ln[..., None] ** 4, 1)
-    inner = crossing & (p[..., 1] > 1.2) & (p[..., 1] < 13.8) & (tb - t0 > 0.05)
+    inner = crossing & (tb - t0 > 0.05)
     assert inner.sum() > 200
     assert np.all(img[..., 3][inner] == 1.0)
     err = np.abs(img[..., :3][inner] - want[inner]).max()
-    # the colour changes by ~0.03 per voxel along j; a terrace (hit at a sample, 1.0 apart) is off by
-    # up to ~0.01-0.03; refined hits agree to float32 precision
-    assert err < 5e-4, err
+    # the colour changes by ~0.01-0.02 per voxel along the ray; a hit left at a sample (1.0 apart) is off
+    # by up to that; refined hits agree to float32 precision
+    assert err < 2e-4, err
 
 
 @pytest.mark.parametrize("spp", [2, 5, 16])
