@@ -222,9 +222,8 @@ def test_values_near_the_float32_limits(gl, renderer):
         img, _ = compare(gl, renderer, vol, sc, tol, what=str(extra))
         assert img[..., 3].max() > 0.05
     sc = scene(width=16, height=12, transfer_function=tf, background=BG, sample_distance=0.1, camera=cam,
-               mode="isosurface", iso_value=0.0, shading={})
-    # the blob is curved: allow for the central-difference gradient (see test_vs_reference)
-    compare_iso(gl, renderer, vol, sc, tol=0.1)
+               mode="isosurface", iso_value=-0.6 * big, shading={})  # the blob's 200 level
+    compare_iso(gl, renderer, vol, sc)
 
 
 @pytest.mark.parametrize("dtype", ["int16", "uint16"])

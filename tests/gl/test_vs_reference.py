@@ -17,10 +17,10 @@ Tolerances (max abs over RGB and alpha) and why:
   surface tangentially may hit in one and miss in the other); where both hit, 2e-3 (the GL refines the
   crossing to ~d/16, and the shading of a multilinear field is exact in both).
 - shading (composite and isosurface) is compared on a MULTILINEAR field (span of 1, x, y, z, xy, yz, zx,
-  xyz): its trilinear interpolant is the field itself, so any consistent gradient of it is exact. On a
-  curved field the contract's gradient (that of the trilinear reconstruction) and the GL's (central
-  differences one voxel apart) differ: test_shading_uses_the_gradient_of_the_trilinear_reconstruction
-  shows it.
+  xyz), whose trilinear interpolant is the field itself, and on the curved blob, where the contract's
+  gradient (that of the trilinear reconstruction) differs from e.g. central differences by up to 6e-2 in
+  the shaded colour (the GL used those until abc1147). That gradient jumps at cell faces, so a shaded
+  composite integrand is discontinuous there and both schemes are first order: 3e-3 on the blob.
 """
 
 from __future__ import annotations
@@ -159,11 +159,18 @@ def test_shading_uses_the_gradient_of_the_trilinear_reconstruction(gl, renderer)
     """The contract: N = -grad v / |grad v| with grad the gradient of the TRILINEAR reconstruction.
 
     On a smooth curved field (a Gaussian blob) that gradient and central differences one voxel apart
-    differ by O(voxel * curvature): here up to ~5e-2 in the shaded colour. The reference takes the
+    differ by O(voxel * curvature): here up to ~6e-2 in the shaded colour. The reference takes the
     analytic gradient of the trilinear interpolant in the cell floor(x) (one-sided on the faces).
-    Tolerance 5e-3: what the refinement of the crossing (~d/16) and float32 leave.
+    Tolerance 1e-4: what the refinement of the crossing and float32 leave (measured 3e-7).
     """
     vol = blob_volume()
     sc = scene(width=24, height=20, camera=NEAR_CAM, transfer_function=TF, sample_distance=D, background=BG,
                mode="isosurface", iso_value=400.0, shading={})
-    compare_iso(gl, renderer, vol, sc, tol=5e-3)
+    compare_iso(gl, renderer, vol, sc, tol=1e-4)
+
+
+def test_composite_shaded_on_a_curved_field(gl, renderer):
+    vol = blob_volume()
+    sc = scene(width=24, height=20, camera=CAM, transfer_function=TF, sample_distance=D, background=BG,
+               shading={"ambient": 0.1, "diffuse": 0.7, "specular": 0.5, "shininess": 16})
+    compare(gl, renderer, vol, sc, 3e-3, what="shaded blob")
