@@ -4,10 +4,11 @@ Runs off the GL thread (the router calls it through asyncio.to_thread). 8-bit fo
 round(255 clamp(value, 0, 1)) per RGB channel with no transfer curve; `npy` is the float32 frame itself.
 Every encoder is deterministic (same frame -> same bytes), which is what makes the ETag meaningful.
 
-Settings, from measurement on this platform (512x512 render of the demo head, Pillow; see the report in
-README / the commit): PNG compress_level 1 (level 6 costs ~4x the time for ~10-20% smaller files),
-JPEG at scene.jpeg_quality with Pillow's default 4:2:0 subsampling, WebP lossy at scene.jpeg_quality
-with method 2 (method 4, the default, is ~2x slower for a few percent).
+Settings, from measurement (a 512x512 render of the demo head, Pillow 13, this 2-core machine under load;
+`python /tmp/bench.py`-style loop, medians of 5): PNG compress_level 1: 41 ms, 247 kB; level 3: 79 ms;
+level 6: 109 ms, 228 kB -- level 1 is 2.6x faster for 8 % more bytes, so 1. WebP quality 90: method 0
+15 ms / 29 kB, method 2 18 ms / 23.5 kB, method 4 (Pillow's default) 40 ms / 23.1 kB, method 6 102 ms
+-- method 2 keeps the size of 4 at less than half the time. JPEG quality 90: 7 ms. npy: 1 ms.
 """
 
 from __future__ import annotations

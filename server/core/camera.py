@@ -33,7 +33,12 @@ class CameraBasis:
 
 
 def camera_basis(
-    position, target, up, projection: str = "perspective", fov_deg: float = 30.0, ortho_height: float | None = None
+    position,
+    target,
+    up,
+    projection: str = "perspective",
+    fov_deg: float = 30.0,
+    ortho_height: float | None = None,
 ) -> CameraBasis:
     """The camera frame; ValueError (naming the field) on a degenerate camera."""
     pos = np.asarray(position, dtype=np.float64)

@@ -21,8 +21,9 @@ from server.errors import InvalidRequest
 from server.render.shaders import variant
 from server.volumes.model import Volume
 
-# Default sample distance (scene.sample_distance = null): this fraction of the smallest spacing, i.e. two
-# samples per voxel along the finest axis (Nyquist for the trilinear reconstruction along that axis).
+# Default sample distance (scene.sample_distance = null): the smallest spacing / this, i.e. two samples
+# per voxel along the finest axis (Nyquist for the trilinear reconstruction along that axis), made
+# coarser only when a ray could otherwise exceed max_samples_per_ray (the header says what was used).
 # Tune it here from the speed-vs-error benchmark.
 DEFAULT_SAMPLES_PER_VOXEL = 2.0
 
@@ -35,8 +36,12 @@ GRADIENT_EPSILON_REL = 1e-6
 MAX_SPP = 64  # the shader's u_offsets array
 
 
-def default_sample_distance(volume: Volume) -> float:
-    return min(volume.geometry.spacing) / DEFAULT_SAMPLES_PER_VOXEL
+def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
+    """min(spacing) / DEFAULT_SAMPLES_PER_VOXEL, coarsened only as far as the per-ray limit needs."""
+    d = min(volume.geometry.spacing) / DEFAULT_SAMPLES_PER_VOXEL
+    if max_samples_per_ray is not None:
+        d = max(d, domain_diagonal(volume) / (max_samples_per_ray - 1) * (1 + 1e-12))
+    return d
 
 
 def domain_diagonal(volume: Volume) -> float:
@@ -72,8 +77,8 @@ def check_limits(scene, volume: Volume, settings: Settings, d: float, given: boo
     if per_ray > settings.max_samples_per_ray:
         what = f"sample_distance = {d:g}" if given else f"the default sample_distance {d:g}"
         raise InvalidRequest(
-            f"{what} needs up to {per_ray} samples per ray through this volume (its diagonal is {diag:g} world "
-            f"units), over the limit of {settings.max_samples_per_ray} (max_samples_per_ray); use "
+            f"{what} needs up to {per_ray} samples per ray through this volume (its diagonal is {diag:g} "
+            f"world units), over the limit of {settings.max_samples_per_ray} (max_samples_per_ray); use "
             f"sample_distance >= {diag / (settings.max_samples_per_ray - 1):.6g}"
         )
     per_frame = pixels * scene.samples_per_pixel * per_ray
@@ -81,8 +86,8 @@ def check_limits(scene, volume: Volume, settings: Settings, d: float, given: boo
         raise InvalidRequest(
             f"width * height * samples_per_pixel * samples per ray = {pixels} * {scene.samples_per_pixel} * "
             f"{per_ray} = {per_frame:.4g} samples, over this service's limit of "
-            f"{settings.max_samples_per_frame:.4g} per frame (max_samples_per_frame); lower the image size or "
-            f"samples_per_pixel, or raise sample_distance"
+            f"{settings.max_samples_per_frame:.4g} per frame (max_samples_per_frame); lower the image size "
+            "or samples_per_pixel, or raise sample_distance"
         )
     return per_ray
 
@@ -96,7 +101,7 @@ def tf_key(scene, volume: Volume) -> str:
 def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     """Everything the GL thread needs for this scene; raises InvalidRequest on limits."""
     given = scene.sample_distance is not None
-    d = float(scene.sample_distance) if given else default_sample_distance(volume)
+    d = float(scene.sample_distance) if given else default_sample_distance(volume, settings.max_samples_per_ray)
     per_ray = check_limits(scene, volume, settings, d, given)
 
     g = volume.geometry
@@ -116,6 +121,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
 
     uniforms: dict[str, Any] = {
         "u_dims": tuple(float(n) for n in volume.dims),
+        "u_inv_dims": tuple(1.0 / float(n) for n in volume.dims),
         "u_value_bounds": (float(vmin), float(vmax)),
         "u_tf_affine": _split_affine(*table.coord_affine()),
         "u_value_norm": value_norm(vmin, vmax),

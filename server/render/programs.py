@@ -1,4 +1,4 @@
-"""Compiled raycast programs, cached by (stage, sorted defines); the whole variant set is compiled at start-up.
+"""Compiled raycast programs, cached by (stage, sorted defines); every variant is compiled at start-up.
 
 Runs on the GL thread only (moderngl objects never leave server/render/).
 """
@@ -36,7 +36,8 @@ class ProgramCache:
             try:
                 prog = self.ctx.program(vertex_shader=self._vertex.text, fragment_shader=frag.text)
             except moderngl.Error as exc:
-                log_text = self._vertex.annotate(str(exc)) if "vertex" in str(exc).lower() else frag.annotate(str(exc))
+                text = str(exc)
+                log_text = self._vertex.annotate(text) if "vertex" in text.lower() else frag.annotate(text)
                 raise ShaderError(f"raycast program {dict(key[1])} failed to build:\n{log_text}") from None
             hit = (prog, self.ctx.vertex_array(prog, []))
             self._programs[key] = hit

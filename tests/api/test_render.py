@@ -114,7 +114,8 @@ def test_same_request_same_bytes_and_etag(client, constant_id):
         ({"camera": {**ORTHO_Z, "target": ORTHO_Z["position"]}}, ["camera.position"]),
         ({"sample_distance": 0.001}, ["sample_distance", "max_samples_per_ray", "20000"]),
         ({"width": 200, "height": 100}, ["width * height", "max_image_pixels", "16384"]),
-        ({"width": 128, "height": 128, "sample_distance": 0.01}, ["max_samples_per_frame", "samples_per_pixel"]),
+        ({"width": 128, "height": 128, "sample_distance": 0.01},
+         ["max_samples_per_frame", "samples_per_pixel"]),
         ({"mode": "isosurface"}, ["iso_value"]),
         ({"samples_per_pixel": 65}, ["samples_per_pixel"]),
         ({"sample_distance": 0}, ["sample_distance"]),
@@ -128,7 +129,8 @@ def test_limits_are_422_naming_the_field(client, constant_id, change, words):
 
 
 def test_bad_json_and_unknown_volume(client, constant_id):
-    r = client.post(f"/volumes/{constant_id}/render", content=b"{not json", headers={"content-type": "application/json"})
+    r = client.post(f"/volumes/{constant_id}/render", content=b"{not json",
+                    headers={"content-type": "application/json"})
     assert r.status_code == 422
     assert post(client, "0123456789abcdef").status_code == 404
 
@@ -150,3 +152,15 @@ def test_delete_releases_the_texture(client):
     assert client.delete(f"/volumes/{vid}").status_code == 204
     assert not gl.call(lambda ctx: vid in renderer.textures)  # the release ran before this call
     assert gl.call(lambda ctx: ctx.error) == "GL_NO_ERROR"
+
+
+def test_default_sample_distance_fits_the_per_ray_limit(tmp_path):
+    settings = Settings(data_dir=tmp_path / "d", demo_volume=False, max_samples_per_ray=11)
+    with TestClient(create_app(settings)) as c:
+        vid = upload_array(c, np.zeros((N, N, N), np.uint8)).json()["id"]
+        r = post(c, vid)
+        assert r.status_code == 200, r.text
+        diag = 15 * np.sqrt(3)
+        assert float(r.headers["x-sample-distance"]) == pytest.approx(diag / 10, rel=1e-9)  # not 0.5
+        r = post(c, vid, sample_distance=0.5)  # given: refused, never changed
+        assert r.status_code == 422 and "max_samples_per_ray" in r.json()["detail"]

@@ -61,7 +61,8 @@ def test_constant_volume_every_model(gl, renderer, model, sample_distance):
 
 
 @pytest.mark.parametrize(
-    "dtype, value", [(np.uint8, 200), (np.int8, -100), (np.uint16, 40000), (np.int16, -32768), (np.float32, 0.37)]
+    "dtype, value",
+    [(np.uint8, 200), (np.int8, -100), (np.uint16, 40000), (np.int16, -32768), (np.float32, 0.37)],
 )
 def test_every_dtype_decodes_to_data_values(gl, renderer, dtype, value):
     # colour ramps from 0 at value - 1 to 1 at value + 1: c(value) = 0.5 only if the texel decodes exactly

@@ -4,7 +4,6 @@ set compiled at start-up, each variant holding only its mode's code; the texture
 import numpy as np
 import pytest
 
-from server.config import Settings
 from server.errors import VolumeTooLarge
 from server.render.programs import ProgramCache
 from server.render.renderer import Renderer
