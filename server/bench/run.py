@@ -31,12 +31,15 @@ SPP = (1, 4)
 def parse(argv):
     p = argparse.ArgumentParser(prog="voxcast bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--full", action="store_true", help="512x512 images and the full sweep (slow)")
-    p.add_argument("--size", type=int, default=None, help="image width = height (default 48; 512 with --full)")
+    p.add_argument("--size", type=int, default=None,
+                   help="image width = height (default 48; 512 with --full)")
     p.add_argument("--repeats", type=int, default=5, help="timed frames per point (median)")
     p.add_argument("--ref-voxel-fraction", type=float, default=8.0, help="reference step = spacing / this")
     p.add_argument("--scenes", default="", help="comma-separated scene names (default: all)")
-    p.add_argument("--out", type=Path, default=Path("bench-results"), help="folder for results.json and the plot")
-    p.add_argument("--mri", type=Path, default=MRI_PATH, help="the Colin27 ch2.nii.gz (MRI scenes skipped if absent)")
+    p.add_argument("--out", type=Path, default=Path("bench-results"),
+                   help="folder for results.json and the plot")
+    p.add_argument("--mri", type=Path, default=MRI_PATH,
+                   help="the Colin27 ch2.nii.gz (MRI scenes skipped if absent)")
     p.add_argument("--no-plot", action="store_true")
     return p.parse_args(argv)
 
@@ -100,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
 
     gl = GLBench()
     rows = []
-    print(f"GL device: {gl.device}; image {size}x{size}; reference step = spacing/{args.ref_voxel_fraction:g}")
+    print(f"GL device: {gl.device}; image {size}x{size}; "
+          f"reference step = spacing/{args.ref_voxel_fraction:g}")
     print(f"{'scene':22} {'d/vox':>6} {'spp':>4} {'ms (median)':>12} {'RMSE':>10} {'max abs':>10}")
     try:
         for bs in scenes:
@@ -114,13 +118,15 @@ def main(argv: list[str] | None = None) -> int:
                 ref_seconds = time.perf_counter() - t
                 ref_self = None
                 if spp == 1:
-                    coarse = render_reference(vol.data, vol.geometry, Scene.model_validate(base), step=2 * ref_step)
+                    coarse = render_reference(vol.data, vol.geometry, Scene.model_validate(base),
+                                              step=2 * ref_step)
                     ref_self = errors(coarse, ref)
                 for dv in distances if spp == 1 else distances[1:3]:
                     scene = Scene.model_validate({**base, "sample_distance": dv * h})
                     img, times = gl.render(vol, scene, args.repeats)
                     row = {"scene": bs.name, "volume": bs.volume, "mode": scene.mode, "width": size,
-                           "height": size, "sample_distance": dv * h, "sample_distance_voxels": dv, "spp": spp,
+                           "height": size, "sample_distance": dv * h, "sample_distance_voxels": dv,
+                           "spp": spp,
                            "ms_median": statistics.median(times), "ms_all": times, **errors(img, ref),
                            "reference_step": ref_step, "reference_seconds": ref_seconds,
                            "reference_self_error": ref_self}
@@ -130,11 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         gl.close()
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"device": gl.device, "size": size, "repeats": args.repeats, "ref_voxel_fraction": args.ref_voxel_fraction}
+    meta = {"device": gl.device, "size": size, "repeats": args.repeats,
+            "ref_voxel_fraction": args.ref_voxel_fraction}
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     if not args.no_plot:
         plot(rows, args.out / "speed_vs_error.png", meta)
-    print(f"wrote {args.out / 'results.json'}" + ("" if args.no_plot else f" and {args.out / 'speed_vs_error.png'}"))
+    plot_note = "" if args.no_plot else f" and {args.out / 'speed_vs_error.png'}"
+    print(f"wrote {args.out / 'results.json'}{plot_note}")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""The benchmark's fixed scenes: volumes (synthetic CT-like phantom, real MRI) and the scenes rendered of them.
+"""The benchmark's fixed scenes: the volumes (synthetic CT-like phantom, real MRI) and their renders.
 
 Everything is deterministic: the phantom is analytic, the MRI is read byte for byte from ../shared/data.
 """
@@ -30,7 +30,7 @@ class BenchScene:
 
 
 def ct_phantom(n: int = 96) -> BenchVolume:
-    """A CT-like head in Hounsfield units (int16): air, scalp, a bone shell, brain, ventricles, calcifications.
+    """A CT-like head in Hounsfield units (int16): air, scalp, bone shell, brain, ventricles, calcifications.
 
     Edges are smooth over ~1 voxel (a logistic profile), as a scanner's point spread makes them.
     """
@@ -99,8 +99,9 @@ def bench_scenes(volumes: dict[str, BenchVolume]) -> list[BenchScene]:
         BenchScene("ct_composite_shaded", "ct_phantom",
                    {"camera": cam_ct, "transfer_function": ct_tf, "shading": SHADING}),
         BenchScene("ct_mip", "ct_phantom", {"camera": cam_ct, "transfer_function": mip_tf, "mode": "mip"}),
-        BenchScene("ct_iso_bone", "ct_phantom", {"camera": cam_ct, "transfer_function": iso_tf,
-                                                 "mode": "isosurface", "iso_value": 300.0, "shading": SHADING}),
+        BenchScene("ct_iso_bone", "ct_phantom",
+                   {"camera": cam_ct, "transfer_function": iso_tf, "mode": "isosurface", "iso_value": 300.0,
+                    "shading": SHADING}),
         BenchScene("mri_composite_shaded", "mri_ch2",
                    {"camera": cam_mri, "transfer_function": mri_tf, "shading": SHADING}),
         BenchScene("mri_iso_skin", "mri_ch2", {"camera": cam_mri, "transfer_function": iso_tf,

@@ -80,7 +80,8 @@ def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return fwd, right, np.cross(right, fwd)
 
 
-def camera_rays(scene, rows: np.ndarray, cols: np.ndarray, offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
+def camera_rays(scene, rows: np.ndarray, cols: np.ndarray,
+                offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
     """World ray origins and UNIT directions (N, 3) for pixels (rows, cols) at a sub-pixel offset."""
     cam = scene.camera
     w, h = scene.width, scene.height
@@ -179,7 +180,10 @@ def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, 
 
 
 class _Rays:
-    """Clipped index-space rays with their segment counts: segment k is [t0 + k step, min(t0+(k+1)step, t1)]."""
+    """Clipped index-space rays and their segment counts.
+
+    Segment k is [t0 + k step, min(t0 + (k+1) step, t1)].
+    """
 
     def __init__(self, o, d, t0, t1, step):
         self.o, self.d, self.t0, self.t1, self.step = o, d, t0, t1, step

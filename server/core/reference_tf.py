@@ -115,7 +115,8 @@ class FieldRef:
             return self.flat.take(idx[..., 0] + idx[..., 1] * self.stride[1] + idx[..., 2] * self.stride[2])
         return self._trilinear(p, gradient=False)[0]
 
-    def value_and_gradient(self, p: np.ndarray, interpolation: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    def value_and_gradient(self, p: np.ndarray,
+                           interpolation: str = "linear") -> tuple[np.ndarray, np.ndarray]:
         """Values (per `interpolation`) and the WORLD-space gradient of the trilinear field at p."""
         p = self._clamp(p)
         v, g_idx = self._trilinear(p, gradient=True)
@@ -164,7 +165,8 @@ class FieldRef:
 def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading, threshold: float) -> np.ndarray:
     """Two-sided headlight Blinn-Phong per the contract: L = V = H = light (= -forward).
 
-    `min(c (a + d |N.L|) + s |N.H|^p, 1)` with N = -grad/|grad|; where |grad| <= threshold: `min(c (a + d), 1)`.
+    `min(c (a + d |N.L|) + s |N.H|^p, 1)` with N = -grad/|grad|;
+    where |grad| <= threshold: `min(c (a + d), 1)`.
     """
     a, d, s, p = (float(shading.ambient), float(shading.diffuse), float(shading.specular),
                   float(shading.shininess))

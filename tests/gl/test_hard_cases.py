@@ -138,7 +138,8 @@ def _rotation(axis, angle):
 
 @pytest.mark.parametrize("kind", ["oblique", "flipped"])
 def test_oblique_and_flipped_direction_matrices(gl, renderer, kind):
-    d = _rotation([1, 2, 3], 0.9) if kind == "oblique" else np.diag([1.0, -1.0, -1.0]) @ _rotation([0, 0, 1], 0.3)
+    flip = np.diag([1.0, -1.0, -1.0]) @ _rotation([0, 0, 1], 0.3)
+    d = _rotation([1, 2, 3], 0.9) if kind == "oblique" else flip
     origin = (10.0, -4.0, 3.0)
     centre = np.asarray(origin) + d @ (np.array([19, 19, 19]) * np.array([1.0, 1.25, 0.9]) / 2)
     cam = {"position": (centre + [45, -30, 35]).tolist(), "target": centre.tolist(), "up": [0, 0, 1],
@@ -244,20 +245,24 @@ def test_int16_negative_and_full_range_uint16(gl, renderer, dtype):
     # the most negative / largest value survives upload: a 1x1 minip / mip right through that corner sample
     for mode, corner, value in (("minip", [0, 0, 0], lo), ("mip", [19, 19, 19], hi)):
         sc = scene(width=1, height=1, transfer_function=tf, background=BG, sample_distance=0.01, mode=mode,
-                   camera={"position": [corner[0] - 1 if corner[0] == 0 else corner[0] + 1, corner[1], corner[2]],
-                           "target": corner, "up": [0, 0, 1], "projection": "orthographic", "ortho_height": 1})
+                   camera={"position": [corner[0] - 1 if corner[0] == 0 else corner[0] + 1, *corner[1:]],
+                           "target": corner, "up": [0, 0, 1], "projection": "orthographic",
+                           "ortho_height": 1})
         img = render(gl, renderer, vol, sc)
         a = 0.0 if value == lo else 0.3
-        want = np.array([*(a * np.array([0, 0, 1] if value == lo else [1, 1, 0]) + (1 - a) * np.array(BG)), a])
+        c = np.array([0, 0, 1] if value == lo else [1, 1, 0])
+        want = np.array([*(a * c + (1 - a) * np.array(BG)), a])
         np.testing.assert_allclose(img[0, 0], want, atol=1e-6, err_msg=mode)
 
 
 def test_isosurface_hits_on_a_face_of_the_box(gl, renderer):
-    # the multilinear field is >= 200 everywhere: with iso 150 every ray that enters hits at its entry
-    # point, on a face, shaded with the one-sided gradient there
+    # the multilinear field is >= 48 everywhere (its minimum, at i = 0, j = k = 19): with iso 40 every ray
+    # that enters hits at its entry point, on a face, shaded with the one-sided gradient there
     vol = volume(multilinear(), spacing=(1.0, 1.25, 0.9))
+    assert vol.data.min() == 48
     for shading in (None, {"ambient": 0.1, "diffuse": 0.8, "specular": 0.5, "shininess": 30}):
-        sc = scene(width=20, height=16, background=BG, sample_distance=0.1, mode="isosurface", iso_value=150.0,
+        sc = scene(width=20, height=16, background=BG, sample_distance=0.1, mode="isosurface",
+                   iso_value=40.0,
                    shading=shading, transfer_function={"color": [[0, 0.2, 0.4, 0.8], [2000, 1, 1, 1]],
                                                        "opacity": [[0, 1]]},
                    camera={"position": [50, -30, 40], "target": [9.5, 11.9, 8.6], "up": [0, 0, 1],

@@ -135,11 +135,13 @@ def compare_iso(gl, renderer, vol, sc, tol=2e-3):
     err = np.abs(img[both] - ref[both]).max()
     assert err <= tol, f"isosurface colour differs by {err:.3g} > {tol}"
     miss = ~hit_gl & ~hit_ref
-    np.testing.assert_array_equal(img[miss][:, :3], np.broadcast_to(np.float32(sc.background), (miss.sum(), 3)))
+    bg = np.broadcast_to(np.float32(sc.background), (miss.sum(), 3))
+    np.testing.assert_array_equal(img[miss][:, :3], bg)
     return img, ref
 
 
-@pytest.mark.parametrize("shading", [None, {"ambient": 0.1, "diffuse": 0.8, "specular": 0.5, "shininess": 30}])
+@pytest.mark.parametrize("shading", [None, {"ambient": 0.1, "diffuse": 0.8, "specular": 0.5,
+                                             "shininess": 30}])
 def test_isosurface_on_a_multilinear_field(gl, renderer, shading):
     vol = multilinear_volume()
     tf = {"color": [[0, 0, 0, 1], [2000, 1, 0.8, 0.3]], "opacity": [[0, 1]]}

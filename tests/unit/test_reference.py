@@ -256,8 +256,8 @@ def test_oblique_direction_and_anisotropic_spacing_equal_the_axis_aligned_setup(
     moved = {k: (rot @ np.asarray(v) + (origin if k != "up" else 0)).tolist() for k, v in cam.items()}
     tf = {"color": [[0, 0, 0, 1], [50, 1, 0, 0], [100, 1, 1, 1]], "opacity": [[0, 0], [100, 0.4]]}
     for extra in ({"shading": {}}, {"mode": "mip"}, {"mode": "isosurface", "iso_value": 60, "shading": {}}):
-        a = render_reference(data, aligned, scene(width=6, height=5, camera=cam, transfer_function=tf, **extra),
-                             step=0.25)
+        a = render_reference(data, aligned,
+                             scene(width=6, height=5, camera=cam, transfer_function=tf, **extra), step=0.25)
         b = render_reference(data, oblique, scene(width=6, height=5, camera=moved, transfer_function=tf,
                                                   **extra), step=0.25)
         assert a[..., 3].max() > 0.1
@@ -269,15 +269,15 @@ def test_flipped_direction_equals_flipped_data():
     data = rng.uniform(0, 100, (5, 6, 7))
     sx = 0.8
     flipped = Geometry(spacing=(sx, 1, 1), origin=(3.0, 0, 0), direction=((-1, 0, 0), (0, 1, 0), (0, 0, 1)))
-    # sample i sits at x = 3 - 0.8 i, so the same world picture has, axis-aligned, data[..., ::-1] from x = -1.8
+    # sample i sits at x = 3 - 0.8 i: the same world picture, axis-aligned, is data[..., ::-1] from x = -1.8
     aligned = Geometry(spacing=(sx, 1, 1), origin=(3.0 - 6 * sx, 0, 0))
     cam = {"position": [-8.0, 9.0, -4.0], "target": [0.5, 2.5, 2.0], "up": [0, 0, 1]}
     tf = {"color": [[0, 0, 0, 1], [100, 1, 1, 0]], "opacity": [[0, 0], [100, 0.5]]}
     for extra in ({"shading": {}}, {"mode": "isosurface", "iso_value": 40, "shading": {}}):
         a = render_reference(data[..., ::-1], aligned, scene(width=5, height=4, camera=cam,
                                                              transfer_function=tf, **extra), step=0.2)
-        b = render_reference(data, flipped, scene(width=5, height=4, camera=cam, transfer_function=tf, **extra),
-                             step=0.2)
+        b = render_reference(data, flipped,
+                             scene(width=5, height=4, camera=cam, transfer_function=tf, **extra), step=0.2)
         np.testing.assert_allclose(b, a, atol=1e-9)
 
 
