@@ -226,8 +226,17 @@ $("threshold").addEventListener("input", showThreshold);
 
 // ---------------------------------------------------------------- actions
 $("reset-camera").addEventListener("click", () => viewer.resetCamera());
+// Keyboard: R resets, arrows orbit, +/- zoom (each key press is one interaction step).
+const KEY_ORBIT = { ArrowLeft: [-20, 0], ArrowRight: [20, 0], ArrowUp: [0, -20], ArrowDown: [0, 20] };
 $("viewport").addEventListener("keydown", (e) => {
-  if (e.key === "r" || e.key === "R") viewer.resetCamera();
+  const cam = viewer.camera;
+  if (e.key === "r" || e.key === "R") return viewer.resetCamera();
+  if (KEY_ORBIT[e.key]) cam.orbit(...KEY_ORBIT[e.key]);
+  else if (e.key === "+" || e.key === "=") cam.zoom(0.9);
+  else if (e.key === "-") cam.zoom(1 / 0.9);
+  else return;
+  e.preventDefault();
+  viewer.changed();
 });
 $("show-planes").addEventListener("input", (e) => {
   viewer.showPlanes = e.target.checked;
