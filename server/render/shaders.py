@@ -2,7 +2,9 @@
 
 GLSL's `#line N S` takes a source-string NUMBER, not a file name, so the loader numbers the files it
 includes (0 = the entry file) and rewrites compile logs back to `shaders/<file>:<line>`, for both Mesa's
-`0:12(5): error` and NVIDIA's `0(12) : error` forms. Specialisation #defines are inserted right after the
+`0:12(5): error` and NVIDIA's `0(12) : error` forms. Mesa reports some errors (inside expressions) with
+source-string 0 whatever `#line` said, so the file number is ALSO carried in the line number: line L of
+file F is numbered F * LINE_BASE + L, and the log's line alone tells file and line. Specialisation #defines are inserted right after the
 entry file's `#version` line. No moderngl here: programs are built and cached in programs.py.
 """
 
@@ -17,6 +19,7 @@ SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders"
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$')
 _MESA = re.compile(r"\b(\d+):(\d+)\((\d+)\)")
 _NVIDIA = re.compile(r"\b(\d+)\((\d+)\) :")
+LINE_BASE = 10000  # shader files stay below this many lines
 
 
 class ShaderError(RuntimeError):
@@ -31,12 +34,14 @@ class ShaderSource:
     def annotate(self, log: str) -> str:
         """Rewrite a driver's compile log so locations read shaders/<file>:<line>."""
 
-        def name(i: str) -> str:
-            k = int(i)
-            return f"shaders/{self.files[k]}" if k < len(self.files) else i
+        def where(src: str, line: str) -> str:
+            k, n = int(src), int(line)
+            if n >= LINE_BASE:
+                k, n = divmod(n, LINE_BASE)
+            return f"shaders/{self.files[k]}:{n}" if k < len(self.files) else f"{src}:{line}"
 
-        log = _MESA.sub(lambda m: f"{name(m.group(1))}:{m.group(2)}({m.group(3)})", log)
-        return _NVIDIA.sub(lambda m: f"{name(m.group(1))}:{m.group(2)} :", log)
+        log = _MESA.sub(lambda m: f"{where(m.group(1), m.group(2))}({m.group(3)})", log)
+        return _NVIDIA.sub(lambda m: f"{where(m.group(1), m.group(2))} :", log)
 
 
 def load(entry: str, defines: dict[str, str | int] | None = None, root: Path = SHADER_DIR) -> ShaderSource:
@@ -67,9 +72,10 @@ def load(entry: str, defines: dict[str, str | int] | None = None, root: Path = S
             sub = read(inc)
             if sub and sub[0].lstrip().startswith("#version"):
                 raise ShaderError(f"shaders/{inc}:1: an included file must not declare #version")
-            out.append(f"#line 1 {len(files) - 1}")
-            emit(sub, len(files) - 1)
-            out.append(f"#line {lineno + 1} {number}")
+            k = len(files) - 1
+            out.append(f"#line {k * LINE_BASE + 1} {k}")
+            emit(sub, k)
+            out.append(f"#line {number * LINE_BASE + lineno + 1} {number}")
 
     lines = read(entry)
     if not lines or not lines[0].startswith("#version"):

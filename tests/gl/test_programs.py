@@ -102,3 +102,27 @@ def test_integer_data_is_not_copied_to_float(gl, renderer):
     tex = gl.call(lambda ctx: renderer.textures.get(vol))
     assert tex.texture.dtype == "nu2" and tex.nbytes == vol.data.nbytes  # R16, 2 bytes a sample
     gl.call(lambda ctx: renderer.textures.release(vol.id))
+
+
+def test_expression_errors_in_includes_name_their_file_too(gl, tmp_path):
+    # Mesa reports expression-level errors with source-string 0 whatever #line said; the loader's line
+    # numbering still names the file
+    (tmp_path / "inc.glsl").write_text("\n\nfloat f(vec3 p) { return p * undeclared_thing; }\n")
+    (tmp_path / "main.frag").write_text(
+        '#version 330 core\n#include "inc.glsl"\nout vec4 c;\nvoid main() { c = vec4(f(vec3(1))); }\n'
+    )
+    src = load("main.frag", root=tmp_path)
+    vert = load("raycast.vert")
+
+    def build(ctx):
+        try:
+            ctx.program(vertex_shader=vert.text, fragment_shader=src.text)
+        except Exception as exc:
+            return str(exc), src.annotate(str(exc))
+        return "", "compiled?!"
+
+    raw, msg = gl.call(build)
+    assert "undeclared_thing" in msg
+    for line in msg.splitlines():
+        if "error" in line and "undeclared_thing" in line:
+            assert line.startswith("shaders/inc.glsl:3"), (line, raw)
