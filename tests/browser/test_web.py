@@ -320,6 +320,11 @@ def test_refused_upload_shows_the_service_detail(page, service):
     wait_still(page)
     bad = b"this is not a numpy file"
     expected = httpx.post(service.url + "/volumes", files={"file": ("broken.npy", bad)}).json()["detail"]
-    page.set_input_files("[data-testid=upload]", files=[{"name": "broken.npy", "mimeType": "application/octet-stream", "buffer": bad}])
+    # Dropped on the drop zone this time (the file input path is covered above).
+    drop = page.evaluate_handle(
+        """(text) => { const dt = new DataTransfer(); dt.items.add(new File([text], 'broken.npy')); return dt; }""",
+        bad.decode(),
+    )
+    page.dispatch_event("#dropzone", "drop", {"dataTransfer": drop})
     page.wait_for_selector("#upload-status.error")
     assert expected in page.inner_text("#upload-status")
