@@ -23,3 +23,7 @@
 // then a final secant; exact for a field that is linear along the ray, and within sample_distance / 16
 // of the crossing for any field (four bisections).
 #define ISO_REFINE_STEPS 8
+
+// MIP / MinIP refinement: golden-section steps between the extreme sample's neighbours (a bracket of
+// 2 sample_distance shrinks by 0.618 per step: 14 steps leave 2 d * 0.618^14 ~ d / 400).
+#define EXTREMUM_REFINE_STEPS 14

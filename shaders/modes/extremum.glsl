@@ -1,13 +1,30 @@
-// MIP / MinIP: m = max / min of v over the samples along the ray (entry and exit points included);
-// pixel = alpha(m) c(m) + (1 - alpha(m)) background with the TF's own alpha (no length correction).
-// The march stops once m reaches the data's max (min): nothing further can change it.
+// MIP / MinIP: m = max / min of v along the ray inside the domain; pixel =
+// alpha(m) c(m) + (1 - alpha(m)) background with the TF's own alpha (no length correction).
+// The march keeps the extreme sample (entry and exit points included) and its two neighbours; after the
+// loop a golden-section search between those neighbours (EXTREMUM_REFINE_STEPS evaluations) finds the
+// extreme of the reconstruction between samples (the trilinear field's extreme along a ray often lies
+// at a cell face, between samples), and m is the better of the two. The march stops once m reaches the
+// data's max (min): nothing further can change it.
+
+#if MODE == MODE_MIP
+#define BETTER(a, b) ((a) > (b))
+#else
+#define BETTER(a, b) ((a) < (b))
+#endif
 
 struct RayState {
     float m;
+    vec3 best;    // where m was sampled
+    vec3 before;  // the sample before it (or it, at the entry)
+    vec3 after;   // the sample after it (or it, at the exit)
+    vec3 last;
+    bool need_after;
 };
 
 bool mode_begin(inout RayState s, float v, vec3 p) {
     s.m = v;
+    s.best = s.before = s.after = s.last = p;
+    s.need_after = true;
 #if MODE == MODE_MIP
     return s.m < u_value_bounds.y;
 #else
@@ -16,16 +33,57 @@ bool mode_begin(inout RayState s, float v, vec3 p) {
 }
 
 bool mode_segment(inout RayState s, float v, vec3 p, float len) {
+    if (s.need_after) {
+        s.after = p;
+        s.need_after = false;
+    }
+    if (BETTER(v, s.m)) {
+        s.m = v;
+        s.before = s.last;
+        s.best = s.after = p;
+        s.need_after = true;
+    }
+    s.last = p;
 #if MODE == MODE_MIP
-    s.m = max(s.m, v);
     return s.m < u_value_bounds.y;
 #else
-    s.m = min(s.m, v);
     return s.m > u_value_bounds.x;
 #endif
 }
 
+float refine_extremum(RayState s) {
+    // golden-section search for the extreme of v on the segment [before, after] (which holds `best`)
+    const float INV_PHI = 0.6180339887;
+    vec3 a = s.before;
+    vec3 b = s.after;
+    vec3 c = mix(b, a, INV_PHI);
+    vec3 d = mix(a, b, INV_PHI);
+    float vc = sample_value(c);
+    float vd = sample_value(d);
+    float m = s.m;
+    for (int i = 0; i < EXTREMUM_REFINE_STEPS; ++i) {
+        m = BETTER(vc, m) ? vc : m;
+        m = BETTER(vd, m) ? vd : m;
+        if (BETTER(vc, vd)) {
+            b = d; d = c; vd = vc;
+            c = mix(b, a, INV_PHI); vc = sample_value(c);
+        } else {
+            a = c; c = d; vc = vd;
+            d = mix(a, b, INV_PHI); vd = sample_value(d);
+        }
+    }
+    m = BETTER(vc, m) ? vc : m;
+    return BETTER(vd, m) ? vd : m;
+}
+
 vec4 mode_end(RayState s, float ray_length) {
-    vec4 rgba = transfer(s.m);
+    float m = s.m;
+#if MODE == MODE_MIP
+    bool settled = m >= u_value_bounds.y;
+#else
+    bool settled = m <= u_value_bounds.x;
+#endif
+    if (!settled && ray_length > 0.0) m = refine_extremum(s);
+    vec4 rgba = transfer(m);
     return vec4(rgba.a * rgba.rgb + (1.0 - rgba.a) * u_background, rgba.a);
 }

@@ -236,3 +236,20 @@ def test_same_scene_same_pixels(gl, renderer):
     sc = scene(camera=CAM, transfer_function=ramp_tf(vol), shading={}, samples_per_pixel=3)
     a, b = render(gl, renderer, vol, sc), render(gl, renderer, vol, sc)
     assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("mode", ["mip", "minip"])
+def test_extremum_between_samples_is_found(gl, renderer, mode):
+    # v = 10 -+ |i - 7|: the trilinear field peaks at the vertex i = 7, which samples 1.7 apart from the
+    # entry (0, 1.7, ..., 6.8, 8.5) miss by 0.2 in value; the golden-section refinement (d/400) finds it
+    k, j, i = np.mgrid[0:N, 0:N, 0:N].astype(np.float64)
+    sign = -1.0 if mode == "mip" else 1.0
+    vol = volume((10 + sign * np.abs(i - 7)).astype(np.float32))
+    lo, hi = vol.value_range
+    tfn = {"color": [[lo, 0, 0, 0], [hi, 1, 1, 1]], "opacity": [[0, 1.0]]}
+    cam = {"position": [-5, 7.3, 7.6], "target": [0, 7.3, 7.6], "up": [0, 0, 1], "projection": "orthographic",
+           "ortho_height": 4.0}
+    sc = scene(camera=cam, transfer_function=tfn, mode=mode, sample_distance=1.7, width=4, height=4)
+    img = render(gl, renderer, vol, sc)
+    want = (10 - lo) / (hi - lo)
+    np.testing.assert_allclose(img[..., 0], want, atol=2 * 1.7 * 0.618**14 / (hi - lo) + 1e-5)
