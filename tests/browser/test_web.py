@@ -170,7 +170,9 @@ def test_a_still_in_flight_is_aborted_when_interaction_resumes(page):
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     page.mouse.move(cx, cy)
     page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
-    page.wait_for_function("() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.inflight?.quality === 'still'")
+    page.wait_for_function(
+        "() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.inflight?.quality === 'still'"
+    )
     drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
     wait_still(page, v0)
     # (No in-flight count here: the browser reports the aborted request's end after the next one began.)
@@ -231,7 +233,9 @@ def test_touch_orbit_and_pinch(page):
     assert page.evaluate(f"{cam}.azimuth") < az0 - 10
     touch("touchStart", [{"x": cx - 20, "y": cy, "id": 1}, {"x": cx + 20, "y": cy, "id": 2}])
     for k in range(1, 10):
-        touch("touchMove", [{"x": cx - 20 - 6 * k, "y": cy, "id": 1}, {"x": cx + 20 + 6 * k, "y": cy, "id": 2}])
+        touch(
+            "touchMove", [{"x": cx - 20 - 6 * k, "y": cy, "id": 1}, {"x": cx + 20 + 6 * k, "y": cy, "id": 2}]
+        )
     touch("touchEnd", [])
     assert page.evaluate(f"{cam}.distance") < 0.5 * d0  # fingers spread: closer
     wait_still(page, v0)
@@ -257,7 +261,9 @@ def test_moving_a_slice_and_window_level(page):
     slider.focus()
     for _ in range(3):
         page.keyboard.press("ArrowRight")
-    page.wait_for_function("() => document.querySelector('[data-testid=slice-axial] .slice-pos').textContent.startsWith('93 /')")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=slice-axial] .slice-pos').textContent.startsWith('93 /')"
+    )
     assert any("axis=k" in u and "index=93" in u for u in urls)
     canvas = page.locator("[data-testid=slice-coronal] canvas")
     b = canvas.bounding_box()
@@ -272,14 +278,28 @@ def test_overlay_projection_agrees_with_the_renderer(page, service, projection):
     arr = np.full((10, 20, 30), 200, np.uint8)
     c, s = np.cos(0.4), np.sin(0.4)
     direction = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-    meta = httpx.post(service.url + "/volumes", files={"file": ("box.npy", npy_bytes(arr))},
-                      data={"spacing": "[2, 1, 1.5]", "origin": "[5, -3, 2]", "direction": json.dumps(direction)}).json()
+    meta = httpx.post(
+        service.url + "/volumes",
+        files={"file": ("box.npy", npy_bytes(arr))},
+        data={"spacing": "[2, 1, 1.5]", "origin": "[5, -3, 2]", "direction": json.dumps(direction)},
+    ).json()
     try:
         w, h = 200, 150
-        cam = {"position": [60, 80, 40], "target": [20, 5, 8], "up": [0, 0, 1], "projection": projection,
-               "fov_deg": 40, "ortho_height": 60}
-        scene = {"width": w, "height": h, "camera": cam, "mode": "mip",
-                 "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]}}
+        cam = {
+            "position": [60, 80, 40],
+            "target": [20, 5, 8],
+            "up": [0, 0, 1],
+            "projection": projection,
+            "fov_deg": 40,
+            "ortho_height": 60,
+        }
+        scene = {
+            "width": w,
+            "height": h,
+            "camera": cam,
+            "mode": "mip",
+            "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]},
+        }
         resp = httpx.post(service.url + f"/volumes/{meta['id']}/render", json=scene, timeout=60.0)
         assert resp.status_code == 200, resp.text
         mask = np.asarray(Image.open(io.BytesIO(resp.content)).convert("L")) > 128
@@ -304,7 +324,10 @@ def test_upload_lists_the_new_volume(page):
     wait_still(page)
     listed = page.locator("[data-testid=volume-select] option").count()
     data = npy_bytes(sphere_grid(24, 9.0, 200))
-    page.set_input_files("[data-testid=upload]", files=[{"name": "tiny-sphere.npy", "mimeType": "application/octet-stream", "buffer": data}])
+    page.set_input_files(
+        "[data-testid=upload]",
+        files=[{"name": "tiny-sphere.npy", "mimeType": "application/octet-stream", "buffer": data}],
+    )
     page.wait_for_function(
         """() => { const s = document.querySelector('[data-testid=volume-select]');
              return s.selectedOptions.length && s.selectedOptions[0].textContent.includes('tiny-sphere.npy'); }""",
