@@ -1,6 +1,7 @@
 // Reconstruction of the volume at an INDEX-space point p inside [0, n-1] (samples sit at vertices, GL
 // texel centres at (i + 0.5) / n). Values are in DATA units (the stored values).
-//   linear:  GL's trilinear filter at (p + 0.5) / n
+//   linear:  GL's trilinear filter at (p + 0.5) / n (exact to ~6e-8 for R16 / R32F on llvmpipe; R8 and
+//            every format on discrete GPUs filter with 8-bit weights: up to 1/256 of a cell's step)
 //   nearest: the sample floor(p + 0.5) per axis, fetched exactly (texelFetch, no filter ambiguity)
 // The gradient is always that of the trilinear reconstruction (the contract says so whatever the
 // interpolation), in WORLD units.
@@ -27,8 +28,9 @@ float sample_value(vec3 p) {
 #if SHADING
 // The gradient of the trilinear reconstruction itself: the exact derivative of the interpolant in the
 // cell floor(p) (clamped to the last cell, so it is one-sided on the domain's faces), from the cell's 8
-// samples fetched exactly (no filtering error). In units of u_gradient_scale (a power-of-ten-free
-// rescale of the data: only the direction and the vanishing test use it, so no overflow with huge values).
+// samples fetched exactly (no filtering error). The result is the world gradient times u_value_norm (a
+// power of two ~ 1 / max|v|): only its direction and the vanishing test are used, and differences of
+// values near the float32 limit would overflow unscaled.
 float texel_at(ivec3 i) { return texelFetch(u_volume, i, 0).r; }
 
 vec3 gradient_world(vec3 p) {
