@@ -18,6 +18,7 @@ import { cameraBasis, directionLetter, indexToWorld, projectToFrame, scale } fro
 
 const SETTLE_MS = 220;
 const INTERACTIVE_TARGET_MS = 100;
+const BUSY_RETRY_MS = 1000;
 const PLANE_COLOURS = { k: "#e0554f", j: "#5fbf6a", i: "#e8c547" }; // axial red, coronal green, sagittal yellow (as 3D Slicer)
 
 export class Viewer {
@@ -36,6 +37,7 @@ export class Viewer {
     this.inflight = null; // {quality, version, controller}
     this.shown = null; // {version, quality, scene, blob, result}
     this.failedVersion = -1;
+    this.backoffUntil = 0;
     this.pointerDown = false;
     this.settleTimer = null;
     this.interactiveScale = 0.5;
@@ -111,6 +113,7 @@ export class Viewer {
 
   pump() {
     if (!this.volume || this.inflight || this.failedVersion === this.version) return;
+    if (performance.now() < this.backoffUntil) return;
     const quality = this.interacting ? "interactive" : "still";
     const s = this.shown;
     if (s && s.version === this.version && (s.quality === "still" || quality === "interactive")) return;
@@ -134,6 +137,13 @@ export class Viewer {
       .catch((err) => {
         if (this.inflight?.controller === controller) this.inflight = null;
         if (api.isAbort(err)) return;
+        if (err.status === 503) {
+          // The service is busy (its render queue is full): try again shortly, with the newest state.
+          this.message(`${err.detail} (retrying)`);
+          this.backoffUntil = performance.now() + BUSY_RETRY_MS;
+          setTimeout(() => this.pump(), BUSY_RETRY_MS);
+          return;
+        }
         this.failedVersion = version;
         this.message(err.status === 404 && /Not Found/.test(err.detail)
           ? "this service has no render endpoint (POST /volumes/{id}/render) yet"
