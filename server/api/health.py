@@ -1,4 +1,4 @@
-"""Liveness and renderer identity."""
+"""Liveness and renderer identity: "ok", "degraded" (the GL context is being rebuilt), or "unavailable"."""
 
 from __future__ import annotations
 
@@ -10,8 +10,11 @@ from server.api.deps import GLDep
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", summary="Service health and the GL renderer in use")
+@router.get("/healthz", summary="Service health and the GL renderer in use",
+            responses={503: {"description": "degraded or unavailable renderer; `detail` says why"}})
 async def healthz(gl: GLDep):
-    if gl.ctx is None or gl.error:
-        return JSONResponse({"status": "degraded", "detail": gl.error or "GL context not up"}, status_code=503)
-    return {"status": "ok", **gl.info}
+    status = gl.status
+    if status == "ok":
+        return {"status": "ok", **gl.info, "gl_restarts": gl.restarts}
+    detail = gl.degraded if status == "degraded" else (gl.error or "GL context not up")
+    return JSONResponse({"status": status, "detail": detail, **gl.info}, status_code=503)

@@ -2,7 +2,14 @@
 
 A GL context belongs to the thread that made it current, so the context is created on this thread and
 never leaves it. Work arrives through a bounded queue: when it is full, `submit` raises RendererBusy (503
-with Retry-After) instead of building an unbounded backlog.
+with Retry-After) instead of building an unbounded backlog. Work whose caller went away before it started
+is dropped (its future is cancelled), so nobody's render is drawn for nobody.
+
+Recovery: a job that fails with a GL fault (a moderngl error, or a GL error flag such as
+GL_OUT_OF_MEMORY / GL_CONTEXT_LOST left after it) makes the thread throw the context away and build a
+new one, with the per-context state (`setup(ctx)`, e.g. the renderer with its compiled programs; volume
+textures are re-uploaded lazily). Meanwhile `status` is "degraded" with the reason, and queued jobs wait
+for the new context. The failed job itself gets RendererUnavailable (503), which a client may retry.
 """
 
 from __future__ import annotations
@@ -12,8 +19,11 @@ import logging
 import os
 import queue
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Any, Callable
+from typing import Any
+
+import moderngl
 
 from server.errors import RendererBusy, RendererUnavailable
 
@@ -22,41 +32,81 @@ log = logging.getLogger("voxcast.gl")
 
 def create_context(device_index: str | None = None):
     """A headless EGL context (GL 3.3 core at least): NVIDIA's EGL on GPU hosts, Mesa llvmpipe elsewhere."""
-    import moderngl
-
     kwargs: dict[str, Any] = {"standalone": True, "backend": "egl", "require": 330}
     if device_index is not None:
         kwargs["device_index"] = int(device_index)
     return moderngl.create_context(**kwargs)
 
 
+class GLFault(Exception):
+    """A failure of the GL context itself (raise it, or any moderngl.Error, to make the thread recover)."""
+
+
 class GLThread:
     """Runs callables `fn(ctx)` on the thread that owns the GL context, one at a time, in order."""
 
-    def __init__(self, queue_size: int = 8, device_index: str | None = None):
+    def __init__(self, queue_size: int = 8, device_index: str | None = None,
+                 setup: Callable[[Any], Any] | None = None, teardown: Callable[[Any], None] | None = None):
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._device_index = device_index
+        self._setup, self._teardown = setup, teardown
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="voxcast-gl", daemon=True)
         self.ctx = None
+        self.state: Any = None  # what setup(ctx) made, e.g. the renderer
         self.info: dict[str, str] = {}
-        self.error: str | None = None
+        self.error: str | None = None  # why there is no context (start failed for good)
+        self.degraded: str | None = None  # why the context is being rebuilt right now
+        self.restarts = 0
 
-    def start(self, timeout: float = 60.0) -> None:
+    # -- life ---------------------------------------------------------------------------------------
+    def start(self, timeout: float = 600.0) -> None:
         self._thread.start()
         self._ready.wait(timeout)
         if self.error:
             raise RendererUnavailable(f"the GL context could not be created: {self.error}")
 
+    def _open(self) -> None:
+        self.ctx = create_context(self._device_index or os.environ.get("VOXCAST_GL_DEVICE"))
+        self.info = {
+            "gl_renderer": self.ctx.info["GL_RENDERER"],
+            "gl_version": self.ctx.info["GL_VERSION"],
+            "gl_vendor": self.ctx.info["GL_VENDOR"],
+        }
+        log.info("GL context: %s | %s", self.info["gl_renderer"], self.info["gl_version"])
+        self.state = self._setup(self.ctx) if self._setup else None
+
+    def _close(self) -> None:
+        try:
+            if self.state is not None and self._teardown:
+                self._teardown(self.state)
+        except Exception as exc:  # a broken context may fail to release; it is dropped anyway
+            log.warning("GL teardown failed: %s", exc)
+        self.state = None
+        if self.ctx is not None:
+            try:
+                self.ctx.release()
+            except Exception as exc:
+                log.warning("GL context release failed: %s", exc)
+        self.ctx = None
+
+    def _recover(self, reason: str) -> None:
+        self.degraded = reason
+        log.error("GL fault (%s): rebuilding the context", reason)
+        self._close()
+        try:
+            self._open()
+        except Exception as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            log.error("GL context could not be rebuilt: %s", self.error)
+            return
+        self.restarts += 1
+        self.degraded = None
+        log.info("GL context rebuilt (restart %d)", self.restarts)
+
     def _run(self) -> None:
         try:
-            self.ctx = create_context(self._device_index or os.environ.get("VOXCAST_GL_DEVICE"))
-            self.info = {
-                "gl_renderer": self.ctx.info["GL_RENDERER"],
-                "gl_version": self.ctx.info["GL_VERSION"],
-                "gl_vendor": self.ctx.info["GL_VENDOR"],
-            }
-            log.info("GL context: %s | %s", self.info["gl_renderer"], self.info["gl_version"])
+            self._open()
         except Exception as exc:  # reported by start() and /healthz
             self.error = f"{type(exc).__name__}: {exc}"
             self._ready.set()
@@ -69,19 +119,46 @@ class GLThread:
             fn, fut = item
             if not fut.set_running_or_notify_cancel():
                 continue  # the client went away while it waited: no work for nobody
+            if self.ctx is None:
+                fut.set_exception(RendererUnavailable(f"the GL context is not available: {self.error}"))
+                continue
             try:
-                fut.set_result(fn(self.ctx))
+                result = fn(self.ctx)
+                flag = self.ctx.error
+                if flag in ("GL_OUT_OF_MEMORY", "GL_CONTEXT_LOST"):
+                    raise GLFault(flag)
+                fut.set_result(result)
             except BaseException as exc:
-                fut.set_exception(exc)
-        self.ctx.release()
+                if isinstance(exc, (GLFault, moderngl.Error)):
+                    self._recover(f"{type(exc).__name__}: {exc}")
+                    fut.set_exception(RendererUnavailable(
+                        "the GL renderer failed and was restarted; retry the request"))
+                else:
+                    fut.set_exception(exc)
+        self._close()
+
+    def stop(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join(timeout=30)
+
+    # -- status -------------------------------------------------------------------------------------
+    @property
+    def status(self) -> str:
+        if self.ctx is None or self.error:
+            return "unavailable"
+        return "degraded" if self.degraded else "ok"
 
     @property
     def queue_depth(self) -> int:
         return self._queue.qsize()
 
+    # -- work ---------------------------------------------------------------------------------------
     def submit(self, fn: Callable[[Any], Any]) -> Future:
-        if self.ctx is None:
-            raise RendererUnavailable(f"the GL context is not available: {self.error or 'not started'}")
+        if self.error:
+            raise RendererUnavailable(f"the GL context is not available: {self.error}")
+        if not self._ready.is_set():
+            raise RendererUnavailable("the GL context is not started")
         fut: Future = Future()
         try:
             self._queue.put_nowait((fn, fut))
@@ -91,20 +168,26 @@ class GLThread:
             ) from None
         return fut
 
-    async def run(self, fn: Callable[[Any], Any]) -> Any:
-        """Submit and await; if the awaiting request is cancelled, the queued work is cancelled too."""
+    async def run(self, fn: Callable[[Any], Any], gone: Callable[[], Any] | None = None,
+                  poll_s: float = 0.1) -> Any:
+        """Submit and await. If the awaiting task is cancelled, or the coroutine `gone()` says the client
+        disconnected while the job still waits in the queue, the job is cancelled (never drawn)."""
         fut = self.submit(fn)
+        waiter = asyncio.wrap_future(fut)
         try:
-            return await asyncio.wrap_future(fut)
+            if gone is None:
+                return await waiter
+            while True:
+                done, _ = await asyncio.wait({waiter}, timeout=poll_s)
+                if done:
+                    return waiter.result()
+                if await gone():
+                    fut.cancel()
+                    raise asyncio.CancelledError("client disconnected")
         except asyncio.CancelledError:
             fut.cancel()
             raise
 
     def call(self, fn: Callable[[Any], Any], timeout: float | None = None) -> Any:
-        """Blocking variant for non-async callers (tests, benchmarks)."""
+        """Blocking variant for non-async callers (start-up, tests, benchmarks)."""
         return self.submit(fn).result(timeout)
-
-    def stop(self) -> None:
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join(timeout=10)

@@ -1,0 +1,108 @@
+"""The GL thread: order, bounded queue, cancelled work dropped, recovery from GL faults."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import pytest
+
+from server.errors import RendererBusy, RendererUnavailable
+from server.render.gl_thread import GLFault, GLThread
+
+
+@pytest.fixture
+def thread():
+    made = []
+    t = GLThread(queue_size=2, setup=lambda ctx: made.append(ctx) or {"ctx": ctx, "n": len(made)},
+                 teardown=lambda state: None)
+    t.start()
+    t.made = made
+    yield t
+    t.stop()
+
+
+def test_runs_on_one_thread_in_order(thread):
+    names = [thread.call(lambda ctx: threading.current_thread().name) for _ in range(3)]
+    assert names == ["voxcast-gl"] * 3
+    assert thread.call(lambda ctx: ctx.info["GL_RENDERER"]) == thread.info["gl_renderer"]
+    assert thread.status == "ok"
+
+
+def test_full_queue_is_busy_not_a_backlog(thread):
+    gate = threading.Event()
+    first = thread.submit(lambda ctx: gate.wait(10))
+    while first.running() is False:
+        pass
+    thread.submit(lambda ctx: 1)
+    thread.submit(lambda ctx: 2)
+    with pytest.raises(RendererBusy) as exc:
+        thread.submit(lambda ctx: 3)
+    assert exc.value.headers["Retry-After"] == "1"
+    gate.set()
+    assert first.result(10) is True
+
+
+def test_work_cancelled_while_queued_is_never_run(thread):
+    gate, ran = threading.Event(), []
+    blocker = thread.submit(lambda ctx: gate.wait(10))
+    queued = thread.submit(lambda ctx: ran.append("queued"))
+    assert queued.cancel()
+    gate.set()
+    blocker.result(10)
+    thread.call(lambda ctx: None)
+    assert ran == []
+
+
+def test_a_client_gone_while_waiting_cancels_its_job(thread):
+    gate, ran = threading.Event(), []
+    blocker = thread.submit(lambda ctx: gate.wait(10))
+
+    async def scenario():
+        async def gone():
+            return True
+
+        with pytest.raises(asyncio.CancelledError):
+            await thread.run(lambda ctx: ran.append("drawn"), gone=gone, poll_s=0.01)
+
+    asyncio.run(scenario())
+    gate.set()
+    blocker.result(10)
+    thread.call(lambda ctx: None)
+    assert ran == []
+
+
+@pytest.mark.parametrize("fault", ["raise", "moderngl", "flag"])
+def test_gl_fault_rebuilds_the_context(thread, fault, monkeypatch):
+    import moderngl
+
+    assert thread.state["n"] == 1
+    real_error = moderngl.Context.error
+    flagged = []
+
+    def one_shot_oom(ctx):  # what a driver reports after an allocation it could not make
+        if not flagged:
+            flagged.append(1)
+            return "GL_OUT_OF_MEMORY"
+        return real_error.fget(ctx)
+
+    def broken(ctx):
+        if fault == "raise":
+            raise GLFault("GL_CONTEXT_LOST")
+        if fault == "moderngl":
+            raise moderngl.Error("cannot create texture")
+        monkeypatch.setattr(moderngl.Context, "error", property(one_shot_oom))
+
+    with pytest.raises(RendererUnavailable, match="restarted"):
+        thread.call(broken, timeout=120)
+    assert thread.status == "ok" and thread.restarts == 1
+    assert thread.state["n"] == 2  # the per-context state was made again, on the new context
+    assert thread.call(lambda ctx: ctx.error) == "GL_NO_ERROR"
+
+
+def test_a_plain_bug_in_a_job_keeps_the_context(thread):
+    with pytest.raises(ZeroDivisionError):
+        thread.call(lambda ctx: 1 / 0)
+    with pytest.raises(ValueError):
+        thread.call(lambda ctx: int("x"))
+    assert thread.restarts == 0 and thread.status == "ok"
