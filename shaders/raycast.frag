@@ -8,7 +8,8 @@
 // the modes integrate it with its true length. The mode's hooks (modes/hooks.glsl) see every sample and
 // decide the pixel; opacity correction, compositing and early termination live there once per mode.
 //
-// Room to grow without a rewrite: empty-space skipping changes only how t advances (`next_t`),
+// Room to grow without a rewrite: empty-space skipping (today by value: segments whose both ends the TF
+// makes transparent) can grow into a min/max grid that changes only how t advances (`next_t`),
 // precomputed gradients replace gradient_world(), pre-integration replaces a composite segment, and
 // adaptive quality scales u_step per ray.
 //
@@ -24,6 +25,9 @@
 #endif
 #ifndef SHADING
 #define SHADING 0
+#endif
+#ifndef MODE_SKIPS_EMPTY
+#define MODE_SKIPS_EMPTY 0
 #endif
 
 #include "common/defines.glsl"
@@ -52,7 +56,20 @@ vec4 cast_ray(Ray r) {
         for (int k = 1; k <= n; ++k) {
             float tb = next_t(t0, k, n, t1);
             vec3 p = r.origin + tb * r.dir;
-            if (!mode_segment(s, sample_value(p), p, tb - ta)) break;
+            float v = sample_value(p);
+#if MODE_SKIPS_EMPTY
+            // Empty-space skipping: while the mode says the segment ending here adds nothing, only fetch.
+            // A nested loop (not an `if`) keeps this cheap on SIMD software rasterisers, which run both
+            // sides of a branch; the last sample always goes to the mode.
+            while (k < n && mode_is_empty(s, v)) {
+                ta = tb;
+                ++k;
+                tb = next_t(t0, k, n, t1);
+                p = r.origin + tb * r.dir;
+                v = sample_value(p);
+            }
+#endif
+            if (!mode_segment(s, v, p, tb - ta)) break;
             ta = tb;
         }
     }

@@ -29,6 +29,19 @@ void classify(vec3 p, float v, out vec3 cs, out float sigma) {
 #endif
 }
 
+// Empty space: the TF table gives alpha = 0 for v <= u_empty_below or v >= u_empty_above (host-computed
+// from the table's entries, so exactly where the lookup would give 0). A segment between two such
+// samples adds nothing in any volume model and the skeleton skips it. Only shaded variants skip: there
+// it saves the gradient (~3x on llvmpipe, whose SIMD lanes pay for a branch either way); unshaded, the
+// nested loop cost more than the lookups it saved (~15 %, demo head 384^2).
+#if SHADING && !defined(NO_EMPTY_SKIP)  // NO_EMPTY_SKIP: for tests that compare with and without
+#undef MODE_SKIPS_EMPTY
+#define MODE_SKIPS_EMPTY 1
+#endif
+bool mode_is_empty(RayState s, float v) {
+    return s.sigma == 0.0 && (v <= u_empty_below || v >= u_empty_above);
+}
+
 bool mode_begin(inout RayState s, float v, vec3 p) {
     s.color = vec3(0.0);
     s.T = 1.0;
