@@ -4,6 +4,9 @@
 //                                                                  WORLD length len (the last one shorter)
 //   vec4 mode_end(RayState s, float ray_length)                    the pixel: (linear rgb, alpha)
 // A hook returns false to end the march early. Only the selected mode is compiled.
+// Optional: a mode that #defines MODE_SKIPS_EMPTY 1 provides
+//   bool mode_is_empty(RayState s, float v)   true when the segment ending at this sample adds nothing,
+// and the skeleton then fetches through such segments without calling mode_segment.
 #if MODE == MODE_COMPOSITE
 #include "modes/composite.glsl"
 #elif MODE == MODE_MIP || MODE == MODE_MINIP
