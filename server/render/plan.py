@@ -81,15 +81,45 @@ def check_limits(scene, volume: Volume, settings: Settings, d: float, given: boo
             f"world units), over the limit of {settings.max_samples_per_ray} (max_samples_per_ray); use "
             f"sample_distance >= {diag / (settings.max_samples_per_ray - 1):.6g}"
         )
-    per_frame = pixels * scene.samples_per_pixel * per_ray
+    covered = covered_pixels(scene, volume)
+    per_frame = covered * scene.samples_per_pixel * per_ray
     if per_frame > settings.max_samples_per_frame:
         raise InvalidRequest(
-            f"width * height * samples_per_pixel * samples per ray = {pixels} * {scene.samples_per_pixel} * "
-            f"{per_ray} = {per_frame:.4g} samples, over this service's limit of "
+            f"pixels covered by the volume * samples_per_pixel * samples per ray = {covered} (of width * "
+            f"height = {pixels}) * {scene.samples_per_pixel} * {per_ray} = {per_frame:.4g} samples, over "
+            "this service's limit of "
             f"{settings.max_samples_per_frame:.4g} per frame (max_samples_per_frame); lower the image size "
             "or samples_per_pixel, or raise sample_distance"
         )
     return per_ray
+
+
+def covered_pixels(scene, volume: Volume) -> int:
+    """An upper bound on the pixels whose rays can meet the domain: the bounding rectangle of the projected
+    corners of the box (a convex box projects inside the hull of its corners), widened by a pixel for the
+    sub-pixel offsets; every pixel when the camera is inside or beside the box (a corner behind it)."""
+    w, h = scene.width, scene.height
+    try:
+        cam = basis_from_schema(scene.camera)
+    except ValueError:
+        return w * h
+    n = np.asarray(volume.dims, dtype=np.float64) - 1
+    corners = volume.geometry.index_to_world(np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1])
+                                                       for c in (0, n[2])]))
+    v = corners - cam.position
+    if cam.projection == "orthographic":
+        x, y = v @ cam.right / cam.half_height, v @ cam.up / cam.half_height
+    else:
+        depth = v @ cam.forward
+        if np.any(depth <= 0):
+            return w * h
+        x = v @ cam.right / (depth * cam.tan_half_fov)
+        y = v @ cam.up / (depth * cam.tan_half_fov)
+    cols = (x * h / w + 1) * w / 2 - 0.5  # the inverse of the contract's pixel -> (x, y)
+    rows = (1 - y) * h / 2 - 0.5
+    c0, c1 = max(math.floor(cols.min()) - 1, 0), min(math.ceil(cols.max()) + 1, w - 1)
+    r0, r1 = max(math.floor(rows.min()) - 1, 0), min(math.ceil(rows.max()) + 1, h - 1)
+    return max(c1 - c0 + 1, 0) * max(r1 - r0 + 1, 0)
 
 
 def tf_key(scene, volume: Volume) -> str:

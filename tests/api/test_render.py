@@ -164,3 +164,11 @@ def test_default_sample_distance_fits_the_per_ray_limit(tmp_path):
         assert float(r.headers["x-sample-distance"]) == pytest.approx(diag / 10, rel=1e-9)  # not 0.5
         r = post(c, vid, sample_distance=0.5)  # given: refused, never changed
         assert r.status_code == 422 and "max_samples_per_ray" in r.json()["detail"]
+
+
+def test_frame_limit_counts_only_pixels_the_volume_covers(client, constant_id):
+    # the same size and step as the refused case above, but the volume covers ~1/25 of the image
+    far = {**ORTHO_Z, "ortho_height": 50.0}
+    assert post(client, constant_id, width=128, height=128, sample_distance=0.01, camera=far).status_code == 200
+    r = post(client, constant_id, width=128, height=128, sample_distance=0.01)
+    assert r.status_code == 422 and "pixels covered by the volume" in r.json()["detail"]
