@@ -3,7 +3,8 @@
 Renders the embedded Colin27 head (181 x 217 x 181 uint8, 1 mm) from a fixed camera at size x size
 pixels (default 512) with the default sample distance, and prints per mode the first frame (texture
 upload + shader JIT included), the median of the warm frames, and the samples per second that implies
-(samples counted in float64 from the exact chord lengths, no early termination assumed). A quick,
+(samples counted in float64 from the exact chord lengths: an upper bound, since composite stops early at
+T < 1e-4, shaded composite skips empty space and an isosurface stops at its hit). A quick,
 reproducible number to compare drivers and changes with; the speed-vs-error benchmark is server/bench.
 """
 
@@ -62,6 +63,7 @@ def main(argv: list[str]) -> None:
     cam = {"position": (c + [0, -420, 60]).tolist(), "target": c.tolist(), "up": [0, 0, 1], "fov_deg": 30}
     gl = GLThread()
     gl.start()
+    out = os.environ.get("VOXCAST_TIMING_PNG_DIR")  # set it to keep the frames as PNG files
     try:
         renderer = gl.call(lambda ctx: Renderer(ctx, Settings(demo_volume=False)))
         print(f"{gl.info['gl_renderer']} | {gl.info['gl_version']}; {size}x{size}; "
@@ -70,11 +72,16 @@ def main(argv: list[str]) -> None:
             sc = Scene.model_validate({"width": size, "height": size, "camera": cam, "transfer_function": TF,
                                        **MODES[name]})
             plan = build_plan(sc, vol, renderer.settings)
-            times = [gl.call(lambda ctx: renderer.render(vol, plan))[1] for _ in range(4)]
+            frames = [gl.call(lambda ctx: renderer.render(vol, plan)) for _ in range(4)]
+            times = [ms for _, ms in frames]
+            if out:
+                from server.api.encode import encode
+
+                Path(out, f"{name}.png").write_bytes(encode(frames[-1][0], "png")[0])
             warm = statistics.median(times[1:])
             n = samples_in_frame(vol, sc, plan.sample_distance)
             print(f"{name:20s} d={plan.sample_distance:g}  first {times[0]:7.0f} ms  warm median {warm:7.0f} ms  "
-                  f"{n / 1e6:6.1f} M samples -> {n / warm / 1e3:6.1f} M samples/s  (load {os.getloadavg()[0]:.1f})",
+                  f"{n / 1e6:6.1f} M chord samples -> {n / warm / 1e3:6.1f} M/s  (load {os.getloadavg()[0]:.1f})",
                   flush=True)
         gl.call(lambda ctx: renderer.release())
     finally:
