@@ -26,10 +26,17 @@ from server.render.plan import build_plan
 from server.render.renderer import Renderer
 from server.volumes.model import Volume, normalize_array, validate_geometry
 
-TF = {"color": [[0, 0, 0, 0], [40, 0.8, 0.5, 0.4], [120, 1, 0.9, 0.8], [255, 1, 1, 1]],
-      "opacity": [[0, 0], [30, 0], [60, 0.05], [120, 0.3], [255, 0.8]]}
-MODES = {"composite": {}, "composite+shading": {"shading": {}}, "mip": {"mode": "mip"},
-         "average": {"mode": "average"}, "isosurface+shading": {"mode": "isosurface", "iso_value": 60, "shading": {}}}
+TF = {
+    "color": [[0, 0, 0, 0], [40, 0.8, 0.5, 0.4], [120, 1, 0.9, 0.8], [255, 1, 1, 1]],
+    "opacity": [[0, 0], [30, 0], [60, 0.05], [120, 0.3], [255, 0.8]],
+}
+MODES = {
+    "composite": {},
+    "composite+shading": {"shading": {}},
+    "mip": {"mode": "mip"},
+    "average": {"mode": "average"},
+    "isosurface+shading": {"mode": "isosurface", "iso_value": 60, "shading": {}},
+}
 
 
 def demo_volume() -> Volume:
@@ -66,13 +73,16 @@ def main(argv: list[str]) -> None:
     out = os.environ.get("VOXCAST_TIMING_PNG_DIR")  # set it to keep the frames as PNG files
     try:
         renderer = gl.call(lambda ctx: Renderer(ctx, Settings(demo_volume=False)))
-        print(f"{gl.info['gl_renderer']} | {gl.info['gl_version']}; {size}x{size}; "
-              f"all shader variants compiled in {renderer.compile_seconds:.2f} s")
+        print(
+            f"{gl.info['gl_renderer']} | {gl.info['gl_version']}; {size}x{size}; "
+            f"all shader variants compiled in {renderer.compile_seconds:.2f} s"
+        )
         for name in modes:
-            sc = Scene.model_validate({"width": size, "height": size, "camera": cam, "transfer_function": TF,
-                                       **MODES[name]})
+            sc = Scene.model_validate(
+                {"width": size, "height": size, "camera": cam, "transfer_function": TF, **MODES[name]}
+            )
             plan = build_plan(sc, vol, renderer.settings)
-            frames = [gl.call(lambda ctx: renderer.render(vol, plan)) for _ in range(4)]
+            frames = [gl.call(lambda ctx, plan=plan: renderer.render(vol, plan)) for _ in range(4)]
             times = [ms for _, ms in frames]
             if out:
                 from server.api.encode import encode
@@ -80,9 +90,11 @@ def main(argv: list[str]) -> None:
                 Path(out, f"{name}.png").write_bytes(encode(frames[-1][0], "png")[0])
             warm = statistics.median(times[1:])
             n = samples_in_frame(vol, sc, plan.sample_distance)
-            print(f"{name:20s} d={plan.sample_distance:g}  first {times[0]:7.0f} ms  warm median {warm:7.0f} ms  "
-                  f"{n / 1e6:6.1f} M chord samples -> {n / warm / 1e3:6.1f} M/s  (load {os.getloadavg()[0]:.1f})",
-                  flush=True)
+            print(
+                f"{name:20s} d={plan.sample_distance:g}  first {times[0]:7.0f} ms  warm median {warm:7.0f} ms  "
+                f"{n / 1e6:6.1f} M chord samples -> {n / warm / 1e3:6.1f} M/s  (load {os.getloadavg()[0]:.1f})",
+                flush=True,
+            )
         gl.call(lambda ctx: renderer.release())
     finally:
         gl.stop()

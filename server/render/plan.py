@@ -104,8 +104,9 @@ def covered_pixels(scene, volume: Volume) -> int:
     except ValueError:
         return w * h
     n = np.asarray(volume.dims, dtype=np.float64) - 1
-    corners = volume.geometry.index_to_world(np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1])
-                                                       for c in (0, n[2])]))
+    corners = volume.geometry.index_to_world(
+        np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1]) for c in (0, n[2])])
+    )
     v = corners - cam.position
     if cam.projection == "orthographic":
         x, y = v @ cam.right / cam.half_height, v @ cam.up / cam.half_height
@@ -131,7 +132,11 @@ def tf_key(scene, volume: Volume) -> str:
 def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     """Everything the GL thread needs for this scene; raises InvalidRequest on limits."""
     given = scene.sample_distance is not None
-    d = float(scene.sample_distance) if given else default_sample_distance(volume, settings.max_samples_per_ray)
+    d = (
+        float(scene.sample_distance)
+        if given
+        else default_sample_distance(volume, settings.max_samples_per_ray)
+    )
     per_ray = check_limits(scene, volume, settings, d, given)
 
     g = volume.geometry
@@ -173,7 +178,9 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_background": tuple(float(c) for c in scene.background),
         "u_gradient_to_world": _mat3(np.linalg.inv(m[:3, :3]).T),
         # in units of u_value_norm; the renderer adds u_gradient_scale (it knows the texel format)
-        "u_gradient_epsilon": GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) * value_norm(vmin, vmax)
+        "u_gradient_epsilon": GRADIENT_EPSILON_REL
+        * max(abs(vmin), abs(vmax))
+        * value_norm(vmin, vmax)
         / max(g.spacing),
         "u_light": tuple(-cam.forward),
         "u_ambient": shading.ambient if shading else 0.0,

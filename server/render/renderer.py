@@ -94,8 +94,13 @@ class Renderer:
 
         vol.texture.use(location=0)
         tf.use(location=1)
-        uniforms = dict(plan.uniforms, u_value_affine=vol.value_affine, u_volume=0, u_tf=1,
-                        u_gradient_scale=vol.value_affine[0] * plan.uniforms["u_value_norm"])
+        uniforms = dict(
+            plan.uniforms,
+            u_value_affine=vol.value_affine,
+            u_volume=0,
+            u_tf=1,
+            u_gradient_scale=vol.value_affine[0] * plan.uniforms["u_value_norm"],
+        )
         for name, value in uniforms.items():
             if name not in prog:  # compiled out of this variant
                 continue

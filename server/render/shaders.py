@@ -89,10 +89,18 @@ def load(entry: str, defines: dict[str, str | int] | None = None, root: Path = S
 
 
 # -- the variant set -------------------------------------------------------------------------------
-MODES = {"composite": "MODE_COMPOSITE", "mip": "MODE_MIP", "minip": "MODE_MINIP",
-         "average": "MODE_AVERAGE", "isosurface": "MODE_ISOSURFACE"}
-MODELS = {"emission_absorption": "MODEL_EMISSION_ABSORPTION", "emission": "MODEL_EMISSION",
-          "absorption": "MODEL_ABSORPTION"}
+MODES = {
+    "composite": "MODE_COMPOSITE",
+    "mip": "MODE_MIP",
+    "minip": "MODE_MINIP",
+    "average": "MODE_AVERAGE",
+    "isosurface": "MODE_ISOSURFACE",
+}
+MODELS = {
+    "emission_absorption": "MODEL_EMISSION_ABSORPTION",
+    "emission": "MODEL_EMISSION",
+    "absorption": "MODEL_ABSORPTION",
+}
 INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
 
 

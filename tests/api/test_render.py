@@ -20,14 +20,23 @@ pytestmark = pytest.mark.gl
 
 N = 16
 TF = {"color": [[0, 0.9, 0.5, 0.2]], "opacity": [[0, 0.1]]}
-ORTHO_Z = {"position": [7.5, 7.5, 40], "target": [7.5, 7.5, 0], "up": [0, 1, 0], "projection": "orthographic",
-           "ortho_height": 10.0}
+ORTHO_Z = {
+    "position": [7.5, 7.5, 40],
+    "target": [7.5, 7.5, 0],
+    "up": [0, 1, 0],
+    "projection": "orthographic",
+    "ortho_height": 10.0,
+}
 
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
-    settings = Settings(data_dir=tmp_path_factory.mktemp("render-api"), demo_volume=False,
-                        max_image_pixels=128 * 128, max_samples_per_frame=2e7)
+    settings = Settings(
+        data_dir=tmp_path_factory.mktemp("render-api"),
+        demo_volume=False,
+        max_image_pixels=128 * 128,
+        max_samples_per_frame=2e7,
+    )
     with TestClient(create_app(settings)) as c:
         yield c
 
@@ -70,8 +79,13 @@ def test_headers_name_render_time_and_the_sample_distance_used(client):
 def test_row_zero_is_the_top(client):
     k = np.arange(N, dtype=np.float32)[:, None, None] * np.ones((N, N, N), np.float32)  # v = k (world z)
     vid = upload_array(client, k).json()["id"]
-    cam = {"position": [7.5, -30, 7.5], "target": [7.5, 0, 7.5], "up": [0, 0, 1],
-           "projection": "orthographic", "ortho_height": 15.0}
+    cam = {
+        "position": [7.5, -30, 7.5],
+        "target": [7.5, 0, 7.5],
+        "up": [0, 0, 1],
+        "projection": "orthographic",
+        "ortho_height": 15.0,
+    }
     tf = {"color": [[0, 0, 0, 0], [15, 1, 1, 1]], "opacity": [[0, 1]]}
     img = npy(post(client, vid, camera=cam, transfer_function=tf, mode="mip", format="npy"))
     col = img[:, 8, 0]
@@ -91,8 +105,9 @@ def test_image_formats(client, constant_id, fmt, media):
 
 def test_png_stores_round_255_clamp_of_the_frame(client, constant_id):
     frame = npy(post(client, constant_id, format="npy", background=[0.3, 0.6, 1.0]))
-    png = np.asarray(Image.open(io.BytesIO(post(client, constant_id, format="png",
-                                                background=[0.3, 0.6, 1.0]).content)))
+    png = np.asarray(
+        Image.open(io.BytesIO(post(client, constant_id, format="png", background=[0.3, 0.6, 1.0]).content))
+    )
     np.testing.assert_array_equal(png, quantise(frame))
     np.testing.assert_array_equal(quantise(np.array([[[0.5 / 255, 1.5 / 255, -1, 2]]])), [[[1, 2, 0]]])
 
@@ -101,9 +116,18 @@ def test_same_request_same_bytes_and_etag(client, constant_id):
     a = post(client, constant_id, samples_per_pixel=4, shading={})
     b = post(client, constant_id, samples_per_pixel=4, shading={})
     assert a.content == b.content and a.headers["etag"] == b.headers["etag"]
-    c = client.post(f"/volumes/{constant_id}/render", headers={"If-None-Match": a.headers["etag"]},
-                    json={"width": 16, "height": 16, "camera": ORTHO_Z, "transfer_function": TF,
-                          "samples_per_pixel": 4, "shading": {}})
+    c = client.post(
+        f"/volumes/{constant_id}/render",
+        headers={"If-None-Match": a.headers["etag"]},
+        json={
+            "width": 16,
+            "height": 16,
+            "camera": ORTHO_Z,
+            "transfer_function": TF,
+            "samples_per_pixel": 4,
+            "shading": {},
+        },
+    )
     assert c.status_code == 304 and c.headers["etag"] == a.headers["etag"]
 
 
@@ -114,8 +138,10 @@ def test_same_request_same_bytes_and_etag(client, constant_id):
         ({"camera": {**ORTHO_Z, "target": ORTHO_Z["position"]}}, ["camera.position"]),
         ({"sample_distance": 0.001}, ["sample_distance", "max_samples_per_ray", "20000"]),
         ({"width": 200, "height": 100}, ["width * height", "max_image_pixels", "16384"]),
-        ({"width": 128, "height": 128, "sample_distance": 0.01},
-         ["max_samples_per_frame", "samples_per_pixel"]),
+        (
+            {"width": 128, "height": 128, "sample_distance": 0.01},
+            ["max_samples_per_frame", "samples_per_pixel"],
+        ),
         ({"mode": "isosurface"}, ["iso_value"]),
         ({"samples_per_pixel": 65}, ["samples_per_pixel"]),
         ({"sample_distance": 0}, ["sample_distance"]),
@@ -129,8 +155,9 @@ def test_limits_are_422_naming_the_field(client, constant_id, change, words):
 
 
 def test_bad_json_and_unknown_volume(client, constant_id):
-    r = client.post(f"/volumes/{constant_id}/render", content=b"{not json",
-                    headers={"content-type": "application/json"})
+    r = client.post(
+        f"/volumes/{constant_id}/render", content=b"{not json", headers={"content-type": "application/json"}
+    )
     assert r.status_code == 422
     assert post(client, "0123456789abcdef").status_code == 404
 
@@ -169,6 +196,8 @@ def test_default_sample_distance_fits_the_per_ray_limit(tmp_path):
 def test_frame_limit_counts_only_pixels_the_volume_covers(client, constant_id):
     # the same size and step as the refused case above, but the volume covers ~1/25 of the image
     far = {**ORTHO_Z, "ortho_height": 50.0}
-    assert post(client, constant_id, width=128, height=128, sample_distance=0.01, camera=far).status_code == 200
+    assert (
+        post(client, constant_id, width=128, height=128, sample_distance=0.01, camera=far).status_code == 200
+    )
     r = post(client, constant_id, width=128, height=128, sample_distance=0.01)
     assert r.status_code == 422 and "pixels covered by the volume" in r.json()["detail"]

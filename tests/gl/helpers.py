@@ -8,7 +8,7 @@ import numpy as np
 
 from server.api.schemas import Scene
 from server.config import Settings
-from server.core.camera import basis_from_schema, rays, pixel_xy
+from server.core.camera import basis_from_schema, pixel_xy, rays
 from server.render.plan import build_plan
 from server.volumes.model import Geometry, Volume
 

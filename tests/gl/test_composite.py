@@ -52,8 +52,13 @@ def tf(alpha, color=C, unit=1.0):
 def test_constant_volume_every_model(gl, renderer, model, sample_distance):
     # 0.7 and 3.3 do not divide the chords: the shorter last segment must be integrated with its length
     vol = constant()
-    sc = scene(camera=OUTSIDE, transfer_function=tf(0.05, unit=0.8), volume_model=model,
-               sample_distance=sample_distance, background=BG)
+    sc = scene(
+        camera=OUTSIDE,
+        transfer_function=tf(0.05, unit=0.8),
+        volume_model=model,
+        sample_distance=sample_distance,
+        background=BG,
+    )
     img = render(gl, renderer, vol, sc)
     lo, hi = envelope(composite_expected(0.05, 0.8, model), vol, *pixel_rays(sc))
     assert_within(img, lo, hi, 1e-4, model)
@@ -93,8 +98,13 @@ def test_orthographic_rays_parallel_to_each_axis(gl, renderer, axis):
     target = pos.copy()
     target[axis] = -3.0
     up = [0, 0, 1] if axis != 2 else [0, 1, 0]
-    cam = {"position": pos.tolist(), "target": target.tolist(), "up": up, "projection": "orthographic",
-           "ortho_height": 20.0}
+    cam = {
+        "position": pos.tolist(),
+        "target": target.tolist(),
+        "up": up,
+        "projection": "orthographic",
+        "ortho_height": 20.0,
+    }
     sc = scene(camera=cam, transfer_function=tf(0.08), background=BG, width=24, height=20)
     img = render(gl, renderer, vol, sc)
     lo, hi = envelope(composite_expected(0.08, 1.0, "emission_absorption"), vol, *pixel_rays(sc))

@@ -55,8 +55,9 @@ def endpoint_values(vol, sc, a=A, b=B):
 def test_projection_modes_on_a_ramp(gl, renderer, mode, sample_distance):
     vol = ramp()
     tfn = ramp_tf(vol)
-    sc = scene(camera=CAM, transfer_function=tfn, mode=mode, sample_distance=sample_distance,
-               background=BG.tolist())
+    sc = scene(
+        camera=CAM, transfer_function=tfn, mode=mode, sample_distance=sample_distance, background=BG.tolist()
+    )
     img = render(gl, renderer, vol, sc)
     at = endpoint_values(vol, sc)
 
@@ -64,8 +65,11 @@ def test_projection_modes_on_a_ramp(gl, renderer, mode, sample_distance):
         v0, v1, hit = at(t0, t1, hit)
         m = {"mip": np.maximum, "minip": np.minimum}.get(mode, lambda x, y: 0.5 * (x + y))(v0, v1)
         out = mapped(tfn, m)
-        return np.where(hit[..., None], out, np.concatenate([np.broadcast_to(BG, m.shape + (3,)),
-                                                             np.zeros(m.shape + (1,))], axis=-1))
+        return np.where(
+            hit[..., None],
+            out,
+            np.concatenate([np.broadcast_to(BG, m.shape + (3,)), np.zeros(m.shape + (1,))], axis=-1),
+        )
 
     lo, hi = envelope(expected, vol, *pixel_rays(sc))
     assert_within(img, lo, hi, 1e-4, mode)
@@ -75,8 +79,13 @@ def test_projection_modes_on_a_ramp(gl, renderer, mode, sample_distance):
 def test_nearest_is_floor_x_plus_half_and_linear_is_exact(gl, renderer):
     vol = ramp(a=np.array([1.0, 0.0, 0.0]), b=0.0)  # v = i
     tfn = {"color": [[0, 0, 0, 0], [15, 1, 1, 1]], "opacity": [[0, 1.0]]}
-    cam = {"position": [7.5, 7.5, 30], "target": [7.5, 7.5, 0], "up": [0, 1, 0], "projection": "orthographic",
-           "ortho_height": 2.8}  # x = 7.5 +- 7 across the 40 columns
+    cam = {
+        "position": [7.5, 7.5, 30],
+        "target": [7.5, 7.5, 0],
+        "up": [0, 1, 0],
+        "projection": "orthographic",
+        "ortho_height": 2.8,
+    }  # x = 7.5 +- 7 across the 40 columns
     x = pixel_rays(scene(camera=cam, transfer_function=tfn, width=40, height=8))[0][..., 0]
     safe = np.abs((x % 1.0) - 0.5) > 0.01  # stay off the half-way points where nearest switches
     for interp, want in [("linear", x), ("nearest", np.floor(x + 0.5))]:
@@ -89,8 +98,13 @@ def test_nearest_is_floor_x_plus_half_and_linear_is_exact(gl, renderer):
 def test_tf_step_is_honoured(gl, renderer):
     vol = ramp(a=np.array([1.0, 0.0, 0.0]), b=0.0)  # v = i
     tfn = {"color": [[0, 1, 1, 1]], "opacity": [[7, 0.2], [7, 0.8]]}
-    cam = {"position": [7.5, 7.5, 30], "target": [7.5, 7.5, 0], "up": [0, 1, 0], "projection": "orthographic",
-           "ortho_height": 1.2}  # x = 7.5 +- 6
+    cam = {
+        "position": [7.5, 7.5, 30],
+        "target": [7.5, 7.5, 0],
+        "up": [0, 1, 0],
+        "projection": "orthographic",
+        "ortho_height": 1.2,
+    }  # x = 7.5 +- 6
     sc = scene(camera=cam, transfer_function=tfn, mode="mip", width=20, height=2)
     x = pixel_rays(sc)[0][..., 0]
     img = render(gl, renderer, vol, sc)
@@ -104,8 +118,14 @@ def test_isosurface_plane_of_a_linear_field(gl, renderer, shaded):
     iso = 13.0  # cuts the domain: some rays enter above it (hit at entry), some cross it, some miss it
     tfn = ramp_tf(vol)
     shading = {"ambient": 0.15, "diffuse": 0.6, "specular": 0.5, "shininess": 8} if shaded else None
-    sc = scene(camera=CAM_LOW, transfer_function=tfn, mode="isosurface", iso_value=iso, shading=shading,
-               background=BG.tolist())
+    sc = scene(
+        camera=CAM_LOW,
+        transfer_function=tfn,
+        mode="isosurface",
+        iso_value=iso,
+        shading=shading,
+        background=BG.tolist(),
+    )
     img = render(gl, renderer, vol, sc)
     c = evaluate(tfn["color"], tfn["opacity"], [iso])[0, :3]
     if shaded:
@@ -137,10 +157,23 @@ def test_isosurface_refinement_leaves_no_terraces(gl, renderer):
     shading = {"ambient": 0.1, "diffuse": 0.8, "specular": 0.3, "shininess": 4}
     fwd = np.array([1.0, 0.35, 0.15])
     eye = np.array([-15.0, 3.5, 4.5])
-    cam = {"position": eye.tolist(), "target": (eye + fwd).tolist(), "up": [0, 0, 1],
-           "projection": "orthographic", "ortho_height": 8.0}
-    sc = scene(camera=cam, transfer_function=tfn, mode="isosurface", iso_value=iso, shading=shading,
-               sample_distance=1.0, width=24, height=24)
+    cam = {
+        "position": eye.tolist(),
+        "target": (eye + fwd).tolist(),
+        "up": [0, 0, 1],
+        "projection": "orthographic",
+        "ortho_height": 8.0,
+    }
+    sc = scene(
+        camera=cam,
+        transfer_function=tfn,
+        mode="isosurface",
+        iso_value=iso,
+        shading=shading,
+        sample_distance=1.0,
+        width=24,
+        height=24,
+    )
     img = render(gl, renderer, vol, sc)
 
     o, d = to_index(vol, *pixel_rays(sc))
@@ -179,10 +212,21 @@ def test_samples_per_pixel_is_the_mean_of_the_documented_pattern(gl, renderer, s
     from tests.gl.test_composite import composite_expected, constant, tf
 
     vol = constant()
-    cam = {"position": [7.5, 7.5, 30], "target": [7.5, 7.5, 0], "up": [0, 1, 0], "projection": "orthographic",
-           "ortho_height": 21.0}  # pixel = 1.3125 voxels: the box edges cut through pixels
-    sc = scene(camera=cam, transfer_function=tf(0.3), samples_per_pixel=spp, width=16, height=16,
-               background=BG.tolist())
+    cam = {
+        "position": [7.5, 7.5, 30],
+        "target": [7.5, 7.5, 0],
+        "up": [0, 1, 0],
+        "projection": "orthographic",
+        "ortho_height": 21.0,
+    }  # pixel = 1.3125 voxels: the box edges cut through pixels
+    sc = scene(
+        camera=cam,
+        transfer_function=tf(0.3),
+        samples_per_pixel=spp,
+        width=16,
+        height=16,
+        background=BG.tolist(),
+    )
     img = render(gl, renderer, vol, sc)
     fn = composite_expected(0.3, 1.0, "emission_absorption", bg=BG)
     lo = hi = 0.0
@@ -204,8 +248,12 @@ def test_oblique_direction_and_anisotropic_spacing(gl, renderer):
     spacing, origin = (0.7, 1.3, 2.0), (-5.0, 3.0, 10.0)
     shape = (10, 14, 18)  # (nz, ny, nx)
     centre = np.array(origin) + D @ (np.array(spacing) * (np.array(shape[::-1]) - 1) / 2)
-    cam = {"position": (centre + [30, -22, 18]).tolist(), "target": centre.tolist(), "up": [0, 0, 1],
-           "fov_deg": 50}
+    cam = {
+        "position": (centre + [30, -22, 18]).tolist(),
+        "target": centre.tolist(),
+        "up": [0, 0, 1],
+        "fov_deg": 50,
+    }
 
     # homogeneous material: the chord is measured in WORLD units through the rotated, stretched box
     vol = volume(np.full(shape, 3.0, np.float32), spacing, origin, D)
@@ -242,13 +290,18 @@ def test_same_scene_same_pixels(gl, renderer):
 def test_extremum_between_samples_is_found(gl, renderer, mode):
     # v = 10 -+ |i - 7|: the trilinear field peaks at the vertex i = 7, which samples 1.7 apart from the
     # entry (0, 1.7, ..., 6.8, 8.5) miss by 0.2 in value; the golden-section refinement (d/400) finds it
-    k, j, i = np.mgrid[0:N, 0:N, 0:N].astype(np.float64)
+    i = np.mgrid[0:N, 0:N, 0:N][2].astype(np.float64)
     sign = -1.0 if mode == "mip" else 1.0
     vol = volume((10 + sign * np.abs(i - 7)).astype(np.float32))
     lo, hi = vol.value_range
     tfn = {"color": [[lo, 0, 0, 0], [hi, 1, 1, 1]], "opacity": [[0, 1.0]]}
-    cam = {"position": [-5, 7.3, 7.6], "target": [0, 7.3, 7.6], "up": [0, 0, 1], "projection": "orthographic",
-           "ortho_height": 4.0}
+    cam = {
+        "position": [-5, 7.3, 7.6],
+        "target": [0, 7.3, 7.6],
+        "up": [0, 0, 1],
+        "projection": "orthographic",
+        "ortho_height": 4.0,
+    }
     sc = scene(camera=cam, transfer_function=tfn, mode=mode, sample_distance=1.7, width=4, height=4)
     img = render(gl, renderer, vol, sc)
     want = (10 - lo) / (hi - lo)

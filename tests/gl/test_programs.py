@@ -1,6 +1,7 @@
 """Shader loading and program caching: #include with #line markers, errors naming file:line, the variant
 set compiled at start-up, each variant holding only its mode's code; the texture cache's lifetimes."""
 
+import moderngl
 import numpy as np
 import pytest
 
@@ -26,7 +27,7 @@ def test_compile_error_names_the_included_file_and_line(gl, tmp_path):
     def build(ctx):
         try:
             ctx.program(vertex_shader=vert.text, fragment_shader=src.text)
-        except Exception as exc:  # moderngl.Error
+        except moderngl.Error as exc:
             return src.annotate(str(exc))
         return "compiled?!"
 
@@ -39,7 +40,7 @@ def test_include_rules(tmp_path):
     (tmp_path / "main.frag").write_text('#version 330 core\n#include "a.glsl"\n')
     with pytest.raises(ShaderError, match="must not declare #version"):
         load("main.frag", root=tmp_path)
-    (tmp_path / "x.frag").write_text('void main() {}\n')
+    (tmp_path / "x.frag").write_text("void main() {}\n")
     with pytest.raises(ShaderError, match="must start with #version"):
         load("x.frag", root=tmp_path)
     (tmp_path / "y.frag").write_text('#version 330 core\n#include "../etc/passwd"\n')
@@ -117,7 +118,7 @@ def test_expression_errors_in_includes_name_their_file_too(gl, tmp_path):
     def build(ctx):
         try:
             ctx.program(vertex_shader=vert.text, fragment_shader=src.text)
-        except Exception as exc:
+        except moderngl.Error as exc:
             return str(exc), src.annotate(str(exc))
         return "", "compiled?!"
 

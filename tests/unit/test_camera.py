@@ -84,21 +84,41 @@ def test_covered_pixels_bounds_the_pixels_that_hit_the_volume(seed):
 
     rng = np.random.default_rng(seed)
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    geom = Geometry(spacing=tuple(rng.uniform(0.5, 2, 3)), origin=tuple(rng.uniform(-5, 5, 3)),
-                    direction=tuple(map(tuple, q)))
+    geom = Geometry(
+        spacing=tuple(rng.uniform(0.5, 2, 3)),
+        origin=tuple(rng.uniform(-5, 5, 3)),
+        direction=tuple(map(tuple, q)),
+    )
     vol = Volume("v", "v", np.zeros((6, 7, 8), np.uint8), geom)
     lo, hi = vol.world_bounds()
     c = (lo + hi) / 2
     pos = c + rng.normal(size=3) * 30
-    cam = {"position": pos.tolist(), "target": (c + rng.normal(size=3)).tolist(), "up": [0, 0, 1],
-           "fov_deg": float(rng.uniform(10, 60))}
+    cam = {
+        "position": pos.tolist(),
+        "target": (c + rng.normal(size=3)).tolist(),
+        "up": [0, 0, 1],
+        "fov_deg": float(rng.uniform(10, 60)),
+    }
     if seed % 2:
         cam.update(projection="orthographic", ortho_height=float(rng.uniform(5, 40)))
-    sc = Scene.model_validate({"width": 40, "height": 30, "camera": cam,
-                               "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]}})
-    o, d = image_rays(camera_basis(**{k: cam.get(k) for k in ("position", "target", "up")},
-                                   projection=cam.get("projection", "perspective"), fov_deg=cam["fov_deg"],
-                                   ortho_height=cam.get("ortho_height")), 40, 30)
+    sc = Scene.model_validate(
+        {
+            "width": 40,
+            "height": 30,
+            "camera": cam,
+            "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]},
+        }
+    )
+    o, d = image_rays(
+        camera_basis(
+            **{k: cam.get(k) for k in ("position", "target", "up")},
+            projection=cam.get("projection", "perspective"),
+            fov_deg=cam["fov_deg"],
+            ortho_height=cam.get("ortho_height"),
+        ),
+        40,
+        30,
+    )
     oi = geom.world_to_index(o)
     di = d @ np.linalg.inv(geom.index_to_world_matrix()[:3, :3]).T
     n = np.array(vol.dims) - 1.0

@@ -46,7 +46,7 @@ def test_table_matches_tf_within_documented_error(integer):
 
 def test_table_narrows_to_the_tf_span_and_sizes_for_uint16():
     t = build_table([[1000, 1, 1, 1]], [[1000, 0], [1100, 1]], (0, 65535), integer_data=True)
-    assert t.lo < 1000 < 1100 < t.hi < 1100 + 1  # only [1000, 1100] varies
+    assert 1000 - 0.1 < t.lo < 1000 and 1100 < t.hi < 1100 + 0.1  # only [1000, 1100] varies
     t = build_table([[0, 1, 1, 1]], [[0, 0], [65535, 1]], (0, 65535), integer_data=True)
     assert t.size == 16382 and t.resolution == pytest.approx(65535 / 16379)
     np.testing.assert_array_equal(t.rgba[[1, -2], 3], [0, 1])  # both ends are entries
@@ -54,8 +54,16 @@ def test_table_narrows_to_the_tf_span_and_sizes_for_uint16():
     assert t.size <= 16384 and t.resolution == 0.5
 
 
-@pytest.mark.parametrize("integer, rng", [(True, (0, 500)), (True, (-1024, 3071)), (True, (-32768, 32767)),
-                                          (False, (0.0, 1.0)), (False, (-0.3, 0.7))])
+@pytest.mark.parametrize(
+    "integer, rng",
+    [
+        (True, (0, 500)),
+        (True, (-1024, 3071)),
+        (True, (-32768, 32767)),
+        (False, (0.0, 1.0)),
+        (False, (-0.3, 0.7)),
+    ],
+)
 def test_steps_at_grid_points_are_exact_entries(integer, rng):
     s = rng[1] if integer else 0.25  # a step at the data max (integer) / at a dyadic value (float)
     s = rng[1] if rng == (-0.3, 0.7) else s  # uniform grid: only the ends are sure to be entries
