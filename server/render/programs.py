@@ -52,6 +52,9 @@ class ProgramCache:
         log.info("compiled %d raycast programs in %.2f s", len(self._programs), dt)
         return dt
 
+    def __contains__(self, defines: dict[str, str | int]) -> bool:
+        return self.key(defines) in self._programs
+
     def __len__(self) -> int:
         return len(self._programs)
 
