@@ -20,7 +20,7 @@ from server.config import Settings
 from server.errors import install_handlers
 from server.middleware import AccessLog, BearerToken, BodyLimit
 from server.render.gl_thread import GLThread
-from server.render.renderer import start_renderer
+from server.render.renderer import delete_hook, renderer_hooks
 from server.volumes.store import VolumeStore
 
 log = logging.getLogger("voxcast")
@@ -46,20 +46,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store.open()
         if settings.demo_volume and len(store) == 0:
             load_demo(store)
-        gl = GLThread(settings.render_queue_size, settings.gl_device)
+        # the renderer is the GL thread's per-context state: built (every shader variant compiled) with the
+        # context, rebuilt with it after a GL fault
+        gl = GLThread(settings.render_queue_size, settings.gl_device, **renderer_hooks(settings))
         try:
             gl.start()
         except Exception as exc:  # /healthz reports it; the volume API keeps working
             log.error("renderer unavailable: %s", exc)
-        # every shader variant compiles here: a shader bug fails the boot, not a user's request
-        app.state.renderer = start_renderer(gl, settings, store) if gl.ctx is not None else None
+            if "ShaderError" in (gl.error or ""):
+                raise  # a shader bug fails the boot, not a user's request
+        app.state.renderer = gl.state
+        store.on_delete.append(delete_hook(gl))
         app.state.settings, app.state.store, app.state.gl = settings, store, gl
         log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,
                  gl.info.get("gl_renderer", "unavailable"))
         yield
-        if app.state.renderer is not None:
-            gl.call(lambda ctx: app.state.renderer.release(), timeout=30)
-        gl.stop()
+        gl.stop()  # releases the renderer's GL objects, then the context
 
     app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
                   description="Volume rendering over HTTP: upload 3D volumes, render them by ray casting.")

@@ -36,15 +36,17 @@ router = APIRouter(tags=["render"])
 async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:
     state = request.app.state
     volume = state.store.get(volume_id)
-    renderer = getattr(state, "renderer", None)
-    if renderer is None:
-        raise RendererUnavailable(f"the renderer is not available: {state.gl.error or 'no GL context'}")
+    gl = state.gl
+    if gl.state is None:
+        raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")
     plan = build_plan(scene, volume, state.settings)
-    frame, render_ms = await state.gl.run(lambda ctx: renderer.render(volume, plan))
+    # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
+    frame, render_ms = await gl.run(lambda ctx: gl.state.render(volume, plan))
+    state.renderer = gl.state  # keep app.state.renderer (metrics) the live one
     try:  # deleted while it rendered: do not keep its texture until eviction
         state.store.get(volume_id)
     except VolumeNotFound:
-        renderer.schedule_release(volume_id)
+        gl.state.schedule_release(volume_id)
 
     t = time.perf_counter()
     body, media_type = await asyncio.to_thread(encode, frame, scene.format, scene.jpeg_quality)

@@ -1,6 +1,7 @@
 """The renderer: owns every GL object (programs, volume textures, TF textures, the float framebuffer).
 
-Created ON the GL thread (`gl.call(lambda ctx: Renderer(ctx, settings))`) and only ever used there. A frame
+Created ON the GL thread as its per-context state (`GLThread(**renderer_hooks(settings))`; the live one
+is `gl.state`) and only ever used there. A frame
 renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
 rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
 thread. Everything about the scene was decided in plan.py; this module only binds and draws.
@@ -35,6 +36,13 @@ class Renderer:
         self._tf: OrderedDict[str, moderngl.Texture] = OrderedDict()
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
+
+    @property
+    def gpu_bytes(self) -> int:
+        """GPU memory held: volume textures, TF tables and the frame buffer."""
+        tf = sum(t.width * t.height * 16 for t in self._tf.values())
+        fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
+        return self.textures.bytes_used + tf + fbo
 
     # -- lifetimes ----------------------------------------------------------------------------------
     def schedule_release(self, volume_id: str) -> None:
@@ -117,23 +125,25 @@ class Renderer:
         return image, (time.perf_counter() - t0) * 1e3
 
 
-def start_renderer(gl, settings: Settings, store) -> Renderer:
-    """Create the renderer on the GL thread (compiling every shader variant: a shader bug fails here, at
-    boot) and hook volume deletion to texture release. Called from the app's lifespan."""
-    renderer = gl.call(lambda ctx: Renderer(ctx, settings), timeout=600)
-    store.on_delete.append(delete_hook(gl, renderer))
-    return renderer
+def renderer_hooks(settings: Settings) -> dict:
+    """GLThread(setup=..., teardown=...) arguments making the renderer the GL thread's per-context state:
+    created with the context (compiling every shader variant, so a shader bug fails at start), released
+    before it, and rebuilt with it after a GL fault. The live renderer is always `gl.state`."""
+    return {"setup": lambda ctx: Renderer(ctx, settings), "teardown": lambda renderer: renderer.release()}
 
 
-def delete_hook(gl, renderer: Renderer):
-    """store.on_delete callback: mark the texture for release and ask the GL thread to drop it now. If the
-    render queue is full, the release still happens: the next frame drains the marks first."""
+def delete_hook(gl):
+    """store.on_delete callback: mark the volume's texture for release and ask the GL thread to drop it
+    now. If the render queue is full, the release still happens: the next frame drains the marks first."""
     from server.errors import RendererBusy, RendererUnavailable
 
     def on_delete(volume_id: str) -> None:
+        renderer = gl.state
+        if renderer is None:
+            return
         renderer.schedule_release(volume_id)
         try:
-            gl.submit(renderer.release_pending)
+            gl.submit(lambda ctx: gl.state.release_pending() if gl.state is not None else None)
         except (RendererBusy, RendererUnavailable):
             pass
 

@@ -8,7 +8,7 @@ struct RayState {
     float first;
 };
 
-bool mode_begin(inout RayState s, float v, vec3 p) {
+bool mode_begin(out RayState s, float v, vec3 p) {
     s.sum = 0.0;
     s.last = v;
     s.first = v;

@@ -42,7 +42,7 @@ bool mode_is_empty(RayState s, float v) {
     return s.sigma == 0.0 && (v <= u_empty_below || v >= u_empty_above);
 }
 
-bool mode_begin(inout RayState s, float v, vec3 p) {
+bool mode_begin(out RayState s, float v, vec3 p) {
     s.color = vec3(0.0);
     s.T = 1.0;
     classify(p, v, s.cs, s.sigma);

@@ -21,7 +21,7 @@ struct RayState {
     bool need_after;
 };
 
-bool mode_begin(inout RayState s, float v, vec3 p) {
+bool mode_begin(out RayState s, float v, vec3 p) {
     s.m = v;
     s.best = s.before = s.after = s.last = p;
     s.need_after = true;

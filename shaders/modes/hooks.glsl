@@ -1,5 +1,5 @@
 // Each mode plugs three hooks into the skeleton's march (raycast.frag):
-//   bool mode_begin(inout RayState s, float v, vec3 p)             the sample at the entry point
+//   bool mode_begin(out RayState s, float v, vec3 p)             the sample at the entry point
 //   bool mode_segment(inout RayState s, float v, vec3 p, float len) the sample closing a segment of
 //                                                                  WORLD length len (the last one shorter)
 //   vec4 mode_end(RayState s, float ray_length)                    the pixel: (linear rgb, alpha)

@@ -24,11 +24,11 @@ vec3 refine_crossing(vec3 pa, float va, vec3 pb, float vb) {
     return mix(pa, pb, clamp((u_iso_value - va) / (vb - va), 0.0, 1.0));
 }
 
-bool mode_begin(inout RayState s, float v, vec3 p) {
+bool mode_begin(out RayState s, float v, vec3 p) {
     s.hit = v >= u_iso_value;
     s.bracket = false;
-    s.p = p;
-    s.v = v;
+    s.p = s.pb = p;
+    s.v = s.vb = v;
     return !s.hit;
 }
 

@@ -201,3 +201,43 @@ def test_frame_limit_counts_only_pixels_the_volume_covers(client, constant_id):
     )
     r = post(client, constant_id, width=128, height=128, sample_distance=0.01)
     assert r.status_code == 422 and "pixels covered by the volume" in r.json()["detail"]
+
+
+def test_renders_continue_on_a_rebuilt_context_after_a_gl_fault(client, constant_id):
+    from server.errors import RendererUnavailable
+    from server.render.gl_thread import GLFault
+
+    gl = client.app.state.gl
+    before = gl.state
+    assert post(client, constant_id).status_code == 200
+
+    def fault(ctx):
+        raise GLFault("simulated")
+
+    with pytest.raises(RendererUnavailable):
+        gl.call(fault)
+    assert gl.state is not None and gl.state is not before  # a new renderer for the new context
+    assert gl.call(lambda ctx: len(gl.state.programs)) >= 20  # compiled again
+    r = post(client, constant_id, format="npy")
+    assert r.status_code == 200, r.text
+    assert client.app.state.renderer is gl.state
+    assert gl.call(lambda ctx: ctx.error) == "GL_NO_ERROR"
+
+
+def test_a_shader_bug_fails_the_boot(tmp_path, monkeypatch):
+    from server.errors import RendererUnavailable
+    from server.render import programs
+
+    real = programs.load
+
+    def broken(entry, defines=None, **kw):
+        if entry == "raycast.frag" and defines and defines.get("MODE") == "MODE_MINIP":
+            src = real(entry, defines, **kw)
+            return type(src)(src.text.replace("void main() {", "void main() { undefined_thing;"), src.files)
+        return real(entry, defines, **kw)
+
+    monkeypatch.setattr(programs, "load", broken)
+    settings = Settings(data_dir=tmp_path / "d", demo_volume=False)
+    boot = TestClient(create_app(settings))
+    with pytest.raises(RendererUnavailable, match=r"ShaderError[\s\S]*shaders/raycast\.frag:\d+"), boot:
+        pass
