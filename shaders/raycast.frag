@@ -61,7 +61,7 @@ vec4 cast_ray(Ray r) {
             // Empty-space skipping: while the mode says the segment ending here adds nothing, only fetch.
             // A nested loop (not an `if`) keeps this cheap on SIMD software rasterisers, which run both
             // sides of a branch; the last sample always goes to the mode.
-            while (k < n && mode_is_empty(s, v)) {
+            while (k < n && mode_is_empty(s, v, p)) {
                 ta = tb;
                 ++k;
                 tb = next_t(t0, k, n, t1);

@@ -114,6 +114,18 @@ class Scene(BaseModel):
     background: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
     format: ImageFormat = "png"
     jpeg_quality: Annotated[int, Field(ge=1, le=100, description="extension: jpeg/webp encoder quality")] = 90
+    preintegration: bool | None = Field(
+        default=None,
+        description="extension: composite (emission_absorption, absorption) integrates each segment with a "
+        "pre-integrated TF table (true) or the trapezoidal rule on point samples (false); null = the "
+        "service's default (docs/accuracy.md)",
+    )
+    jitter: bool | None = Field(
+        default=None,
+        description="extension: composite offsets each ray's first sample by a deterministic per-pixel "
+        "fraction of a step (no wood-grain rings; same request, same bytes); null = the service's "
+        "default (docs/accuracy.md)",
+    )
 
     @model_validator(mode="after")
     def _check(self):

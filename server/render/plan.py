@@ -16,9 +16,11 @@ import numpy as np
 
 from server.config import Settings
 from server.core.camera import basis_from_schema, subpixel_offsets
+from server.core.preintegration import PreintegratedTable, cached_table, table_key
+from server.core.preintegration import empty_range as preintegrated_empty_range
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
-from server.render.shaders import variant
+from server.render.shaders import preintegration_applies, variant
 from server.volumes.model import Volume
 
 # Default sample distance (scene.sample_distance = null): the smallest spacing / this, i.e. two samples
@@ -34,6 +36,11 @@ DEFAULT_SAMPLES_PER_VOXEL = 2.0
 GRADIENT_EPSILON_REL = 1e-6
 
 MAX_SPP = 64  # the shader's u_offsets array
+
+# Composite (emission_absorption, absorption) integrates segments with a pre-integrated TF table unless
+# the scene says `"preintegration": false` (server/core/preintegration.py; choice and error measured in
+# docs/accuracy.md).
+DEFAULT_PREINTEGRATION = True
 
 
 def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
@@ -62,6 +69,8 @@ class RenderPlan:
     tf_table: TransferTable
     max_samples_per_ray: int
     notes: dict[str, Any] = field(default_factory=dict)
+    preint_key: str | None = None  # the pre-integrated table (composite with PREINTEGRATION), if any
+    preint_table: PreintegratedTable | None = None
 
 
 def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
@@ -147,7 +156,8 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     except ValueError as exc:
         raise InvalidRequest(str(exc)) from None
     tf = scene.transfer_function
-    table = build_table(tf.color, tf.opacity, volume.value_range, integer_data=volume.data.dtype.kind in "iu")
+    integer_data = volume.data.dtype.kind in "iu"
+    table = build_table(tf.color, tf.opacity, volume.value_range, integer_data=integer_data)
     offsets = np.zeros((MAX_SPP, 2))
     offsets[: scene.samples_per_pixel] = subpixel_offsets(scene.samples_per_pixel)
     vmin, vmax = volume.value_range
@@ -190,17 +200,35 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_iso_value": float(iso),
         "u_iso_color": tuple(evaluate(tf.color, tf.opacity, [iso])[0, :3]),
     }
+    key = tf_key(scene, volume)
+    pre = use_preintegration(scene)
+    pre_table = None
+    if pre:
+        pre_table = cached_table(key, tf.color, tf.opacity, float(tf.unit_distance), d, volume.value_range,
+                                 integer_data)
+        uniforms["u_pi_affine"] = _split_affine(*pre_table.coord_affine())
+        uniforms.update(preintegrated_empty_range(pre_table))  # what the 2D table makes transparent
     return RenderPlan(
         volume_id=volume.id,
         width=scene.width,
         height=scene.height,
         sample_distance=d,
-        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None),
+        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre),
         uniforms=uniforms,
-        tf_key=tf_key(scene, volume),
+        tf_key=key,
         tf_table=table,
         max_samples_per_ray=per_ray,
+        preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
+        preint_table=pre_table,
     )
+
+
+def use_preintegration(scene) -> bool:
+    """The scene's `preintegration` (null = DEFAULT_PREINTEGRATION), where the mode and model have it."""
+    if not preintegration_applies(scene.mode, scene.volume_model):
+        return False
+    asked = getattr(scene, "preintegration", None)
+    return DEFAULT_PREINTEGRATION if asked is None else bool(asked)
 
 
 FLT_MAX = float(np.finfo(np.float32).max)

@@ -17,14 +17,19 @@ import moderngl
 import numpy as np
 
 from server.config import Settings
+from server.render.bricks import BRICK
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
+from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
 
 TF_TEXTURES_KEPT = 16
+PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
+BRICK_OCCUPANCY_UNIT = 4
+BRICK_RANGE_UNIT = 5
 
 
 class Renderer:
@@ -35,11 +40,12 @@ class Renderer:
         self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
         self._tf: OrderedDict[str, moderngl.Texture] = OrderedDict()
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
+        self._finish = gil_free_finish()
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
 
     @property
     def gpu_bytes(self) -> int:
-        """GPU memory held: volume textures, TF tables and the frame buffer."""
+        """GPU memory held: volume textures (with their brick grids), TF tables and the frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
         return self.textures.bytes_used + tf + fbo
@@ -78,6 +84,40 @@ class Renderer:
             self._tf.move_to_end(plan.tf_key)
         return tex
 
+    def _bind_bricks(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
+        """Bind the brick grids the variant samples (empty-space skipping) and return their uniforms; none
+        when the variant has no skipping (average, or compiled with SKIP 0). Units 4 and 5 (0-3 are the
+        volume, TF and pre-integration tables)."""
+        if "u_brick_size" not in prog:
+            return {}
+        bricks = self.textures.bricks(volume)
+        if "u_brick_occupancy" in prog:
+            bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity).use(location=BRICK_OCCUPANCY_UNIT)
+        if "u_brick_range" in prog:
+            bricks.range_texture.use(location=BRICK_RANGE_UNIT)
+        return {
+            "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,
+            "u_brick_range": BRICK_RANGE_UNIT,
+            "u_brick_dims": tuple(float(b) for b in bricks.dims),
+            "u_brick_size": float(BRICK),
+        }
+
+    def _preint_texture(self, plan: RenderPlan) -> moderngl.Texture:
+        """The pre-integrated (N x N) table (rows = back value), kept with the TF tables (same LRU)."""
+        tex = self._tf.get(plan.preint_key)
+        if tex is None:
+            rgba = np.ascontiguousarray(plan.preint_table.rgba, dtype=np.float32)
+            n = rgba.shape[0]
+            tex = self.ctx.texture((n, n), 4, data=rgba, dtype="f4")
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+            self._tf[plan.preint_key] = tex
+            while len(self._tf) > TF_TEXTURES_KEPT:
+                self._tf.popitem(last=False)[1].release()
+        else:
+            self._tf.move_to_end(plan.preint_key)
+        return tex
+
     def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
         if self._fbo is None or self._fbo[0] != (width, height):
             # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
@@ -102,11 +142,15 @@ class Renderer:
 
         vol.texture.use(location=0)
         tf.use(location=1)
+        if plan.preint_key is not None:
+            self._preint_texture(plan).use(location=PREINT_UNIT)
         uniforms = dict(
             plan.uniforms,
+            **self._bind_bricks(volume, plan, prog),
             u_value_affine=vol.value_affine,
             u_volume=0,
             u_tf=1,
+            u_preint=PREINT_UNIT,
             u_gradient_scale=vol.value_affine[0] * plan.uniforms["u_value_norm"],
         )
         for name, value in uniforms.items():
@@ -120,6 +164,7 @@ class Renderer:
         fbo.viewport = (0, 0, plan.width, plan.height)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         vao.render(moderngl.TRIANGLES, vertices=3)
+        self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = fbo.read(components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(plan.height, plan.width, 4)[::-1].copy()
         return image, (time.perf_counter() - t0) * 1e3

@@ -104,20 +104,32 @@ MODELS = {
 INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
 
 
-def variant(mode: str, volume_model: str, interpolation: str, shading: bool) -> dict[str, str | int]:
-    """The #defines of a scene, normalised so that fields that do not apply do not make new programs."""
+def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
+            preintegration: bool = False) -> dict[str, str | int]:
+    """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
+    `preintegration` applies to composite's emission_absorption and absorption models only
+    (modes/composite.glsl); elsewhere it is dropped."""
     d: dict[str, str | int] = {"MODE": MODES[mode], "INTERPOLATION": INTERPOLATIONS[interpolation]}
     if mode == "composite":
         d["MODEL"] = MODELS[volume_model]
         shading = shading and volume_model != "absorption"  # absorption shows no colour
+        if preintegration and preintegration_applies(mode, volume_model):
+            d["PREINTEGRATION"] = 1
     d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
     return d
 
 
+def preintegration_applies(mode: str, volume_model: str) -> bool:
+    """Pre-integrated segments exist for these (the emission model keeps the trapezoid)."""
+    return mode == "composite" and volume_model in ("emission_absorption", "absorption")
+
+
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (20 of them)."""
+    """Every distinct program a scene can ask for (26 of them: 20, and 6 pre-integrated composites)."""
     seen: dict[tuple, dict] = {}
-    for mode, model, interp, shading in itertools.product(MODES, MODELS, INTERPOLATIONS, (False, True)):
-        d = variant(mode, model, interp, shading)
+    for mode, model, interp, shading, pre in itertools.product(
+        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True)
+    ):
+        d = variant(mode, model, interp, shading, pre)
         seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())

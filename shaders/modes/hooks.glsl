@@ -5,8 +5,9 @@
 //   vec4 mode_end(RayState s, float ray_length)                    the pixel: (linear rgb, alpha)
 // A hook returns false to end the march early. Only the selected mode is compiled.
 // Optional: a mode that #defines MODE_SKIPS_EMPTY 1 provides
-//   bool mode_is_empty(RayState s, float v)   true when the segment ending at this sample adds nothing,
-// and the skeleton then fetches through such segments without calling mode_segment.
+//   bool mode_is_empty(inout RayState s, float v, vec3 p)   true when the segment ending at this sample
+// (value v at p) adds nothing; the skeleton then fetches through such segments without calling
+// mode_segment (a mode whose segments need their front sample records it here).
 #if MODE == MODE_COMPOSITE
 #include "modes/composite.glsl"
 #elif MODE == MODE_MIP || MODE == MODE_MINIP

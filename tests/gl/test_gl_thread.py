@@ -106,3 +106,40 @@ def test_a_plain_bug_in_a_job_keeps_the_context(thread):
     with pytest.raises(ValueError):
         thread.call(lambda ctx: int("x"))
     assert thread.restarts == 0 and thread.status == "ok"
+
+
+def test_a_render_does_not_hold_the_gil(renderer, gl):
+    """While the GL thread waits for a long frame, other Python threads (the event loop) keep running."""
+    import time
+
+    import numpy as np
+
+    from server.api.schemas import Scene
+    from server.render.plan import build_plan
+    from server.volumes.model import Geometry, Volume
+
+    vol = Volume("gil-test", "noise", np.random.default_rng(0).random((48, 48, 48), dtype=np.float32), Geometry())
+    scene = Scene.model_validate({
+        "width": 256, "height": 256, "sample_distance": 0.02,
+        "camera": {"position": [23.5, 150, 23.5], "target": [23.5, 23.5, 23.5], "up": [0, 0, 1]},
+        "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.001], [1, 0.002]]},
+    })
+    plan = build_plan(scene, vol, renderer.settings)
+    ticks, stop = [0], threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ticks[0] += 1
+            time.sleep(0.001)
+
+    th = threading.Thread(target=spin)
+    th.start()
+    t0 = time.perf_counter()
+    gl.call(lambda ctx: renderer.render(vol, plan), timeout=300)
+    elapsed = time.perf_counter() - t0
+    stop.set()
+    th.join()
+    gl.call(lambda ctx: renderer.textures.release("gil-test"))
+    assert elapsed > 0.2, "the frame was too quick to tell"
+    # a GIL held through the frame gives a handful of ticks; released, ~1 per ms (half, on a busy machine)
+    assert ticks[0] > 0.3 * elapsed * 1000, (ticks[0], elapsed)
