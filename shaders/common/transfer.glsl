@@ -19,13 +19,20 @@ float one_minus_exp(float x) {
 }
 
 #if SHADING  // only shaded variants hold gradient code
-// min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess, 1), N = -grad v / |grad v|, L = V = H;
-// a vanishing gradient gives min(c (ambient + diffuse), 1).
-vec3 shade(vec3 c, vec3 p) {
+// The contract's light at p as (ambient + diffuse |N.L|, specular |N.H|^shininess), N = -grad v / |grad v|,
+// L = V = H; a vanishing gradient gives (ambient + diffuse, 0). shade() applies it to a colour; the
+// pre-integrated composite applies it to a segment's premultiplied colour.
+vec2 lighting(vec3 p) {
     vec3 g = gradient_world(p);
     float len = length(g);
-    if (!(len > u_gradient_epsilon)) return min(c * (u_ambient + u_diffuse), vec3(1.0));
+    if (!(len > u_gradient_epsilon)) return vec2(u_ambient + u_diffuse, 0.0);
     float nl = abs(dot(-g / len, u_light));
-    return min(c * (u_ambient + u_diffuse * nl) + u_specular * pow(nl, u_shininess), vec3(1.0));
+    return vec2(u_ambient + u_diffuse * nl, u_specular * pow(nl, u_shininess));
+}
+
+// min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess, 1)
+vec3 shade(vec3 c, vec3 p) {
+    vec2 l = lighting(p);
+    return min(c * l.x + l.y, vec3(1.0));
 }
 #endif

@@ -1,0 +1,134 @@
+"""Pre-integrated composite (modes/composite.glsl, server/core/preintegration.py) on analytic scenes.
+
+The scenes are ramps v = G x along the viewing axis (orthographic rays along +x, so the trilinear field
+is exactly linear along every ray and the pre-integrated segment is exact up to the table). Expected
+pixels are closed forms integrated in float64 with 1e6 steps, and the float64 reference renderer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.core.reference import render_reference
+from server.core.transfer import evaluate
+from tests.gl.helpers import render, scene, volume
+
+BG = [0.1, 0.2, 0.3]
+C = [0.9, 0.5, 0.2]
+ALONG_X = {"position": [-5, 12, 12], "target": [0, 12, 12], "up": [0, 0, 1], "projection": "orthographic",
+           "ortho_height": 16.0}
+
+
+def ramp(gradient=10.0, n=25, dtype=np.uint8):
+    """v = gradient * i on a (n, 6, n) grid... (nz, ny, nx) = (n, n, n) kept small."""
+    i = np.arange(n, dtype=np.float64)
+    data = np.broadcast_to(gradient * i, (n, n, n))
+    return volume(np.ascontiguousarray(data.astype(dtype)))
+
+
+def expected_along(tf, gradient, length, bg=BG, n=1_000_000):
+    """(rgb, alpha) of a ray through v = gradient * x for x in [0, length] (midpoint rule, exact exp)."""
+    x = (np.arange(n) + 0.5) * (length / n)
+    rgba = evaluate(tf["color"], tf["opacity"], gradient * x)
+    with np.errstate(divide="ignore"):
+        dtau = -np.log1p(-rgba[:, 3]) / tf.get("unit_distance", 1.0) * (length / n)
+    before = np.concatenate([[0.0], np.cumsum(dtau)[:-1]])
+    col = (rgba[:, :3] * (np.exp(-before) * -np.expm1(-dtau))[:, None]).sum(axis=0)
+    t = np.exp(-dtau.sum())
+    return np.append(col + t * np.asarray(bg), 1 - t)
+
+
+SPIKE = {"color": [[0, *C]], "opacity": [[170, 0.0], [170.125, 0.9], [170.25, 0.0]], "unit_distance": 0.05}
+
+
+def test_a_thin_spike_shows_as_a_layer_with_the_right_opacity(gl, renderer):
+    """A TF spike 0.25 units wide, steps changing the value by 5 units: point samples miss it (or catch
+    it on some pixels: stripes); the pre-integrated table keeps its whole optical depth on every ray."""
+    vol = ramp()
+    want = expected_along(SPIKE, 10.0, 24.0)
+    assert want[3] > 0.25  # a clearly visible layer
+    sc = scene(width=8, height=8, camera=ALONG_X, transfer_function=SPIKE, background=BG,
+               sample_distance=0.5, preintegration=True)
+    img = render(gl, renderer, vol, sc)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.002)  # resolves the spike (0.025 voxel)
+    np.testing.assert_allclose(ref, np.broadcast_to(want, ref.shape), atol=2e-3)
+    err = np.abs(img - want).max()
+    assert err < 2e-3, f"pre-integrated spike layer off by {err:.3g}"
+    point = render(gl, renderer, vol, scene(**{**sc.model_dump(), "preintegration": False}))
+    assert np.abs(point - want).max() > 0.1  # the point-sampled TF loses the layer: the test can fail
+
+
+@pytest.mark.parametrize("d", [0.7, 0.9, 1.1, 2.3])
+def test_last_shorter_segment_uses_its_true_length(gl, renderer, d):
+    """Rays of length 24 with d not dividing it: the last segment (24 mod d = 0.2, 0.6, 0.9, 1.0) scales
+    the table's optical depth by len / d (exact for a linear ramp) and keeps the segment's mean colour.
+    Exit-face error measured < 1e-5 in alpha and < 1e-4 in colour (colour ramp over the last segment)."""
+    tf = {"color": [[0, 0, 0, 1], [240, 1, 0.5, 0]], "opacity": [[0, 0.0], [240, 0.2]]}
+    vol = ramp()
+    sc = scene(width=4, height=4, camera=ALONG_X, transfer_function=tf, background=BG, sample_distance=d,
+               preintegration=True, jitter=False)
+    img = render(gl, renderer, vol, sc)
+    want = expected_along(tf, 10.0, 24.0)
+    assert np.abs(img[..., 3] - want[3]).max() < 2e-5
+    assert np.abs(img - want).max() < 2e-4
+
+
+def test_step_on_integer_data_is_exact_at_and_beside_it(gl, renderer):
+    """uint8 data: table nodes are the integers, so homogeneous material at the step value (the last
+    point's opacity), one below (the ramp's limit) and one above is exactly the corrected opacity."""
+    values = [0, 99, 100, 101, 255]
+    data = np.zeros((6, 2, 5), np.uint8)
+    data[:] = np.array(values, np.uint8)  # column i (x = i) holds values[i]
+    vol = volume(data)
+    tf = {"color": [[0, *C]], "opacity": [[0, 0], [100, 0.05], [100, 0.6], [255, 0.6]]}
+    sc = scene(width=5, height=1, transfer_function=tf, background=BG, sample_distance=0.3,
+               preintegration=True,
+               camera={"position": [2, 0.5, -3], "target": [2, 0.5, 0], "up": [0, 1, 0],
+                       "projection": "orthographic", "ortho_height": 1.0})
+    img = render(gl, renderer, vol, sc)
+    alpha_tf = evaluate(tf["color"], tf["opacity"], values)[:, 3]
+    want_a = 1 - (1 - alpha_tf) ** 5.0
+    # right = forward x up = z x y = -x: column 0 sees x = 4
+    got = img[0, ::-1]
+    np.testing.assert_allclose(got[:, 3], want_a, atol=2e-6)
+    np.testing.assert_allclose(got[:, :3], np.outer(want_a, C) + np.outer(1 - want_a, BG), atol=2e-6)
+
+
+def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
+    """int16 data over [-1000, 1400] (table cells of 9.4 units, the step at 300 is no node): rays crossing
+    the step at every sub-cell phase. Error bound 5e-3 (bilinear blending of the cell holding the step,
+    for the segments with an end in it); the point-sampled trapezoid on the same rays is shown too."""
+    n = 25
+    i = np.arange(n, dtype=np.float64)
+    # v = -1000 + 100 x + (y - 12) * 0.37: each row of pixels crosses 300 at another phase
+    data = (-1000 + 100 * i[None, None, :] + 0.37 * (i[None, :, None] - 12)) * np.ones((n, 1, 1))
+    vol = volume(np.round(data).astype(np.int16))
+    tf = {"color": [[-1000, 0.2, 0.2, 1], [1400, 1, 0.8, 0.4]], "opacity": [[300, 0.0], [300, 0.3]],
+          "unit_distance": 2.0}
+    sc = scene(width=16, height=16, camera=ALONG_X, transfer_function=tf, background=BG,
+               sample_distance=0.5, preintegration=True)
+    img = render(gl, renderer, vol, sc)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.01)
+    err = np.abs(img - ref).max()
+    assert err < 5e-3, f"step crossing off by {err:.3g}"
+    assert ref[..., 3].min() > 0.5
+
+
+def test_empty_space_skipping_changes_nothing_with_preintegration(gl, renderer):
+    from server.render.plan import build_plan
+
+    n = 16
+    k, j, i = (np.mgrid[0:n, 0:n, 0:n] - 7.5) / 7.5
+    vol = volume((100 * np.exp(-2 * (i**2 + j**2 + k**2))).astype(np.float32))
+    tfn = {"color": [[0, 1, 0, 0], [100, 0, 1, 1]], "opacity": [[40, 0], [40, 0.3], [100, 0.6]]}
+    cam = {"position": [30, 20, 25], "target": [7.5, 7.5, 7.5], "up": [0, 0, 1], "fov_deg": 40}
+    sc = scene(camera=cam, transfer_function=tfn, shading={}, background=BG, sample_distance=0.3,
+               preintegration=True)
+    skipping = render(gl, renderer, vol, sc)
+    plan = build_plan(sc, vol, renderer.settings)
+    assert plan.defines.get("PREINTEGRATION") == 1
+    plan.defines = {**plan.defines, "NO_EMPTY_SKIP": 1}
+    full, _ = gl.call(lambda ctx: renderer.render(vol, plan))
+    assert (skipping[..., 3] > 0.2).sum() > 50
+    np.testing.assert_allclose(skipping, full, atol=1e-6)
