@@ -44,15 +44,29 @@ float next_t(float t0, int k, int n, float t1) {
     return k == n ? t1 : t0 + float(k) * u_step;
 }
 
-vec4 cast_ray(Ray r) {
+// Jitter (composite; u_jitter = 0 turns it off): the sample grid of a ray starts jitter * u_step before
+// its entry, so the first segment is shorter by that fraction (the mode integrates its true length) and
+// the grid's iso-distance surfaces (wood-grain rings) become noise. jitter is interleaved gradient noise
+// of the pixel (Jimenez 2014), decorrelated per ray of the pixel by the golden ratio: deterministic, so
+// the same request gives the same bytes.
+uniform float u_jitter;
+
+float ray_jitter(int i) {
+    vec2 px = floor(gl_FragCoord.xy);
+    float ign = fract(52.9829189 * fract(dot(px, vec2(0.06711056, 0.00583715))));
+    return u_jitter * fract(ign + 0.6180339887 * float(i));
+}
+
+vec4 cast_ray(Ray r, float jitter) {
     vec2 span = ray_box(r, u_dims - 1.0);
     if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
-    float t0 = span.x;
+    float te = span.x;                // the entry (mode_begin's sample)
+    float t0 = te - jitter * u_step;  // the sample grid's origin: samples at t0 + k u_step (k >= 1), t1
     float t1 = span.y;
     RayState s;
-    if (mode_begin(s, sample_value(r.origin + t0 * r.dir), r.origin + t0 * r.dir)) {
+    if (mode_begin(s, sample_value(r.origin + te * r.dir), r.origin + te * r.dir)) {
         int n = min(int(ceil((t1 - t0) / u_step)), u_max_steps);
-        float ta = t0;
+        float ta = te;
         for (int k = 1; k <= n; ++k) {
             float tb = next_t(t0, k, n, t1);
             vec3 p = r.origin + tb * r.dir;
@@ -73,13 +87,13 @@ vec4 cast_ray(Ray r) {
             ta = tb;
         }
     }
-    return mode_end(s, t1 - t0);
+    return mode_end(s, t1 - te);
 }
 
 void main() {
     vec4 sum = vec4(0.0);
     for (int i = 0; i < u_spp; ++i) {
-        sum += cast_ray(pixel_ray(u_offsets[i]));
+        sum += cast_ray(pixel_ray(u_offsets[i]), ray_jitter(i));
     }
     f_color = sum / float(u_spp);
 }

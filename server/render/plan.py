@@ -42,6 +42,10 @@ MAX_SPP = 64  # the shader's u_offsets array
 # docs/accuracy.md).
 DEFAULT_PREINTEGRATION = True
 
+# Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (raycast.frag,
+# ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
+DEFAULT_JITTER = True
+
 
 def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
     """min(spacing) / DEFAULT_SAMPLES_PER_VOXEL, coarsened only as far as the per-ray limit needs."""
@@ -186,6 +190,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_spp": scene.samples_per_pixel,
         "u_offsets": offsets,
         "u_background": tuple(float(c) for c in scene.background),
+        "u_jitter": 1.0 if use_jitter(scene) else 0.0,
         "u_gradient_to_world": _mat3(np.linalg.inv(m[:3, :3]).T),
         # in units of u_value_norm; the renderer adds u_gradient_scale (it knows the texel format)
         "u_gradient_epsilon": GRADIENT_EPSILON_REL
@@ -221,6 +226,15 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
         preint_table=pre_table,
     )
+
+
+def use_jitter(scene) -> bool:
+    """The scene's `jitter` (null = DEFAULT_JITTER); composite only (the other modes refine their result
+    between samples, so the sample grid leaves no rings there)."""
+    if scene.mode != "composite":
+        return False
+    asked = getattr(scene, "jitter", None)
+    return DEFAULT_JITTER if asked is None else bool(asked)
 
 
 def use_preintegration(scene) -> bool:
