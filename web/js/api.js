@@ -2,7 +2,7 @@
 // (../shared/CONTRACT.md); every failure becomes an ApiError carrying the server's `detail` text.
 //
 // A bearer token (for services started with VOXCAST_TOKEN) is taken from `?token=` once and kept in
-// localStorage; it is sent on every request, including the slice and render images, which is why images
+// sessionStorage; it is sent on every request, including the slice and render images, which is why images
 // are fetched as blobs rather than pointed at by <img src>.
 
 const TOKEN_KEY = "voxcast.token";
@@ -21,16 +21,16 @@ export function isAbort(err) {
 
 (function takeTokenFromUrl() {
   const params = new URLSearchParams(location.search);
-  if (params.has("token")) localStorage.setItem(TOKEN_KEY, params.get("token"));
+  if (params.has("token")) sessionStorage.setItem(TOKEN_KEY, params.get("token"));
 })();
 
 export function setToken(token) {
-  if (token) localStorage.setItem(TOKEN_KEY, token);
-  else localStorage.removeItem(TOKEN_KEY);
+  if (token) sessionStorage.setItem(TOKEN_KEY, token);
+  else sessionStorage.removeItem(TOKEN_KEY);
 }
 
 function authHeaders() {
-  const token = localStorage.getItem(TOKEN_KEY);
+  const token = sessionStorage.getItem(TOKEN_KEY);
   return token ? { Authorization: `Bearer ${token}` } : {};
 }
 
