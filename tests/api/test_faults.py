@@ -138,3 +138,33 @@ def test_crash_inside_store_add_leaves_no_half_volume(settings, monkeypatch, ste
     with TestClient(create_app(settings)) as c:
         assert c.get("/volumes").json() == [kept]
     assert list((settings.data_dir / "tmp").iterdir()) == []
+
+
+def test_kill_9_during_renders_then_restart(tmp_path):
+    import concurrent.futures as cf
+
+    data = tmp_path / "data"
+    env = {"VOXCAST_DEMO_VOLUME": "false"}
+    arr = np.random.default_rng(5).integers(0, 200, (48, 48, 48), dtype=np.uint8)
+    scene = {"width": 192, "height": 192, "sample_distance": 0.05, "format": "npy",
+             "camera": {"position": [23.5, 160, 23.5], "target": [23.5, 23.5, 23.5], "up": [0, 0, 1]},
+             "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.001], [255, 0.002]]}}
+    svc = Service(data, env=env).start()
+    try:
+        kept = httpx.post(svc.url + "/volumes", files={"file": ("a.npy", npy_bytes(arr))}).json()
+        url = f"{svc.url}/volumes/{kept['id']}/render"
+        with cf.ThreadPoolExecutor(3) as pool:
+            pending = [pool.submit(httpx.post, url, json=scene, timeout=60) for _ in range(3)]
+            time.sleep(0.5)  # renders are running and queued now
+            os.kill(svc.proc.pid, signal.SIGKILL)
+            svc.proc.wait()
+            for f in pending:
+                with pytest.raises(httpx.HTTPError):
+                    f.result()
+    finally:
+        svc.stop()
+    with Service(data, env=env) as svc2:
+        assert httpx.get(svc2.url + "/volumes").json() == [kept]
+        r = httpx.post(f"{svc2.url}/volumes/{kept['id']}/render", json={**scene, "sample_distance": 1.0})
+        assert r.status_code == 200
+        assert httpx.get(svc2.url + "/healthz").json()["status"] == "ok"
