@@ -46,6 +46,11 @@ DEFAULT_PREINTEGRATION = True
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
 
+# Isosurface: samples whose FILTERED value is within this bound of the level are checked with the exact
+# trilinear value (modes/isosurface.glsl). llvmpipe's R8 filter is off by up to 6.4e-3 of a cell's step
+# (../shared/PLATFORM.md): 8e-3 of the data range for 8-bit data; R16 and R32F filter exactly.
+ISO_FILTER_MARGIN_8BIT = 8e-3
+
 
 def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
     """min(spacing) / DEFAULT_SAMPLES_PER_VOXEL, coarsened only as far as the per-ray limit needs."""
@@ -203,6 +208,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_specular": shading.specular if shading else 0.0,
         "u_shininess": shading.shininess if shading else 1.0,
         "u_iso_value": float(iso),
+        "u_iso_margin": ISO_FILTER_MARGIN_8BIT * float(vmax - vmin) if volume.data.dtype.itemsize == 1 else 0.0,
         "u_iso_color": tuple(evaluate(tf.color, tf.opacity, [iso])[0, :3]),
     }
     key = tf_key(scene, volume)
