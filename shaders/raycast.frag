@@ -8,10 +8,14 @@
 // the modes integrate it with its true length. The mode's hooks (modes/hooks.glsl) see every sample and
 // decide the pixel; opacity correction, compositing and early termination live there once per mode.
 //
-// Room to grow without a rewrite: empty-space skipping (today by value: segments whose both ends the TF
-// makes transparent) can grow into a min/max grid that changes only how t advances (`next_t`),
-// precomputed gradients replace gradient_world(), pre-integration replaces a composite segment, and
-// adaptive quality scales u_step per ray.
+// Empty-space skipping (SKIP, on by default; common/bricks.glsl): after each sample the march may jump
+// over samples that lie in bricks the mode can skip (TF-transparent for composite, unable to beat the
+// extreme for MIP / MinIP, below the level for the isosurface), staying on its sample grid, so the frame
+// equals the full march's (tests/gl/test_skipping.py). This also gives tight ray bounds: the empty space
+// before the first and after the last visible brick costs one brick test per brick, not a sample per step.
+// Composite's value-based skipping (shaded variants, `mode_is_empty`) still runs inside visible bricks.
+// Room to grow: precomputed gradients replace gradient_world(), pre-integration replaces a composite
+// segment, and adaptive quality scales u_step per ray.
 //
 // Defaults below let this file compile alone; the loader sets them per variant.
 #ifndef MODE
@@ -29,6 +33,9 @@
 #ifndef MODE_SKIPS_EMPTY
 #define MODE_SKIPS_EMPTY 0
 #endif
+#ifndef SKIP
+#define SKIP 1
+#endif
 
 #include "common/defines.glsl"
 #include "common/uniforms.glsl"
@@ -37,6 +44,7 @@
 #include "common/volume.glsl"
 #include "common/transfer.glsl"
 #include "modes/hooks.glsl"
+#include "common/bricks.glsl"
 
 out vec4 f_color;
 
@@ -57,6 +65,30 @@ float ray_jitter(int i) {
     return u_jitter * fract(ign + 0.6180339887 * float(i));
 }
 
+// Takes sample k (k <= n): fetches it, lets the mode's value-based skipping run (which may advance k),
+// hands the sample to the mode. ta: the previous taken sample's parameter (updated). False: the mode
+// ended the march.
+bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, inout int k, inout float ta) {
+    float tb = next_t(t0, k, n, t1);
+    vec3 p = r.origin + tb * r.dir;
+    float v = sample_value(p);
+#if MODE_SKIPS_EMPTY
+    // Empty-space skipping: while the mode says the segment ending here adds nothing, only fetch.
+    // A nested loop (not an `if`) keeps this cheap on SIMD software rasterisers, which run both
+    // sides of a branch; the last sample always goes to the mode.
+    while (k < n && mode_is_empty(s, v, p)) {
+        ta = tb;
+        ++k;
+        tb = next_t(t0, k, n, t1);
+        p = r.origin + tb * r.dir;
+        v = sample_value(p);
+    }
+#endif
+    bool go_on = mode_segment(s, v, p, tb - ta);
+    ta = tb;
+    return go_on;
+}
+
 vec4 cast_ray(Ray r, float jitter) {
     vec2 span = ray_box(r, u_dims - 1.0);
     if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
@@ -67,25 +99,29 @@ vec4 cast_ray(Ray r, float jitter) {
     if (mode_begin(s, sample_value(r.origin + te * r.dir), r.origin + te * r.dir)) {
         int n = min(int(ceil((t1 - t0) / u_step)), u_max_steps);
         float ta = te;
-        for (int k = 1; k <= n; ++k) {
-            float tb = next_t(t0, k, n, t1);
-            vec3 p = r.origin + tb * r.dir;
-            float v = sample_value(p);
-#if MODE_SKIPS_EMPTY
-            // Empty-space skipping: while the mode says the segment ending here adds nothing, only fetch.
-            // A nested loop (not an `if`) keeps this cheap on SIMD software rasterisers, which run both
-            // sides of a branch; the last sample always goes to the mode.
-            while (k < n && mode_is_empty(s, v, p)) {
-                ta = tb;
-                ++k;
-                tb = next_t(t0, k, n, t1);
-                p = r.origin + tb * r.dir;
-                v = sample_value(p);
+#if SKIP
+        // Chunks of u_skip_every samples, each after one brick test. llvmpipe runs every statement of
+        // a loop body for the whole SIMD group (masked lanes included), so the test must not sit in
+        // the per-sample loop: here it costs its group once per chunk, wherever the lanes are.
+        vec3 inv_dir = inverse_dir(r);
+        int k = 0;  // the last sample taken
+        bool go_on = true;
+        while (go_on && k < n) {
+            int next = max(skip_to(r, inv_dir, s, t0, t1, ta, k, n), k + 1);
+            int last = min(next + u_skip_every - 1, n);
+            for (k = next; k <= last; ++k) {
+                if (!take_sample(s, r, t0, t1, n, k, ta)) {
+                    go_on = false;
+                    break;
+                }
             }
-#endif
-            if (!mode_segment(s, v, p, tb - ta)) break;
-            ta = tb;
+            --k;  // the last sample taken (a value-based skip may have gone past `last`)
         }
+#else
+        for (int k = 1; k <= n; ++k) {
+            if (!take_sample(s, r, t0, t1, n, k, ta)) break;
+        }
+#endif
     }
     return mode_end(s, t1 - te);
 }

@@ -80,6 +80,7 @@ class RenderPlan:
     notes: dict[str, Any] = field(default_factory=dict)
     preint_key: str | None = None  # the pre-integrated table (composite with PREINTEGRATION), if any
     preint_table: PreintegratedTable | None = None
+    tf_opacity: Any = None  # the TF's opacity points: the brick occupancy grid judges the exact TF too
 
 
 def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
@@ -231,6 +232,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         max_samples_per_ray=per_ray,
         preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
         preint_table=pre_table,
+        tf_opacity=tf.opacity,
     )
 
 

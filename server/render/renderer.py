@@ -17,7 +17,7 @@ import moderngl
 import numpy as np
 
 from server.config import Settings
-from server.render.bricks import BRICK
+from server.render.bricks import BRICK, skip_every
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
 from server.render.sync import gil_free_finish
@@ -100,6 +100,8 @@ class Renderer:
             "u_brick_range": BRICK_RANGE_UNIT,
             "u_brick_dims": tuple(float(b) for b in bricks.dims),
             "u_brick_size": float(BRICK),
+            "u_skip_every": skip_every(volume, plan.sample_distance),
+            "u_brick_margin": bricks.margin,
         }
 
     def _preint_texture(self, plan: RenderPlan) -> moderngl.Texture:

@@ -18,6 +18,10 @@ path would reconstruct linearly from texelFetch too, at ~2x the cost.
 The texture filter is always GL_LINEAR (the shader fetches nearest samples with texelFetch), and wraps
 clamp to the edge.
 
+Each volume's brick grids for empty-space skipping (server/render/bricks.py) are made on first use, counted
+in the same byte budget (other volumes are evicted if they push the total over) and released with the
+volume.
+
 Runs on the GL thread only.
 """
 
@@ -32,6 +36,7 @@ import moderngl
 import numpy as np
 
 from server.errors import VolumeTooLarge
+from server.render.bricks import BrickSet
 from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
@@ -53,6 +58,17 @@ class VolumeTexture:
     texture: moderngl.Texture3D
     nbytes: int
     value_affine: tuple[float, float]
+    bricks: BrickSet | None = None  # made on the first frame that skips
+
+    @property
+    def total_bytes(self) -> int:
+        return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0)
+
+    def release(self) -> None:
+        self.texture.release()
+        if self.bricks is not None:
+            self.bricks.release()
+            self.bricks = None
 
 
 class TextureCache:
@@ -68,7 +84,7 @@ class TextureCache:
 
     @property
     def bytes_used(self) -> int:
-        return sum(t.nbytes for t in self._textures.values())
+        return sum(t.total_bytes for t in self._textures.values())
 
     def __contains__(self, volume_id: str) -> bool:
         return volume_id in self._textures
@@ -87,6 +103,18 @@ class TextureCache:
         tex = self._upload(volume)
         self._textures[volume.id] = tex
         return tex
+
+    def bricks(self, volume: Volume) -> BrickSet:
+        """The volume's brick grids (computed and uploaded once, on first use)."""
+        tex = self.get(volume)
+        if tex.bricks is None:
+            tex.bricks = BrickSet(self.ctx, volume.data, volume.value_range)
+            # the grids (1/64 of an R8 volume's size, at most) may push the total over: evict others
+            while len(self._textures) > 1 and self.bytes_used > self.budget:
+                old_id = next(iter(self._textures))
+                log.info("GPU budget: evicting volume %s", old_id)
+                self.release(old_id)
+        return tex.bricks
 
     def _check_fits(self, volume: Volume) -> None:
         if max(volume.dims) > self.max_dim:
@@ -122,7 +150,7 @@ class TextureCache:
     def release(self, volume_id: str) -> None:
         tex = self._textures.pop(volume_id, None)
         if tex is not None:
-            tex.texture.release()
+            tex.release()
 
     def schedule_release(self, volume_id: str) -> None:
         """Thread-safe: mark a volume's texture for release at the GL thread's next chance."""

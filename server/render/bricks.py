@@ -1,0 +1,160 @@
+"""Empty-space skipping: per-brick value ranges of a volume (once per volume) and, per transfer function,
+which bricks the TF can make visible (milliseconds; cached by TF key).
+
+About the grid: the domain [0, n-1] (index space, samples at vertices) is cut into bricks of BRICK cells
+per axis; brick b covers the closed region [b BRICK, min((b + 1) BRICK, n - 1)] per axis. The value
+range of a brick is the min / max over ALL the samples of that closed region, so neighbouring bricks
+share their boundary samples (they overlap by one sample): the trilinear reconstruction anywhere in the
+region, and the nearest sample floor(p + 0.5) of any point in it, lie inside the range. The range is
+widened by RANGE_MARGIN of the data's span (float32 texel -> data rounding, positions a float32 rounding
+outside the brick) and rounded outwards to float32.
+
+What a brick means to each mode (shaders/common/bricks.glsl decides, the host only supplies grids):
+- composite: the brick is EMPTY when alpha is 0 for every value of its range, judged from the table's
+  entries (what the linear lookup interpolates between, one hundredth of a cell of slack) AND from the
+  exact TF, with the range widened by one pre-integration table cell (`preintegration_pad`), so every
+  sample in it has sigma = 0 and every segment between such samples looks up a zero entry, point-sampled
+  or pre-integrated. An R8 grid per TF (`occupancy`).
+- MIP / MinIP: a brick whose max (min) cannot beat the ray's current extreme; isosurface: a brick whose
+  max (plus the margin) is below the iso value. Both read the RG32F range grid (exact ranges) directly.
+Runs on the GL thread (textures); the numpy functions are pure and tested on their own.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import moderngl
+import numpy as np
+
+from server.core.transfer import TransferTable, piecewise
+
+BRICK = 8  # cells per brick edge; 8 measured faster than 16 on llvmpipe (docs/performance.md)
+RANGE_MARGIN = 1e-4  # of the data's span, added to each side of a brick's range
+TESTS_PER_BRICK = 2.0  # brick tests per brick length of march (skip_every)
+OCCUPANCY_KEPT = 8  # per volume: per-TF grids kept (a TF editor cycles through a few)
+
+
+def skip_every(volume, sample_distance: float) -> int:
+    """March iterations between brick tests: about TESTS_PER_BRICK tests per brick crossed along the
+    finest axis (a test costs a few samples' work; llvmpipe's SIMD lanes pay for it together)."""
+    per_brick = BRICK * min(volume.geometry.spacing) / sample_distance
+    return max(1, int(per_brick / TESTS_PER_BRICK))
+
+
+def brick_dims(dims: tuple[int, int, int], brick: int = BRICK) -> tuple[int, int, int]:
+    """Bricks per axis (x, y, z) for a volume of dims (nx, ny, nz): ceil((n - 1) / brick), at least 1."""
+    return tuple(max(1, -(-(int(n) - 1) // brick)) for n in dims)  # type: ignore[return-value]
+
+
+def _reduce_axis(a: np.ndarray, axis: int, brick: int, fn) -> np.ndarray:
+    """fn (np.minimum / np.maximum) over samples [b brick, (b + 1) brick] along `axis`, both ends included."""
+    n = a.shape[axis]
+    starts = np.arange(max(1, -(-(n - 1) // brick))) * brick
+    blocks = fn.reduceat(a, starts, axis=axis)  # [b brick, (b + 1) brick), the last one to the end
+    shared = np.take(a, np.minimum(starts + brick, n - 1), axis=axis)  # the next brick's first sample
+    return fn(blocks, shared)
+
+
+def brick_ranges(data: np.ndarray, brick: int = BRICK) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), float64 arrays of shape (bz, by, bx): min and max over each brick's samples (overlapping
+    by one sample with each neighbour), NOT yet widened. data is (nz, ny, nx)."""
+    lo = hi = data
+    for axis in (2, 1, 0):  # separable: a box's min is the min over x, then y, then z
+        lo = _reduce_axis(lo, axis, brick, np.minimum)
+        hi = _reduce_axis(hi, axis, brick, np.maximum)
+    return lo.astype(np.float64), hi.astype(np.float64)
+
+
+def range_margin(value_range: tuple[float, float]) -> float:
+    """RANGE_MARGIN of the span (plus a float32 rounding of the largest value)."""
+    vmin, vmax = float(value_range[0]), float(value_range[1])
+    return RANGE_MARGIN * (vmax - vmin) + 1e-6 * max(abs(vmin), abs(vmax), np.finfo(np.float32).tiny)
+
+
+def widen(lo: np.ndarray, hi: np.ndarray, m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges widened by m, as float32 rounded outwards."""
+    lo32 = np.asarray(lo - m, dtype=np.float32)
+    hi32 = np.asarray(hi + m, dtype=np.float32)
+    lo32 = np.where(lo32 > lo - m, np.nextafter(lo32, np.float32(-np.inf)), lo32).astype(np.float32)
+    hi32 = np.where(hi32 < hi + m, np.nextafter(hi32, np.float32(np.inf)), hi32).astype(np.float32)
+    return lo32, hi32
+
+
+def preintegration_pad(value_range: tuple[float, float], integer_data: bool) -> float:
+    """How far a pre-integrated lookup reaches beyond its two values: one cell of a 256-node table over
+    the data range (h = 1 for narrow integer data), server/core/preintegration.py. Widening every
+    brick's range by it keeps the grid exact for pre-integration too (a finer table needs less)."""
+    span = float(value_range[1]) - float(value_range[0])
+    return max(span / 255.0, 1.0 if integer_data else 0.0)
+
+
+def occupancy(lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None, pad: float = 0.0) -> np.ndarray:
+    """uint8 grid: 1 where some value in [lo - pad, hi + pad] can be visible (composite): the table's
+    entries that the linear lookup reads there (a hundredth of a cell of slack), and, given the TF's
+    opacity points, the exact piecewise-linear alpha (its max over an interval is at an end or a point;
+    a pre-integrated lookup integrates the exact TF)."""
+    lo = lo.astype(np.float64) - pad
+    hi = hi.astype(np.float64) + pad
+    visible = table.rgba[:, 3] > 0
+    count = np.concatenate([[0], np.cumsum(visible)])  # count[e] = visible entries below e
+    h = table.resolution
+    last = table.size - 1
+    with np.errstate(invalid="ignore", over="ignore"):
+        e0 = np.clip(np.floor((lo - table.lo) / h - 0.01), 0, last).astype(np.int64)
+        e1 = np.clip(np.ceil((hi - table.lo) / h + 0.01), 0, last).astype(np.int64)
+    occ = count[e1 + 1] - count[e0] > 0
+    if opacity is not None:
+        pts = np.asarray(opacity, dtype=np.float64)
+        knots = np.sort(pts[pts[:, 1] > 0, 0])
+        inside = np.searchsorted(knots, hi, side="right") - np.searchsorted(knots, lo, side="left") > 0
+        occ |= inside | (piecewise(pts, lo) > 0) | (piecewise(pts, hi) > 0)
+    return occ.astype(np.uint8)
+
+
+class BrickSet:
+    """A volume's brick grids on the GPU: the range grid (RG32F) and per-TF occupancy grids (R8)."""
+
+    def __init__(self, ctx: moderngl.Context, data: np.ndarray, value_range: tuple[float, float]):
+        self.ctx = ctx
+        self.pad = preintegration_pad(value_range, data.dtype.kind in "iu")
+        lo, hi = brick_ranges(data)
+        self.margin = range_margin(value_range)
+        self.lo, self.hi = widen(lo, hi, self.margin)  # for the occupancy grids
+        self.dims = self.lo.shape[::-1]  # (bx, by, bz)
+        # the GPU gets the exact ranges (float32 rounded outwards): MIP / MinIP compare them with sampled
+        # values (a reconstruction is a convex combination: never beyond them); the isosurface adds
+        # u_brick_margin before comparing with the level
+        rg = np.ascontiguousarray(np.stack(widen(lo, hi, 0.0), axis=-1), dtype=np.float32)
+        self.range_texture = self._texture(rg, 2, "f4")
+        self._occupancy: OrderedDict[str, moderngl.Texture3D] = OrderedDict()
+
+    def _texture(self, arr: np.ndarray, components: int, dtype: str) -> moderngl.Texture3D:
+        tex = self.ctx.texture3d(self.dims, components, data=arr.tobytes(), dtype=dtype, alignment=1)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        return tex
+
+    def occupancy_texture(self, key: str, table: TransferTable, opacity=None) -> moderngl.Texture3D:
+        """The per-TF grid (key: the plan's tf_key, which covers TF and data range)."""
+        tex = self._occupancy.get(key)
+        if tex is None:
+            grid = occupancy(self.lo, self.hi, table, opacity, self.pad)
+            tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")  # R8: 1.0 = visible
+            self._occupancy[key] = tex
+            while len(self._occupancy) > OCCUPANCY_KEPT:
+                self._occupancy.popitem(last=False)[1].release()
+        else:
+            self._occupancy.move_to_end(key)
+        return tex
+
+    @property
+    def nbytes(self) -> int:
+        n = int(np.prod(self.dims))
+        return n * 8 + n * len(self._occupancy)
+
+    def release(self) -> None:
+        self.range_texture.release()
+        for t in self._occupancy.values():
+            t.release()
+        self._occupancy.clear()

@@ -1,0 +1,82 @@
+// Empty-space skipping over a brick grid (server/render/bricks.py builds the grids).
+//
+// Bricks: BRICK cells per axis; brick b covers the closed INDEX-space region [b s, min((b + 1) s, n - 1)]
+// (s = u_brick_size), so neighbours share their boundary samples and a brick's value range bounds the
+// reconstruction (trilinear or nearest) at every point of it. A mode says which bricks it may jump over
+// given its ray state (brick_skippable); the march (raycast.frag) only ever skips SAMPLES lying in such
+// bricks, on its own sample grid t0 + k u_step, so the samples it does take are exactly the ones the full
+// march takes and a skipped sample is one that would have changed nothing:
+//   composite   the TF gives alpha = 0 on the brick's range (per-TF occupancy grid): sigma = 0 there, so
+//               every segment between two such samples adds nothing (trapezoid and pre-integrated alike:
+//               the ranges of a run of touching bricks overlap, so the values between two samples of the
+//               run all lie where the TF is 0)
+//   MIP / MinIP the brick's max <= m (min >= m) and the sample after the extreme is already taken
+//               (s.need_after false): no sample in it is better than the current extreme, and the
+//               refinement's neighbours stay the taken samples
+//   isosurface  the brick's max < iso value: no sample in it is at or above the level
+//   average     never (every sample counts); SKIP is off
+// Reads RayState fields of the modes (s.m, s.need_after of modes/extremum.glsl): the coupling is stated
+// here once.
+#if MODE == MODE_AVERAGE
+#undef SKIP
+#define SKIP 0
+#endif
+
+#if SKIP
+uniform sampler3D u_brick_occupancy;  // composite: R8, 1 where the TF can make a value of the brick visible
+uniform sampler3D u_brick_range;      // RG32F (min, max) of the brick's samples (exact, bricks.py)
+uniform float u_brick_margin;         // float32 rounding slack of sampled values (isosurface test)
+uniform vec3 u_brick_dims;            // bricks per axis
+uniform float u_brick_size;           // cells per brick edge
+uniform int u_skip_every;             // samples between brick tests (host: a fraction of a brick)
+
+ivec3 brick_of(vec3 p) {
+    return clamp(ivec3(floor(p / u_brick_size)), ivec3(0), ivec3(u_brick_dims) - 1);
+}
+
+// WORLD parameter where the ray leaves brick b (slab method on the brick's box, far planes only).
+// inv_dir: 1 / r.dir per axis, 3e38 where the ray runs parallel (|dir| < 1e-12) to that axis.
+float brick_exit(Ray r, vec3 inv_dir, ivec3 b) {
+    vec3 lo = vec3(b) * u_brick_size;
+    vec3 hi = min(lo + u_brick_size, u_dims - 1.0);
+    vec3 far = mix(lo, hi, greaterThan(r.dir, vec3(0.0)));
+    vec3 t = mix((far - r.origin) * inv_dir, vec3(3.0e38), lessThan(abs(r.dir), vec3(1e-12)));
+    return min(t.x, min(t.y, t.z));
+}
+
+vec3 inverse_dir(Ray r) {
+    return mix(1.0 / r.dir, vec3(3.0e38), lessThan(abs(r.dir), vec3(1e-12)));
+}
+
+bool brick_skippable(RayState s, ivec3 b) {
+#if MODE == MODE_COMPOSITE
+    return texelFetch(u_brick_occupancy, b, 0).r < 0.5;
+#elif MODE == MODE_MIP
+    return !s.need_after && texelFetch(u_brick_range, b, 0).g <= s.m;
+#elif MODE == MODE_MINIP
+    return !s.need_after && texelFetch(u_brick_range, b, 0).r >= s.m;
+#elif MODE == MODE_ISOSURFACE
+    return texelFetch(u_brick_range, b, 0).g + u_brick_margin < u_iso_value;
+#else
+    return false;
+#endif
+}
+
+// The march has just taken sample k (at WORLD parameter t; n is the last sample, at t1). Returns k when
+// nothing can be skipped (the march takes k + 1 next), else L > k such that samples k + 1 .. L - 1 all
+// lie in skippable bricks and change nothing; the march takes sample L next (also in a skippable brick,
+// or the exit sample n), its segment spanning the skipped ones. A run of skippable
+// bricks costs one test per brick. Samples are placed 1/100 step inside a brick's exit, covering float32
+// rounding of positions.
+int skip_to(Ray r, vec3 inv_dir, RayState s, float t0, float t1, float t, int k, int n) {
+    int j = k;
+    for (;;) {
+        ivec3 b = brick_of(r.origin + t * r.dir);
+        if (!brick_skippable(s, b)) return max(j - 1, k);
+        if (j == n) return n;
+        float jf = floor((min(brick_exit(r, inv_dir, b), t1) - t0) / u_step - 0.01) + 1.0;
+        j = min(max(int(jf), j + 1), n);
+        t = j == n ? t1 : t0 + float(j) * u_step;
+    }
+}
+#endif
