@@ -1,8 +1,16 @@
-"""`voxcast bench`: sweep sample_distance (and samples_per_pixel), time the GL renderer warm, measure its
-error against the converged reference, print a table, write results.json and speed_vs_error.png.
+"""`voxcast bench`: sweep quality settings, time the GL renderer warm, measure its error against the
+converged reference, print a table, write results.json and speed_vs_error.png with the DEFAULT marked.
 
-Timing: each point renders once to warm up (texture upload, TF table), then `--repeats` frames; the time is
-the median of the renderer's own frame times (draw + read-back of the float framebuffer, on the GL thread).
+Settings swept per scene: sample_distance (fractions of the smallest spacing, `DISTANCES_VOXELS`), and for
+composite scenes pre-integration on/off x jitter on/off; samples_per_pixel 4 at two distances with the
+service's defaults. The default point (`default` in the JSON, a star in the plot) is the one a scene
+with `sample_distance`, `preintegration` and `jitter` all null gets: d = min(spacing) /
+DEFAULT_SAMPLES_PER_VOXEL and DEFAULT_PREINTEGRATION / DEFAULT_JITTER of server/render/plan.py.
+
+Timing: each point renders once to warm up (texture upload, TF tables, pre-integrated table), then
+`--repeats` frames; the time is the median of the renderer's own frame times (draw + read-back of the
+float framebuffer, on the GL thread; the NumPy pre-integration is built once per (TF, distance) at plan
+time and is not in the frame time, its build time is reported separately in the JSON as `preint_ms`).
 Error: the GL's float32 (H, W, 4) frame against server.core.reference.render_reference of the same scene
 (same sub-pixel pattern) at step = min(spacing) / `--ref-voxel-fraction`; RMSE and max abs over RGBA.
 The reference's own error is estimated once per scene as |ref(step) - ref(2 step)| (second order: the
@@ -35,12 +43,16 @@ def parse(argv):
                    help="image width = height (default 48; 512 with --full)")
     p.add_argument("--repeats", type=int, default=5, help="timed frames per point (median)")
     p.add_argument("--ref-voxel-fraction", type=float, default=8.0, help="reference step = spacing / this")
+    p.add_argument("--distances", default="",
+                   help="comma-separated sample distances in voxels (default 2,1,0.5,0.25; --full adds 0.125)")
     p.add_argument("--scenes", default="", help="comma-separated scene names (default: all)")
     p.add_argument("--out", type=Path, default=Path("bench-results"),
                    help="folder for results.json and the plot")
     p.add_argument("--mri", type=Path, default=MRI_PATH,
                    help="the Colin27 ch2.nii.gz (MRI scenes skipped if absent)")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--replot", type=Path, default=None,
+                   help="only redraw the plot (and the default marks) from an earlier results.json")
     return p.parse_args(argv)
 
 
@@ -60,16 +72,18 @@ class GLBench:
         self.renderer = self.gl.call(lambda ctx: Renderer(ctx, self.settings), timeout=300)
         self.device = self.gl.call(lambda ctx: ctx.info.get("GL_RENDERER", "?"))
 
-    def render(self, volume, scene: Scene, repeats: int) -> tuple[np.ndarray, list[float]]:
+    def render(self, volume, scene: Scene, repeats: int) -> tuple[np.ndarray, list[float], float]:
         from server.render.plan import build_plan
 
+        t = time.perf_counter()
         plan = build_plan(scene, volume, self.settings)
+        plan_ms = (time.perf_counter() - t) * 1e3
         image, _ = self.gl.call(lambda ctx: self.renderer.render(volume, plan), timeout=600)  # warm-up
         times = []
         for _ in range(repeats):
             image, ms = self.gl.call(lambda ctx: self.renderer.render(volume, plan), timeout=600)
             times.append(ms)
-        return image.astype(np.float64), times
+        return image.astype(np.float64), times, plan_ms
 
     def close(self):
         self.gl.call(lambda ctx: self.renderer.release())
@@ -81,8 +95,41 @@ def errors(img: np.ndarray, ref: np.ndarray) -> dict:
     return {"rmse": float(np.sqrt(np.mean(d**2))), "max_abs": float(np.max(np.abs(d)))}
 
 
+def settings_for(mode: str, distances, spp: int) -> list[dict]:
+    """The sweep of one scene at one spp: dicts of sample_distance_voxels, preintegration, jitter."""
+    from server.render.plan import DEFAULT_JITTER, DEFAULT_PREINTEGRATION
+
+    if spp != 1:  # the service's defaults, at two distances
+        ds = [d for d in distances if d in (1.0, 0.5)] or list(distances[:2])
+        return [{"sample_distance_voxels": d, "preintegration": DEFAULT_PREINTEGRATION if mode == "composite"
+                 else None, "jitter": DEFAULT_JITTER if mode == "composite" else None} for d in ds]
+    if mode != "composite":
+        return [{"sample_distance_voxels": d, "preintegration": None, "jitter": None} for d in distances]
+    return [{"sample_distance_voxels": d, "preintegration": pre, "jitter": jit}
+            for pre in (False, True) for jit in (False, True) for d in distances]
+
+
+def is_default(row: dict) -> bool:
+    from server.render.plan import DEFAULT_JITTER, DEFAULT_PREINTEGRATION, DEFAULT_SAMPLES_PER_VOXEL
+
+    same = abs(row["sample_distance_voxels"] - 1.0 / DEFAULT_SAMPLES_PER_VOXEL) < 1e-9 and row["spp"] == 1
+    if row["mode"] == "composite":
+        same = same and row["preintegration"] == DEFAULT_PREINTEGRATION and row["jitter"] == DEFAULT_JITTER
+    return same
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
+    if args.replot is not None:
+        from server.bench.plot import plot
+
+        saved = json.loads(args.replot.read_text())
+        for row in saved["rows"]:
+            row["default"] = is_default(row)
+        args.out.mkdir(parents=True, exist_ok=True)
+        plot(saved["rows"], args.out / "speed_vs_error.png", saved["meta"])
+        print(f"wrote {args.out / 'speed_vs_error.png'}")
+        return 0
     size = args.size or (512 if args.full else 48)
     from server.volumes.model import Volume
 
@@ -98,20 +145,23 @@ def main(argv: list[str] | None = None) -> int:
         want = set(args.scenes.split(","))
         scenes = [s for s in scenes if s.name in want]
     volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
-    distances = DISTANCES_VOXELS if args.full else DISTANCES_VOXELS[:4]
-    spps = SPP
+    if args.distances:
+        distances = tuple(float(d) for d in args.distances.split(","))
+    else:
+        distances = DISTANCES_VOXELS if args.full else DISTANCES_VOXELS[:4]
 
     gl = GLBench()
     rows = []
     print(f"GL device: {gl.device}; image {size}x{size}; "
           f"reference step = spacing/{args.ref_voxel_fraction:g}")
-    print(f"{'scene':22} {'d/vox':>6} {'spp':>4} {'ms (median)':>12} {'RMSE':>10} {'max abs':>10}")
+    print(f"{'scene':22} {'d/vox':>6} {'pre':>4} {'jit':>4} {'spp':>4} {'ms (median)':>12} {'RMSE':>10} "
+          f"{'max abs':>10}")
     try:
         for bs in scenes:
             vol = volumes[bs.volume]
             h = min(vol.geometry.spacing)
             ref_step = h / args.ref_voxel_fraction
-            for spp in spps:
+            for spp in SPP:
                 base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": spp, "format": "npy"}
                 t = time.perf_counter()
                 ref = render_reference(vol.data, vol.geometry, Scene.model_validate(base), step=ref_step)
@@ -121,18 +171,24 @@ def main(argv: list[str] | None = None) -> int:
                     coarse = render_reference(vol.data, vol.geometry, Scene.model_validate(base),
                                               step=2 * ref_step)
                     ref_self = errors(coarse, ref)
-                for dv in distances if spp == 1 else distances[1:3]:
-                    scene = Scene.model_validate({**base, "sample_distance": dv * h})
-                    img, times = gl.render(vol, scene, args.repeats)
+                mode = base.get("mode", "composite")
+                for st in settings_for(mode, distances, spp):
+                    dv = st["sample_distance_voxels"]
+                    scene = Scene.model_validate({**base, "sample_distance": dv * h,
+                                                  "preintegration": st["preintegration"],
+                                                  "jitter": st["jitter"]})
+                    img, times, plan_ms = gl.render(vol, scene, args.repeats)
                     row = {"scene": bs.name, "volume": bs.volume, "mode": scene.mode, "width": size,
-                           "height": size, "sample_distance": dv * h, "sample_distance_voxels": dv,
-                           "spp": spp,
-                           "ms_median": statistics.median(times), "ms_all": times, **errors(img, ref),
-                           "reference_step": ref_step, "reference_seconds": ref_seconds,
+                           "height": size, "sample_distance": dv * h, **st, "spp": spp,
+                           "ms_median": statistics.median(times), "ms_all": times, "plan_ms": plan_ms,
+                           **errors(img, ref), "reference_step": ref_step, "reference_seconds": ref_seconds,
                            "reference_self_error": ref_self}
+                    row["default"] = is_default(row)
                     rows.append(row)
-                    print(f"{bs.name:22} {dv:6.3g} {spp:4d} {row['ms_median']:12.1f} {row['rmse']:10.2e} "
-                          f"{row['max_abs']:10.2e}", flush=True)
+                    flag = lambda v: "-" if v is None else ("on" if v else "off")  # noqa: E731
+                    print(f"{bs.name:22} {dv:6.3g} {flag(st['preintegration']):>4} {flag(st['jitter']):>4} "
+                          f"{spp:4d} {row['ms_median']:12.1f} {row['rmse']:10.2e} {row['max_abs']:10.2e}"
+                          f"{'  <- default' if row['default'] else ''}", flush=True)
     finally:
         gl.close()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -140,38 +196,9 @@ def main(argv: list[str] | None = None) -> int:
             "ref_voxel_fraction": args.ref_voxel_fraction}
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     if not args.no_plot:
+        from server.bench.plot import plot
+
         plot(rows, args.out / "speed_vs_error.png", meta)
     plot_note = "" if args.no_plot else f" and {args.out / 'speed_vs_error.png'}"
     print(f"wrote {args.out / 'results.json'}{plot_note}")
     return 0
-
-
-def plot(rows: list[dict], path: Path, meta: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
-    scene_names = sorted({r["scene"] for r in rows})
-    colours = {n: plt.cm.tab10(i % 10) for i, n in enumerate(scene_names)}
-    for name, spp in sorted({(r["scene"], r["spp"]) for r in rows}):
-        # joined in order of sample distance (coarse to fine), not of the (noisy) time
-        pts = sorted(((r["sample_distance_voxels"], r["ms_median"], max(r["rmse"], 1e-9)) for r in rows
-                      if r["scene"] == name and r["spp"] == spp), reverse=True)
-        ds, xs, ys = zip(*pts)
-        ax.plot(xs, ys, "o-" if spp == 1 else "s--", color=colours[name], label=f"{name} (spp {spp})")
-        for d, x, y in pts:
-            ax.annotate(f"{d:g}", (x, y), textcoords="offset points", xytext=(3, 3), fontsize=7,
-                        color=colours[name])
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("warm GL frame time, median (ms)")
-    ax.set_ylabel("RMSE vs converged reference (float RGBA)")
-    ax.set_title(f"voxcast speed vs error — {meta['device']}, {meta['size']}x{meta['size']}\n"
-                 "labels: sample_distance in voxels (smallest spacing)", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)

@@ -1,0 +1,67 @@
+"""The speed-vs-error plot of `voxcast bench`: one panel per scene, warm frame time against RMSE (log-log),
+one line per setting (pre-integration / jitter / samples_per_pixel) through the sample distances, and the
+service's DEFAULT setting marked with a star (matplotlib, the `bench` extra)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+
+def config_label(r: dict) -> str:
+    if r["mode"] != "composite":
+        return f"spp {r['spp']}"
+    pre = "pre-int" if r["preintegration"] else "trapezoid"
+    jit = "jitter" if r["jitter"] else "no jitter"
+    return f"{pre}, {jit}, spp {r['spp']}"
+
+
+def plot(rows: list[dict], path: Path, meta: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    cols = min(3, len(scenes))
+    nrows = math.ceil(len(scenes) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 4.2 * nrows), dpi=100, squeeze=False)
+    labels = list(dict.fromkeys(config_label(r) for r in rows))
+    styles = {lab: (plt.cm.tab10(i % 10), "o-" if "spp 1" in lab else "s--") for i, lab in enumerate(labels)}
+    for ax, name in zip(axes.flat, scenes):
+        mine = [r for r in rows if r["scene"] == name]
+        for lab in dict.fromkeys(config_label(r) for r in mine):
+            pts = sorted(((r["sample_distance_voxels"], r["ms_median"], max(r["rmse"], 1e-9)) for r in mine
+                          if config_label(r) == lab), reverse=True)  # coarse to fine, not by noisy time
+            ds, xs, ys = zip(*pts)
+            colour, style = styles[lab]
+            ax.plot(xs, ys, style, color=colour, label=lab, markersize=4)
+            for d, x, y in pts:
+                ax.annotate(f"{d:g}", (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6,
+                            color=colour)
+        for r in mine:
+            if r.get("default"):
+                ax.plot([r["ms_median"]], [max(r["rmse"], 1e-9)], marker="*", markersize=17, color="gold",
+                        markeredgecolor="black", zorder=5, linestyle="none")
+                ax.annotate("default", (r["ms_median"], max(r["rmse"], 1e-9)), textcoords="offset points",
+                            xytext=(8, -12), fontsize=8, fontweight="bold")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("warm GL frame, median (ms)", fontsize=8)
+        ax.set_ylabel("RMSE vs converged reference", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in list(axes.flat)[len(scenes):]:
+        ax.axis("off")
+    handles = [plt.Line2D([], [], color=styles[lab][0], linestyle="-" if "spp 1" in lab else "--",
+                          marker="o" if "spp 1" in lab else "s", label=lab) for lab in labels]
+    handles.append(plt.Line2D([], [], marker="*", color="gold", markeredgecolor="black", markersize=13,
+                              linestyle="none", label="service default"))
+    fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=8,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle(f"voxcast speed vs error - {meta['device']}, {meta['size']}x{meta['size']} px; "
+                 "point labels: sample_distance in voxels (smallest spacing)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07 + 0.02 * (len(handles) > 4), 1, 0.96))
+    fig.savefig(path)
+    plt.close(fig)
