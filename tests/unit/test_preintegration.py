@@ -89,8 +89,10 @@ def test_a_step_at_a_node_is_exact_for_homogeneous_material():
 
 def test_bilinear_lookup_error_between_nodes():
     """The table's own error: bilinear interpolation between nodes, against the exact integral at random
-    (front, back) off the nodes, for the CT-like TF over [-1000, 1700] (h = 10.6 units). Documented in
-    docs/accuracy.md: max 4e-3 in alpha near the diagonal at kinks of sigma; RMS ~1e-4."""
+    (front, back) off the nodes, for the CT-like TF over [-1000, 1700] (h = 10.6 units), d = 0.5.
+    Smooth parts are second order in h (~4e-5 here; 128 nodes 1.5e-4, 512 nodes 1.4e-5); a TF point
+    between nodes (the opacity kink at 250) makes the table first order in the cells holding it, within
+    d |change of sigma's slope| h / 4 ~ 1.3e-3 (measured 4.4e-4 at (253.5, 246.3)). docs/accuracy.md."""
     tf = CT_TF
     d = 0.5
     t = build_preintegrated(tf["color"], tf["opacity"], 1.0, d, (-1000, 1700), True)
@@ -98,8 +100,9 @@ def test_bilinear_lookup_error_between_nodes():
     pts = rng.uniform(-300, 1300, (80, 2))
     pts[:40, 1] = pts[:40, 0] + rng.uniform(-15, 15, 40)  # near the diagonal: the hardest part
     err = np.array([np.abs(brute(tf, f, b, d, n=20_000) - t.lookup(f, b)).max() for f, b in pts])
-    assert err.max() < 4e-3
-    assert np.sqrt(np.mean(err**2)) < 1.5e-3
+    assert err.max() < 1.3e-3
+    assert np.sqrt(np.mean(err**2)) < 1e-4
+    assert np.median(err) < 2e-5
 
 
 def test_empty_range_lookups_there_are_zero():
