@@ -53,6 +53,15 @@ def parse(argv):
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("--replot", type=Path, default=None,
                    help="only redraw the plot (and the default marks) from an earlier results.json")
+    p.add_argument("--peer", default="", metavar="cpu,gpu",
+                   help="compare with VTK's CPU and/or GPU volume mapper at equal error instead (the `peer` "
+                        "extra: pip install vtk); writes peer.json (server/bench/peer.py)")
+    p.add_argument("--ct-size", type=int, default=256,
+                   help="--peer: the CT phantom's width (n x n x 0.75 n voxels; default 256)")
+    p.add_argument("--peer-distances", default="2,1,0.5,0.25",
+                   help="--peer: sample distances in voxels (smallest spacing), every renderer")
+    p.add_argument("--peer-error", type=float, default=None,
+                   help="--peer: the RGB RMSE to compare at (default: the smallest every renderer reaches)")
     return p.parse_args(argv)
 
 
@@ -120,6 +129,10 @@ def is_default(row: dict) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
+    if args.peer:
+        from server.bench.peer_run import run_peer
+
+        return run_peer(args)
     if args.replot is not None:
         from server.bench.plot import plot
 

@@ -1,0 +1,145 @@
+"""The `--peer` run of the benchmark: voxcast against VTK's CPU and GPU mappers at equal error.
+
+See server/bench/peer.py for the rules (8-bit frames, RGB RMSE, warm medians, Pareto fronts, the common
+error level). Writes peer.json and prints a Markdown table (the one docs/performance.md shows).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+from server.api.schemas import Scene
+from server.bench.peer import VTKPeer, quantise, rgb_rmse, time_at_error, vtk_version, warm_median
+from server.bench.scenes import bench_scenes, ct_phantom, mri_head
+from server.core.reference import render_reference
+
+PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite_shaded")
+
+
+def machine() -> str:
+    cpu = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}"
+
+
+def run_peer(args) -> int:
+    version = vtk_version()
+    if version is None:
+        print("the peer comparison needs VTK: pip install 'voxcast[peer]' (or pip install vtk)")
+        return 2
+    from server.bench.run import GLBench
+    from server.volumes.model import Volume
+
+    size = args.size or 512
+    kinds = [k for k in args.peer.split(",") if k]
+    distances = [float(d) for d in args.peer_distances.split(",")]
+    vols = {"ct_phantom": ct_phantom(args.ct_size)}
+    if args.mri.exists():
+        import server.bench.scenes as sc_mod
+
+        sc_mod.MRI_PATH = args.mri
+        vols["mri_ch2"] = mri_head()
+    want = set(args.scenes.split(",")) if args.scenes else set(PEER_SCENES)
+    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
+              if s.name in want and s.volume in vols]
+    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
+
+    gl = GLBench()
+    peers = {k: VTKPeer(k, size, size) for k in kinds}
+    meta = {"machine": machine(), "voxcast_gl": gl.device, "vtk": version, "size": size,
+            "repeats": args.repeats, "ref_voxel_fraction": args.ref_voxel_fraction,
+            "distances_voxels": distances,
+            "vtk_window": {k: p.window_class for k, p in peers.items()},
+            "volumes": {k: list(v.data.shape[::-1]) for k, v in vols.items()}}
+    print(f"machine: {meta['machine']}\nvoxcast GL: {gl.device}; VTK {version} "
+          f"({', '.join(f'{k}: {p.window_class}' for k, p in peers.items())}); {size}x{size}", flush=True)
+    results = []
+    try:
+        for bs in scenes:
+            vol, bvol = volumes[bs.volume], vols[bs.volume]
+            h = min(vol.geometry.spacing)
+            base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": 1, "format": "npy"}
+            t = time.perf_counter()
+            ref = render_reference(vol.data, vol.geometry, Scene.model_validate(base),
+                                   step=h / args.ref_voxel_fraction)
+            entry = {"scene": bs.name, "reference_seconds": time.perf_counter() - t, "points": {}}
+            print(f"{bs.name}: reference in {entry['reference_seconds']:.0f} s", flush=True)
+            pts = entry["points"]
+            pts["voxcast"] = []
+            for dv in distances:
+                sc = Scene.model_validate({**base, "sample_distance": dv * h})
+                img, times, _plan_ms = gl.render(vol, sc, args.repeats)
+                err = rgb_rmse(quantise(img[..., :3]), ref)
+                pts["voxcast"].append({"d_voxels": dv, "ms": float(np.median(times)), "rmse": err})
+                print(f"  voxcast   d={dv:<5g} {np.median(times):8.1f} ms  rmse {err:.2e}", flush=True)
+            for kind, peer in peers.items():
+                pts[f"vtk_{kind}"] = []
+                for dv in distances:
+                    sc = Scene.model_validate({**base, "sample_distance": dv * h})
+                    try:
+                        peer.setup(bs.volume, bvol.data, bvol.geometry, sc, dv * h)
+                    except ValueError as exc:
+                        print(f"  vtk_{kind}: {exc}")
+                        break
+                    img, first, ms = warm_median(peer.frame, args.repeats)
+                    err = rgb_rmse(img, ref)
+                    pts[f"vtk_{kind}"].append({"d_voxels": dv, "ms": ms, "first_ms": first, "rmse": err})
+                    print(f"  vtk_{kind:5} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}  (first {first:.0f} ms)",
+                          flush=True)
+            entry["pairs"] = compare(pts, args.peer_error)
+            results.append(entry)
+    finally:
+        gl.close()
+        for p in peers.values():
+            p.close()
+    print()
+    print(table(results, kinds))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "peer.json").write_text(json.dumps({"meta": meta, "scenes": results}, indent=1))
+    print(f"wrote {args.out / 'peer.json'}")
+    return 0
+
+
+def compare(pts: dict[str, list[dict]], level: float | None = None) -> dict[str, dict]:
+    """Per VTK mapper: the error level (given, or the smaller error both voxcast and it reach) and the
+    time each needs there."""
+    out = {}
+    curves = {k: [(p["rmse"], p["ms"]) for p in v] for k, v in pts.items() if v}
+    for k, curve in curves.items():
+        if k == "voxcast" or "voxcast" not in curves:
+            continue
+        e = level or max(min(e for e, _ in curve), min(e for e, _ in curves["voxcast"]))
+        out[k] = {"level": e, "voxcast_ms": time_at_error(curves["voxcast"], e),
+                  "peer_ms": time_at_error(curve, e)}
+    return out
+
+
+def table(results: list[dict], kinds: list[str]) -> str:
+    head = ["scene"]
+    for k in kinds:
+        head += [f"RMSE level (vs VTK {k.upper()})", "voxcast ms", f"VTK {k.upper()} ms", "VTK / voxcast"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+
+    def ms(v):
+        return "not reached" if v is None else f"{v:.0f}"
+
+    for r in results:
+        row = [r["scene"]]
+        for k in kinds:
+            c = r["pairs"].get(f"vtk_{k}")
+            if c is None:
+                row += ["-", "-", "n/a", "-"]
+                continue
+            ratio = "-" if not c["voxcast_ms"] or c["peer_ms"] is None else f"{c['peer_ms'] / c['voxcast_ms']:.2f}x"
+            row += [f"{c['level']:.2e}", ms(c["voxcast_ms"]), ms(c["peer_ms"]), ratio]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
