@@ -63,7 +63,8 @@ def test_a_thin_spike_shows_as_a_layer_with_the_right_opacity(gl, renderer):
 def test_last_shorter_segment_uses_its_true_length(gl, renderer, d):
     """Rays of length 24 with d not dividing it: the last segment (24 mod d = 0.2, 0.6, 0.9, 1.0) scales
     the table's optical depth by len / d (exact for a linear ramp) and keeps the segment's mean colour.
-    Exit-face error measured < 1e-5 in alpha and < 1e-4 in colour (colour ramp over the last segment)."""
+    Exit-face error measured <= 5e-8 in alpha and <= 1.8e-5 in colour (the colour ramps over the last
+    segment; the mean colour is kept); the trapezoid on the same rays: 7e-5 and 6e-3."""
     tf = {"color": [[0, 0, 0, 1], [240, 1, 0.5, 0]], "opacity": [[0, 0.0], [240, 0.2]]}
     vol = ramp()
     sc = scene(width=4, height=4, camera=ALONG_X, transfer_function=tf, background=BG, sample_distance=d,
@@ -97,8 +98,8 @@ def test_step_on_integer_data_is_exact_at_and_beside_it(gl, renderer):
 
 def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
     """int16 data over [-1000, 1400] (table cells of 9.4 units, the step at 300 is no node): rays crossing
-    the step at every sub-cell phase. Error bound 5e-3 (bilinear blending of the cell holding the step,
-    for the segments with an end in it); the point-sampled trapezoid on the same rays is shown too."""
+    the step at every sub-cell phase. Measured 2.1e-4 (the point-sampled trapezoid: 6.4e-3); bound 1e-3
+    (bilinear blending of the cell holding the step, for the segments with an end in it)."""
     n = 25
     i = np.arange(n, dtype=np.float64)
     # v = -1000 + 100 x + (y - 12) * 0.37: each row of pixels crosses 300 at another phase
@@ -111,7 +112,7 @@ def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
     img = render(gl, renderer, vol, sc)
     ref = render_reference(vol.data, vol.geometry, sc, step=0.01)
     err = np.abs(img - ref).max()
-    assert err < 5e-3, f"step crossing off by {err:.3g}"
+    assert err < 1e-3, f"step crossing off by {err:.3g}"
     assert ref[..., 3].min() > 0.5
 
 
