@@ -65,3 +65,18 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
     fig.tight_layout(rect=(0, 0.07 + 0.02 * (len(handles) > 4), 1, 0.96))
     fig.savefig(path)
     plt.close(fig)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The results as a Markdown table (docs/accuracy.md), the default rows in bold."""
+    flag = {None: "-", True: "on", False: "off"}
+    out = ["| scene | d (voxels) | pre-int | jitter | spp | ms (median) | RMSE | max abs |",
+           "| --- | ---: | :---: | :---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        cells = [r["scene"], f"{r['sample_distance_voxels']:g}", flag[r.get("preintegration")],
+                 flag[r.get("jitter")], str(r["spp"]), f"{r['ms_median']:.1f}", f"{r['rmse']:.2e}",
+                 f"{r['max_abs']:.2e}"]
+        if r.get("default"):
+            cells = [f"**{c}**" for c in cells]
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"

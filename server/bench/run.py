@@ -133,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         from server.bench.peer_run import run_peer
 
         return run_peer(args)
+    from server.bench.plot import markdown_table
+
     if args.replot is not None:
         from server.bench.plot import plot
 
@@ -141,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
             row["default"] = is_default(row)
         args.out.mkdir(parents=True, exist_ok=True)
         plot(saved["rows"], args.out / "speed_vs_error.png", saved["meta"])
-        print(f"wrote {args.out / 'speed_vs_error.png'}")
+        (args.out / "results.md").write_text(markdown_table(saved["rows"]))
+        print(f"wrote {args.out / 'speed_vs_error.png'} and {args.out / 'results.md'}")
         return 0
     size = args.size or (512 if args.full else 48)
     from server.volumes.model import Volume
@@ -208,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"device": gl.device, "size": size, "repeats": args.repeats,
             "ref_voxel_fraction": args.ref_voxel_fraction}
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (args.out / "results.md").write_text(markdown_table(rows))
     if not args.no_plot:
         from server.bench.plot import plot
 

@@ -102,6 +102,7 @@ def bench_scenes(volumes: dict[str, BenchVolume]) -> list[BenchScene]:
         BenchScene("ct_iso_bone", "ct_phantom",
                    {"camera": cam_ct, "transfer_function": iso_tf, "mode": "isosurface", "iso_value": 300.0,
                     "shading": SHADING}),
+        BenchScene("mri_composite", "mri_ch2", {"camera": cam_mri, "transfer_function": mri_tf}),
         BenchScene("mri_composite_shaded", "mri_ch2",
                    {"camera": cam_mri, "transfer_function": mri_tf, "shading": SHADING}),
         BenchScene("mri_iso_skin", "mri_ch2", {"camera": cam_mri, "transfer_function": iso_tf,
