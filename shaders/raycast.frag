@@ -36,6 +36,9 @@
 #ifndef SKIP
 #define SKIP 1
 #endif
+#ifndef GRADIENT_TEXTURE
+#define GRADIENT_TEXTURE 0  // 1: precomputed gradients (interactive quality), common/volume.glsl
+#endif
 
 #include "common/defines.glsl"
 #include "common/uniforms.glsl"

@@ -127,6 +127,13 @@ class Scene(BaseModel):
         "default (docs/accuracy.md)",
     )
 
+    quality: Literal["still", "interactive"] = Field(
+        default="still",
+        description="extension: 'still' is the exact frame; 'interactive' renders at half the resolution "
+        "per axis (upscaled on the server), with twice the default sample distance and, shaded, "
+        "precomputed gradients: several times faster, for frames during interaction (docs/performance.md)",
+    )
+
     @model_validator(mode="after")
     def _check(self):
         if self.mode == "isosurface" and self.iso_value is None:

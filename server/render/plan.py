@@ -37,6 +37,13 @@ GRADIENT_EPSILON_REL = 1e-6
 
 MAX_SPP = 64  # the shader's u_offsets array
 
+# `quality: "interactive"` (a Scene extension; "still", the default, is the exact frame): the frame is
+# rendered at 1 / INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the server, the
+# default sample distance is INTERACTIVE_STEP times coarser, and shaded scenes use precomputed gradients
+# (server/render/gradients.py). Errors and times: docs/performance.md.
+INTERACTIVE_SCALE = 2
+INTERACTIVE_STEP = 2.0
+
 # Composite (emission_absorption, absorption) integrates segments with a pre-integrated TF table unless
 # the scene says `"preintegration": false` (server/core/preintegration.py; choice and error measured in
 # docs/accuracy.md).
@@ -81,6 +88,7 @@ class RenderPlan:
     preint_key: str | None = None  # the pre-integrated table (composite with PREINTEGRATION), if any
     preint_table: PreintegratedTable | None = None
     tf_opacity: Any = None  # the TF's opacity points: the brick occupancy grid judges the exact TF too
+    output_size: tuple[int, int] | None = None  # (width, height) to upscale to (interactive quality)
 
 
 def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
@@ -157,6 +165,12 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         else default_sample_distance(volume, settings.max_samples_per_ray)
     )
     per_ray = check_limits(scene, volume, settings, d, given)
+    interactive = getattr(scene, "quality", "still") == "interactive"
+    width, height = scene.width, scene.height
+    if interactive:
+        width, height = -(-width // INTERACTIVE_SCALE), -(-height // INTERACTIVE_SCALE)
+        if not given:
+            d *= INTERACTIVE_STEP
 
     g = volume.geometry
     m = g.index_to_world_matrix()
@@ -182,7 +196,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_value_norm": value_norm(vmin, vmax),
         "u_unit_distance": float(tf.unit_distance),
         **empty_range(table),
-        "u_resolution": (float(scene.width), float(scene.height)),
+        "u_resolution": (float(width), float(height)),
         "u_orthographic": cam.projection == "orthographic",
         "u_eye": tuple((inv @ np.append(cam.position, 1.0))[:3]),
         "u_forward": tuple(cam.forward),
@@ -222,10 +236,11 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         uniforms.update(preintegrated_empty_range(pre_table))  # what the 2D table makes transparent
     return RenderPlan(
         volume_id=volume.id,
-        width=scene.width,
-        height=scene.height,
+        width=width,
+        height=height,
         sample_distance=d,
-        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre),
+        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre,
+                        gradient_texture=interactive),
         uniforms=uniforms,
         tf_key=key,
         tf_table=table,
@@ -233,6 +248,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
         preint_table=pre_table,
         tf_opacity=tf.opacity,
+        output_size=(scene.width, scene.height) if interactive else None,
     )
 
 

@@ -30,6 +30,7 @@ TF_TEXTURES_KEPT = 16
 PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
+GRADIENT_UNIT = 6
 
 
 class Renderer:
@@ -120,6 +121,13 @@ class Renderer:
             self._tf.move_to_end(plan.preint_key)
         return tex
 
+    def _bind_gradients(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
+        """Precomputed gradients (variants with GRADIENT_TEXTURE: interactive shaded frames), unit 6."""
+        if "u_gradients" not in prog:
+            return {}
+        self.textures.gradients(volume, plan.uniforms["u_value_norm"]).use(location=GRADIENT_UNIT)
+        return {"u_gradients": GRADIENT_UNIT}
+
     def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
         if self._fbo is None or self._fbo[0] != (width, height):
             # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
@@ -149,6 +157,7 @@ class Renderer:
         uniforms = dict(
             plan.uniforms,
             **self._bind_bricks(volume, plan, prog),
+            **self._bind_gradients(volume, plan, prog),
             u_value_affine=vol.value_affine,
             u_volume=0,
             u_tf=1,
@@ -169,7 +178,26 @@ class Renderer:
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = fbo.read(components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(plan.height, plan.width, 4)[::-1].copy()
+        if plan.output_size is not None and plan.output_size != (plan.width, plan.height):
+            image = upscale(image, *plan.output_size)
         return image, (time.perf_counter() - t0) * 1e3
+
+
+def upscale(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Bilinear resampling of a (h, w, 4) frame to (height, width, 4), pixel centres aligned (the frame
+    covers the same view at both sizes); edge pixels clamp. Interactive quality's server-side upscale."""
+    h, w = image.shape[:2]
+
+    def axis(n_out: int, n_in: int):
+        x = np.clip((np.arange(n_out) + 0.5) * (n_in / n_out) - 0.5, 0.0, n_in - 1.0)
+        i0 = np.minimum(np.floor(x).astype(np.int64), max(n_in - 2, 0))
+        return i0, np.minimum(i0 + 1, n_in - 1), (x - i0).astype(np.float32)
+
+    r0, r1, fr = axis(height, h)
+    c0, c1, fc = axis(width, w)
+    top = image[r0][:, c0] * (1 - fc)[None, :, None] + image[r0][:, c1] * fc[None, :, None]
+    bottom = image[r1][:, c0] * (1 - fc)[None, :, None] + image[r1][:, c1] * fc[None, :, None]
+    return np.ascontiguousarray(top * (1 - fr)[:, None, None] + bottom * fr[:, None, None], dtype=np.float32)
 
 
 def renderer_hooks(settings: Settings) -> dict:

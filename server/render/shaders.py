@@ -105,7 +105,7 @@ INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
 
 
 def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
-            preintegration: bool = False) -> dict[str, str | int]:
+            preintegration: bool = False, gradient_texture: bool = False) -> dict[str, str | int]:
     """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
     `preintegration` applies to composite's emission_absorption and absorption models only
     (modes/composite.glsl); elsewhere it is dropped."""
@@ -116,6 +116,8 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
         if preintegration and preintegration_applies(mode, volume_model):
             d["PREINTEGRATION"] = 1
     d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
+    if d["SHADING"] and gradient_texture:  # precomputed gradients (interactive quality), volume.glsl
+        d["GRADIENT_TEXTURE"] = 1
     return d
 
 
@@ -125,11 +127,12 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
 
 
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (26 of them: 20, and 6 pre-integrated composites)."""
+    """Every distinct program a scene can ask for (34 of them: 20, 6 pre-integrated composites, and 8 shaded
+    ones with precomputed gradients)."""
     seen: dict[tuple, dict] = {}
-    for mode, model, interp, shading, pre in itertools.product(
-        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True)
+    for mode, model, interp, shading, pre, grad in itertools.product(
+        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
     ):
-        d = variant(mode, model, interp, shading, pre)
+        d = variant(mode, model, interp, shading, pre, grad)
         seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())
