@@ -5,12 +5,14 @@ volume, transfer function, camera, background, shading coefficients and sample d
 frame's error against the converged float64 reference (server/core/reference.py) and its warm time, and
 reports the time each renderer needs AT EQUAL ERROR: every renderer's (error, time) points are reduced
 to their Pareto front (the fastest frame at or below each error) and interpolated log-log at a common
-error level, the smallest error every compared renderer reaches (or `--peer-error`).
+error level: 1.1 times the larger of the two renderers' smallest errors (or `--peer-error`).
 
 Fairness rules:
 - VTK reads back only 8-bit RGB frames, so voxcast's float frame is quantised to 8 bits as its PNG
   output is; the error is the RMSE over RGB (no alpha) of [0, 1] values, for both. 8-bit quantisation
   alone costs ~1.1e-3 RMSE, a floor for both.
+- Both sweep their reduced-resolution mode too: voxcast's `quality: "interactive"` (half resolution,
+  upscaled), VTK's ImageSampleDistance 2 (every mapper). The still-only voxcast time is shown as well.
 - Times are warm medians: VTK's Render() plus the read-back; voxcast's renderer frame (draw + read-back).
   VTK's first frame (upload, its gradient pre-computation) and voxcast's (upload, brick grids) are not
   counted; both are reported in peer.json.
@@ -97,7 +99,10 @@ class VTKPeer:
         img.GetPointData().SetScalars(arr)
         return img
 
-    def setup(self, key: str, data: np.ndarray, geometry, scene: Scene, sample_distance: float) -> None:
+    def setup(self, key: str, data: np.ndarray, geometry, scene: Scene, sample_distance: float,
+              image_sample_distance: float = 1.0) -> None:
+        """The scene at this sample distance; image_sample_distance > 1 is VTK's own reduced-resolution
+        ray casting (its interactive mode), the counterpart of voxcast's quality "interactive"."""
         vtk = self.vtk
         if not np.allclose(np.asarray(geometry.direction, dtype=float), np.eye(3)):
             raise ValueError("the VTK peer supports identity direction matrices only (the CPU mapper ignores them)")
@@ -108,13 +113,14 @@ class VTKPeer:
             self._image_key = key
         if self.kind == "cpu":
             mapper = vtk.vtkFixedPointVolumeRayCastMapper()
-            mapper.SetImageSampleDistance(1.0)
-            mapper.SetMinimumImageSampleDistance(1.0)
-            mapper.SetMaximumImageSampleDistance(1.0)
+            mapper.SetImageSampleDistance(image_sample_distance)
+            mapper.SetMinimumImageSampleDistance(image_sample_distance)
+            mapper.SetMaximumImageSampleDistance(image_sample_distance)
             mapper.SetInteractiveSampleDistance(sample_distance)
         else:
             mapper = vtk.vtkOpenGLGPUVolumeRayCastMapper()
             mapper.SetUseJittering(0)
+            mapper.SetImageSampleDistance(image_sample_distance)
         mapper.SetInputData(self.image)
         mapper.SetAutoAdjustSampleDistances(0)
         mapper.SetSampleDistance(sample_distance)

@@ -19,6 +19,30 @@ from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
 PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite_shaded")
+# voxcast's curves: (label, Scene.quality, precomputed gradients at full resolution). The last one is not
+# a service setting: it measures the precomputed gradients alone (shaded scenes), to decide on them.
+VOXCAST_CURVES = (("voxcast_still", "still", False), ("voxcast_interactive", "interactive", False),
+                  ("voxcast_still_pregrad", "still", True))
+SERVICE_CURVES = ("voxcast_still", "voxcast_interactive")  # what a client can ask for
+# The common level sits this much above the larger of the two error floors: at the floor itself the
+# time would be that of whichever noisy point happens to be lowest.
+LEVEL_ABOVE_FLOOR = 1.1
+
+
+def sc_shading(body: dict):
+    return body.get("shading")
+
+
+def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float]:
+    """voxcast's frame and warm median ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
+    from server.render.plan import build_plan
+
+    plan = build_plan(scene, vol, gl.settings)
+    if pregrad:
+        plan.defines = {**plan.defines, "GRADIENT_TEXTURE": 1}
+    img, _ = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)
+    times = [gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1] for _ in range(repeats)]
+    return img.astype(np.float64), float(np.median(times))
 
 
 def machine() -> str:
@@ -74,27 +98,31 @@ def run_peer(args) -> int:
             entry = {"scene": bs.name, "reference_seconds": time.perf_counter() - t, "points": {}}
             print(f"{bs.name}: reference in {entry['reference_seconds']:.0f} s", flush=True)
             pts = entry["points"]
-            pts["voxcast"] = []
-            for dv in distances:
-                sc = Scene.model_validate({**base, "sample_distance": dv * h})
-                img, times, _plan_ms = gl.render(vol, sc, args.repeats)
-                err = rgb_rmse(quantise(img[..., :3]), ref)
-                pts["voxcast"].append({"d_voxels": dv, "ms": float(np.median(times)), "rmse": err})
-                print(f"  voxcast   d={dv:<5g} {np.median(times):8.1f} ms  rmse {err:.2e}", flush=True)
+            for label, quality, pregrad in VOXCAST_CURVES:
+                if pregrad and sc_shading(base) is None:
+                    continue
+                pts[label] = []
+                for dv in distances:
+                    sc = Scene.model_validate({**base, "sample_distance": dv * h, "quality": quality})
+                    img, ms = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
+                    err = rgb_rmse(quantise(img[..., :3]), ref)
+                    pts[label].append({"d_voxels": dv, "ms": ms, "rmse": err})
+                    print(f"  {label:20} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}", flush=True)
             for kind, peer in peers.items():
                 pts[f"vtk_{kind}"] = []
-                for dv in distances:
+                for isd, dv in ((isd, dv) for isd in (1.0, 2.0) for dv in distances):
                     sc = Scene.model_validate({**base, "sample_distance": dv * h})
                     try:
-                        peer.setup(bs.volume, bvol.data, bvol.geometry, sc, dv * h)
+                        peer.setup(bs.volume, bvol.data, bvol.geometry, sc, dv * h, isd)
                     except ValueError as exc:
                         print(f"  vtk_{kind}: {exc}")
                         break
                     img, first, ms = warm_median(peer.frame, args.repeats)
                     err = rgb_rmse(img, ref)
-                    pts[f"vtk_{kind}"].append({"d_voxels": dv, "ms": ms, "first_ms": first, "rmse": err})
-                    print(f"  vtk_{kind:5} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}  (first {first:.0f} ms)",
-                          flush=True)
+                    pts[f"vtk_{kind}"].append({"d_voxels": dv, "image_sample_distance": isd, "ms": ms,
+                                               "first_ms": first, "rmse": err})
+                    print(f"  vtk_{kind:5} isd={isd:g} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}  "
+                          f"(first {first:.0f} ms)", flush=True)
             entry["pairs"] = compare(pts, args.peer_error)
             results.append(entry)
     finally:
@@ -110,15 +138,17 @@ def run_peer(args) -> int:
 
 
 def compare(pts: dict[str, list[dict]], level: float | None = None) -> dict[str, dict]:
-    """Per VTK mapper: the error level (given, or the smaller error both voxcast and it reach) and the
-    time each needs there."""
+    """Per VTK mapper: the error level (given, or LEVEL_ABOVE_FLOOR times the larger of the two renderers'
+    smallest errors) and the time each needs there (voxcast: its service settings, and still only)."""
     out = {}
     curves = {k: [(p["rmse"], p["ms"]) for p in v] for k, v in pts.items() if v}
+    service = [p for k in SERVICE_CURVES for p in curves.get(k, [])]
     for k, curve in curves.items():
-        if k == "voxcast" or "voxcast" not in curves:
+        if not k.startswith("vtk_") or not service:
             continue
-        e = level or max(min(e for e, _ in curve), min(e for e, _ in curves["voxcast"]))
-        out[k] = {"level": e, "voxcast_ms": time_at_error(curves["voxcast"], e),
+        e = level or LEVEL_ABOVE_FLOOR * max(min(e for e, _ in curve), min(e for e, _ in service))
+        out[k] = {"level": e, "voxcast_ms": time_at_error(service, e),
+                  "voxcast_still_ms": time_at_error(curves.get("voxcast_still", []), e),
                   "peer_ms": time_at_error(curve, e)}
     return out
 
@@ -126,7 +156,8 @@ def compare(pts: dict[str, list[dict]], level: float | None = None) -> dict[str,
 def table(results: list[dict], kinds: list[str]) -> str:
     head = ["scene"]
     for k in kinds:
-        head += [f"RMSE level (vs VTK {k.upper()})", "voxcast ms", f"VTK {k.upper()} ms", "VTK / voxcast"]
+        head += [f"RMSE level (vs VTK {k.upper()})", "voxcast ms (still only)", f"VTK {k.upper()} ms",
+                 "VTK / voxcast"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
 
     def ms(v):
@@ -140,6 +171,7 @@ def table(results: list[dict], kinds: list[str]) -> str:
                 row += ["-", "-", "n/a", "-"]
                 continue
             ratio = "-" if not c["voxcast_ms"] or c["peer_ms"] is None else f"{c['peer_ms'] / c['voxcast_ms']:.2f}x"
-            row += [f"{c['level']:.2e}", ms(c["voxcast_ms"]), ms(c["peer_ms"]), ratio]
+            row += [f"{c['level']:.2e}", f"{ms(c['voxcast_ms'])} ({ms(c['voxcast_still_ms'])})", ms(c["peer_ms"]),
+                    ratio]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
