@@ -93,7 +93,7 @@ bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, inout int k
 }
 
 vec4 cast_ray(Ray r, float jitter) {
-    vec2 span = ray_box(r, u_dims - 1.0);
+    vec2 span = ray_box(r, vec3(0.0), u_dims - 1.0);
     if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
     float te = span.x;                // the entry (mode_begin's sample)
     float t0 = te - jitter * u_step;  // the sample grid's origin: samples at t0 + k u_step (k >= 1), t1
@@ -106,12 +106,18 @@ vec4 cast_ray(Ray r, float jitter) {
         // Chunks of u_skip_every samples, each after one brick test. llvmpipe runs every statement of
         // a loop body for the whole SIMD group (masked lanes included), so the test must not sit in
         // the per-sample loop: here it costs its group once per chunk, wherever the lanes are.
+        // Tight bounds: nothing outside the box of the bricks that can ever matter (u_visible_lo/hi)
+        // changes the pixel, so the march starts at the last sample before it and stops at the first
+        // sample after it; a ray that misses it takes no sample at all.
         vec3 inv_dir = inverse_dir(r);
+        vec2 vis = ray_box(r, u_visible_lo, u_visible_hi);
         int k = 0;  // the last sample taken
+        int stop = vis.x > vis.y ? 0 : min(n, int(ceil((vis.y - t0) / u_step + 0.01)));
+        int jump = vis.x > vis.y ? 0 : clamp(int(floor((vis.x - t0) / u_step - 0.01)), 0, stop);
         bool go_on = true;
-        while (go_on && k < n) {
-            int next = max(skip_to(r, inv_dir, s, t0, t1, ta, k, n), k + 1);
-            int last = min(next + u_skip_every - 1, n);
+        while (go_on && k < stop) {
+            int next = min(max(max(skip_to(r, inv_dir, s, t0, t1, ta, k, n), k + 1), jump), stop);
+            int last = min(next + u_skip_every - 1, stop);
             for (k = next; k <= last; ++k) {
                 if (!take_sample(s, r, t0, t1, n, k, ta)) {
                     go_on = false;

@@ -13,7 +13,9 @@ Fairness rules:
   alone costs ~1.1e-3 RMSE, a floor for both.
 - Both sweep their reduced-resolution mode too: voxcast's `quality: "interactive"` (half resolution,
   upscaled), VTK's ImageSampleDistance 2 (every mapper). The still-only voxcast time is shown as well.
-- Times are warm medians: VTK's Render() plus the read-back; voxcast's renderer frame (draw + read-back).
+- Times are the fastest of `--repeats` warm frames (the host is shared; load only adds time): VTK's
+  Render() plus the read-back; voxcast's renderer frame (draw + read-back, and the upscale when
+  interactive).
   VTK's first frame (upload, its gradient pre-computation) and voxcast's (upload, brick grids) are not
   counted; both are reported in peer.json.
 - VTK's CPU mapper is vtkFixedPointVolumeRayCastMapper (all cores; 8-bit-quantised gradients, space
@@ -29,7 +31,6 @@ Fairness rules:
 from __future__ import annotations
 
 import math
-import statistics
 import time
 
 import numpy as np
@@ -214,11 +215,12 @@ def time_at_error(points: list[tuple[float, float]], level: float) -> float | No
     return front[-1][1]
 
 
-def warm_median(fn, repeats: int) -> tuple[np.ndarray, float, float]:
-    """(last image, first-frame ms, warm median ms)."""
+def warm_min(fn, repeats: int) -> tuple[np.ndarray, float, float]:
+    """(last image, first-frame ms, fastest warm frame ms): the minimum, not the median, because the
+    2-core host is shared and other processes only ever add time."""
     img, first = fn()
     times = []
     for _ in range(repeats):
         img, ms = fn()
         times.append(ms)
-    return img, first, statistics.median(times)
+    return img, first, min(times)

@@ -1,6 +1,6 @@
 """The `--peer` run of the benchmark: voxcast against VTK's CPU and GPU mappers at equal error.
 
-See server/bench/peer.py for the rules (8-bit frames, RGB RMSE, warm medians, Pareto fronts, the common
+See server/bench/peer.py for the rules (8-bit frames, RGB RMSE, fastest warm frames, Pareto fronts, the common
 error level). Writes peer.json and prints a Markdown table (the one docs/performance.md shows).
 """
 
@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from server.api.schemas import Scene
-from server.bench.peer import VTKPeer, quantise, rgb_rmse, time_at_error, vtk_version, warm_median
+from server.bench.peer import VTKPeer, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
 from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
@@ -34,7 +34,7 @@ def sc_shading(body: dict):
 
 
 def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float]:
-    """voxcast's frame and warm median ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
+    """voxcast's frame and fastest warm ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
     from server.render.plan import build_plan
 
     plan = build_plan(scene, vol, gl.settings)
@@ -42,7 +42,7 @@ def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[n
         plan.defines = {**plan.defines, "GRADIENT_TEXTURE": 1}
     img, _ = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)
     times = [gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1] for _ in range(repeats)]
-    return img.astype(np.float64), float(np.median(times))
+    return img.astype(np.float64), float(min(times))
 
 
 def machine() -> str:
@@ -117,7 +117,7 @@ def run_peer(args) -> int:
                     except ValueError as exc:
                         print(f"  vtk_{kind}: {exc}")
                         break
-                    img, first, ms = warm_median(peer.frame, args.repeats)
+                    img, first, ms = warm_min(peer.frame, args.repeats)
                     err = rgb_rmse(img, ref)
                     pts[f"vtk_{kind}"].append({"d_voxels": dv, "image_sample_distance": isd, "ms": ms,
                                                "first_ms": first, "rmse": err})

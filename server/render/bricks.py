@@ -112,11 +112,26 @@ def occupancy(lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None
     return occ.astype(np.uint8)
 
 
+def grid_box(mask: np.ndarray, dims: tuple[int, int, int], brick: int = BRICK):
+    """The index-space box (lo, hi), each (x, y, z), holding every brick where mask (bz, by, bx) is true,
+    1e-3 voxel wider per side; lo > hi when none is."""
+    idx = np.nonzero(mask)
+    if idx[0].size == 0:
+        return (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)
+    bmin = np.array([i.min() for i in idx][::-1], dtype=np.float64)  # (x, y, z)
+    bmax = np.array([i.max() for i in idx][::-1], dtype=np.float64)
+    lo = bmin * brick - 1e-3
+    hi = np.minimum((bmax + 1) * brick, np.asarray(dims, dtype=np.float64) - 1) + 1e-3
+    return tuple(float(v) for v in lo), tuple(float(v) for v in hi)
+
+
 class BrickSet:
     """A volume's brick grids on the GPU: the range grid (RG32F) and per-TF occupancy grids (R8)."""
 
     def __init__(self, ctx: moderngl.Context, data: np.ndarray, value_range: tuple[float, float]):
         self.ctx = ctx
+        self.volume_dims = data.shape[::-1]  # (nx, ny, nz)
+        self._boxes: dict[str, tuple] = {}  # per occupancy key: the box of its visible bricks
         self.pad = preintegration_pad(value_range, data.dtype.kind in "iu")
         lo, hi = brick_ranges(data)
         self.margin = range_margin(value_range)
@@ -142,11 +157,25 @@ class BrickSet:
             grid = occupancy(self.lo, self.hi, table, opacity, self.pad)
             tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")  # R8: 1.0 = visible
             self._occupancy[key] = tex
+            self._boxes[key] = grid_box(grid > 0, self.volume_dims)
             while len(self._occupancy) > OCCUPANCY_KEPT:
-                self._occupancy.popitem(last=False)[1].release()
+                old_key, old = self._occupancy.popitem(last=False)
+                old.release()
+                self._boxes.pop(old_key, None)
         else:
             self._occupancy.move_to_end(key)
         return tex
+
+    def occupancy_box(self, key: str):
+        """The box of the visible bricks of an occupancy grid made by occupancy_texture(key)."""
+        return self._boxes[key]
+
+    def iso_box(self, iso: float):
+        """The box of the bricks an isosurface at `iso` can cross (max + margin >= iso)."""
+        return grid_box(self.hi >= iso, self.volume_dims)
+
+    def domain_box(self):
+        return (0.0, 0.0, 0.0), tuple(float(n - 1) for n in self.volume_dims)
 
     @property
     def nbytes(self) -> int:

@@ -92,11 +92,17 @@ class Renderer:
         if "u_brick_size" not in prog:
             return {}
         bricks = self.textures.bricks(volume)
+        box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
         if "u_brick_occupancy" in prog:
             bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity).use(location=BRICK_OCCUPANCY_UNIT)
+            box = bricks.occupancy_box(plan.tf_key)
         if "u_brick_range" in prog:
             bricks.range_texture.use(location=BRICK_RANGE_UNIT)
+        if plan.defines.get("MODE") == "MODE_ISOSURFACE":
+            box = bricks.iso_box(plan.uniforms["u_iso_value"])
         return {
+            "u_visible_lo": box[0],
+            "u_visible_hi": box[1],
             "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,
             "u_brick_range": BRICK_RANGE_UNIT,
             "u_brick_dims": tuple(float(b) for b in bricks.dims),

@@ -28,6 +28,8 @@ uniform sampler3D u_brick_range;      // RG32F (min, max) of the brick's samples
 uniform float u_brick_margin;         // float32 rounding slack of sampled values (isosurface test)
 uniform vec3 u_brick_dims;            // bricks per axis
 uniform float u_brick_size;           // cells per brick edge
+uniform vec3 u_visible_lo;            // index-space box holding every brick that is not skippable
+uniform vec3 u_visible_hi;            // whatever the ray state (lo > hi: none); the domain for MIP / MinIP
 uniform int u_skip_every;             // samples between brick tests (host: a fraction of a brick)
 
 ivec3 brick_of(vec3 p) {

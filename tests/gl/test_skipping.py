@@ -16,7 +16,7 @@ import itertools
 import numpy as np
 import pytest
 
-from server.render.bricks import BRICK, brick_dims, brick_ranges, occupancy, range_margin, widen
+from server.render.bricks import BRICK, brick_dims, brick_ranges, grid_box, occupancy, range_margin, widen
 from server.render.plan import build_plan
 from server.core.transfer import build_table
 from tests.gl.helpers import render, scene, volume
@@ -166,3 +166,24 @@ def test_brick_grids_count_in_the_budget_and_go_with_the_volume(gl, renderer):
     renderer.schedule_release(vol.id)
     gl.call(lambda ctx: renderer.release_pending())
     assert gl.call(lambda ctx: renderer.textures.bytes_used) == before
+
+
+def test_visible_box_is_the_union_of_visible_bricks():
+    mask = np.zeros((4, 5, 6), bool)
+    assert grid_box(mask, (43, 35, 26)) == ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # none: every ray misses
+    mask[1, 2, 5] = mask[3, 0, 1] = True  # (z, y, x) bricks; x brick 5 is the partial last one
+    lo, hi = grid_box(mask, (43, 35, 26))
+    np.testing.assert_allclose(lo, (8 - 1e-3, 0 - 1e-3, 8 - 1e-3))
+    np.testing.assert_allclose(hi, (42 + 1e-3, 24 + 1e-3, 25 + 1e-3))  # clamped to n - 1 on the far faces
+
+
+def test_a_single_corner_blob_the_rest_of_the_frame_is_background(gl, renderer):
+    # only the far corner brick is visible: rays missing its box take no sample, rays through it skip to it
+    data = np.zeros((NZ, NY, NX), np.float32)
+    data[-3:, -3:, -3:] = 150.0
+    vol = volume(data)
+    bg = [0.3, 0.2, 0.1]
+    sc = scene(width=48, height=48, camera=OUTSIDE, transfer_function=ramp_tf(10, 200), background=bg,
+               sample_distance=0.3)
+    skipping, full = render_both(gl, renderer, vol, sc)
+    assert_same(skipping, full, bg, min_lit=3)
