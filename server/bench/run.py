@@ -5,7 +5,8 @@ Settings swept per scene: sample_distance (fractions of the smallest spacing, `D
 composite scenes pre-integration on/off x jitter on/off; samples_per_pixel 4 at two distances with the
 service's defaults. The default point (`default` in the JSON, a star in the plot) is the one a scene
 with `sample_distance`, `preintegration` and `jitter` all null gets: d = min(spacing) /
-DEFAULT_SAMPLES_PER_VOXEL and DEFAULT_PREINTEGRATION / DEFAULT_JITTER of server/render/plan.py.
+DEFAULT_SAMPLES_PER_VOXEL, pre-integration as plan.use_preintegration chooses it for the scene's TF
+(`default_preintegration` in the JSON) and DEFAULT_JITTER, all in server/render/plan.py.
 
 Timing: each point renders once to warm up (texture upload, TF tables, pre-integrated table), then
 `--repeats` frames; the time is the median of the renderer's own frame times (draw + read-back of the
@@ -31,6 +32,7 @@ import numpy as np
 from server.api.schemas import Scene
 from server.bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
+from server.render.plan import use_preintegration
 
 DISTANCES_VOXELS = (2.0, 1.0, 0.5, 0.25, 0.125)  # sample_distance as fractions of the smallest spacing
 SPP = (1, 4)
@@ -104,26 +106,30 @@ def errors(img: np.ndarray, ref: np.ndarray) -> dict:
     return {"rmse": float(np.sqrt(np.mean(d**2))), "max_abs": float(np.max(np.abs(d)))}
 
 
-def settings_for(mode: str, distances, spp: int) -> list[dict]:
-    """The sweep of one scene at one spp: dicts of sample_distance_voxels, preintegration, jitter."""
-    from server.render.plan import DEFAULT_JITTER, DEFAULT_PREINTEGRATION
+def settings_for(mode: str, distances, spp: int, auto_pre: bool) -> list[dict]:
+    """The sweep of one scene at one spp: dicts of sample_distance_voxels, preintegration, jitter.
+    auto_pre: what `"preintegration": null` chooses for this scene (plan.use_preintegration)."""
+    from server.render.plan import DEFAULT_JITTER
 
+    composite = mode == "composite"
     if spp != 1:  # the service's defaults, at two distances
         ds = [d for d in distances if d in (1.0, 0.5)] or list(distances[:2])
-        return [{"sample_distance_voxels": d, "preintegration": DEFAULT_PREINTEGRATION if mode == "composite"
-                 else None, "jitter": DEFAULT_JITTER if mode == "composite" else None} for d in ds]
-    if mode != "composite":
+        return [{"sample_distance_voxels": d, "preintegration": auto_pre if composite else None,
+                 "jitter": DEFAULT_JITTER if composite else None} for d in ds]
+    if not composite:
         return [{"sample_distance_voxels": d, "preintegration": None, "jitter": None} for d in distances]
     return [{"sample_distance_voxels": d, "preintegration": pre, "jitter": jit}
             for pre in (False, True) for jit in (False, True) for d in distances]
 
 
 def is_default(row: dict) -> bool:
-    from server.render.plan import DEFAULT_JITTER, DEFAULT_PREINTEGRATION, DEFAULT_SAMPLES_PER_VOXEL
+    """The setting a scene with sample_distance, preintegration and jitter all null gets."""
+    from server.render.plan import DEFAULT_JITTER, DEFAULT_SAMPLES_PER_VOXEL
 
     same = abs(row["sample_distance_voxels"] - 1.0 / DEFAULT_SAMPLES_PER_VOXEL) < 1e-9 and row["spp"] == 1
     if row["mode"] == "composite":
-        same = same and row["preintegration"] == DEFAULT_PREINTEGRATION and row["jitter"] == DEFAULT_JITTER
+        auto = row.get("default_preintegration")
+        same = same and row["preintegration"] == auto and row["jitter"] == DEFAULT_JITTER
     return same
 
 
@@ -188,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
                                               step=2 * ref_step)
                     ref_self = errors(coarse, ref)
                 mode = base.get("mode", "composite")
-                for st in settings_for(mode, distances, spp):
+                auto_pre = use_preintegration(Scene.model_validate(base), vol)
+                for st in settings_for(mode, distances, spp, auto_pre):
                     dv = st["sample_distance_voxels"]
                     scene = Scene.model_validate({**base, "sample_distance": dv * h,
                                                   "preintegration": st["preintegration"],
@@ -198,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
                            "height": size, "sample_distance": dv * h, **st, "spp": spp,
                            "ms_median": statistics.median(times), "ms_all": times, "plan_ms": plan_ms,
                            **errors(img, ref), "reference_step": ref_step, "reference_seconds": ref_seconds,
-                           "reference_self_error": ref_self}
+                           "reference_self_error": ref_self, "default_preintegration": auto_pre}
                     row["default"] = is_default(row)
                     rows.append(row)
                     flag = lambda v: "-" if v is None else ("on" if v else "off")  # noqa: E731

@@ -54,6 +54,14 @@ import numpy as np
 
 from server.core.transfer import evaluate, opacity_correct
 
+# The service pre-integrates by default only where it lowers the error (docs/accuracy.md): when the TF's
+# opacity has a feature (a step, or a piece between two different opacities) narrower than this fraction
+# of the data range. Pre-integration is exact for values varying linearly along a segment; the point-
+# sampled trapezoid is exact for extinction varying linearly, and on a smooth TF over smooth data its
+# errors cancel along the ray (measured: Colin27 MRI, TF pieces >= 16 % of the range, RMSE 1.9e-4
+# trapezoid vs 2.7e-4 pre-integrated at 0.5 voxel), while narrow features alias (CT phantom, 2 %:
+# 3.6e-4 vs 4.5e-5; a spike: the layer is lost).
+SHARP_FEATURE_FRACTION = 0.1
 TABLE_NODES = 256  # per axis (data with a wider integer range, and float data, get exactly this many)
 SUBCELLS = 16  # fine cells per table cell for the integration in value
 OPACITY_DEPTH = 50.0  # optical depth an alpha = 1 fine cell gets at least (exp(-50) ~ 2e-22)
@@ -94,6 +102,18 @@ class PreintegratedTable:
         top = t[j0, i0] * (1 - wf) + t[j0, i0 + 1] * wf
         bot = t[j0 + 1, i0] * (1 - wf) + t[j0 + 1, i0 + 1] * wf
         return top * (1 - wb) + bot * wb
+
+
+def tf_is_sharp(opacity, value_range: tuple[float, float]) -> bool:
+    """Whether the opacity has a step or a piece narrower than SHARP_FEATURE_FRACTION of the data range,
+    among the pieces that meet the data range (where the opacity changes)."""
+    o = np.asarray(opacity, dtype=np.float64)
+    lo, hi = float(value_range[0]), float(value_range[1])
+    if len(o) < 2 or not hi > lo:
+        return False
+    x0, x1, a0, a1 = o[:-1, 0], o[1:, 0], o[:-1, 1], o[1:, 1]
+    live = (a0 != a1) & (x1 >= lo) & (x0 <= hi)
+    return bool(np.any((x1 - x0)[live] < SHARP_FEATURE_FRACTION * (hi - lo)))
 
 
 def table_grid(value_range: tuple[float, float], integer_data: bool,

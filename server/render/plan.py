@@ -16,7 +16,7 @@ import numpy as np
 
 from server.config import Settings
 from server.core.camera import basis_from_schema, subpixel_offsets
-from server.core.preintegration import PreintegratedTable, cached_table, table_key
+from server.core.preintegration import PreintegratedTable, cached_table, table_key, tf_is_sharp
 from server.core.preintegration import empty_range as preintegrated_empty_range
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
@@ -44,10 +44,12 @@ MAX_SPP = 64  # the shader's u_offsets array
 INTERACTIVE_SCALE = 2
 INTERACTIVE_STEP = 2.0
 
-# Composite (emission_absorption, absorption) integrates segments with a pre-integrated TF table unless
-# the scene says `"preintegration": false` (server/core/preintegration.py; choice and error measured in
-# docs/accuracy.md).
-DEFAULT_PREINTEGRATION = True
+# Composite (emission_absorption, absorption) with `"preintegration": null` integrates segments with a
+# pre-integrated TF table when the TF is sharp (a step or an opacity piece narrower than a tenth of the
+# data range: server/core/preintegration.py, tf_is_sharp), else with the point-sampled trapezoid: the
+# choice that gave the lower error at equal time in the benchmark (docs/accuracy.md). True / False here
+# would force one for every null scene.
+DEFAULT_PREINTEGRATION: bool | None = None
 
 # Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (raycast.frag,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
@@ -227,7 +229,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_iso_color": tuple(evaluate(tf.color, tf.opacity, [iso])[0, :3]),
     }
     key = tf_key(scene, volume)
-    pre = use_preintegration(scene)
+    pre = use_preintegration(scene, volume)
     pre_table = None
     if pre:
         pre_table = cached_table(key, tf.color, tf.opacity, float(tf.unit_distance), d, volume.value_range,
@@ -261,12 +263,17 @@ def use_jitter(scene) -> bool:
     return DEFAULT_JITTER if asked is None else bool(asked)
 
 
-def use_preintegration(scene) -> bool:
-    """The scene's `preintegration` (null = DEFAULT_PREINTEGRATION), where the mode and model have it."""
+def use_preintegration(scene, volume: Volume) -> bool:
+    """The scene's `preintegration`, where the mode and model have it; null = DEFAULT_PREINTEGRATION, or
+    when that is None, whether the TF is sharp for this volume's data range."""
     if not preintegration_applies(scene.mode, scene.volume_model):
         return False
     asked = getattr(scene, "preintegration", None)
-    return DEFAULT_PREINTEGRATION if asked is None else bool(asked)
+    if asked is not None:
+        return bool(asked)
+    if DEFAULT_PREINTEGRATION is not None:
+        return DEFAULT_PREINTEGRATION
+    return tf_is_sharp(scene.transfer_function.opacity, volume.value_range)
 
 
 FLT_MAX = float(np.finfo(np.float32).max)

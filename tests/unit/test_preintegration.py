@@ -123,3 +123,14 @@ def test_tables_are_cached_per_tf_length_and_range():
     a = cached_table("k", *args, 0.5, (0, 255), True)
     assert cached_table("k", *args, 0.5, (0, 255), True) is a
     assert cached_table("k", *args, 0.25, (0, 255), True) is not a
+
+
+def test_sharp_tf_rule_for_the_default():
+    from server.core.preintegration import tf_is_sharp
+
+    assert tf_is_sharp([[0, 0], [100, 0.05], [100, 0.6]], (0, 255))  # a step
+    assert tf_is_sharp(CT_TF["opacity"], (-1000, 1700))  # a 60-unit piece: 2 % of the range
+    assert not tf_is_sharp([[0, 0], [30, 0], [70, 0.05], [140, 0.15], [255, 0.5]], (0, 255))  # >= 16 %
+    assert not tf_is_sharp([[0, 0], [10, 0]], (0, 255))  # flat pieces are no features
+    assert not tf_is_sharp([[500, 0], [500, 1]], (0, 100))  # a step outside the data
+    assert not tf_is_sharp([[0, 0.3]], (0, 255))
