@@ -52,17 +52,22 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
         ax.set_ylabel("RMSE vs converged reference", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="both", alpha=0.3)
-    for ax in list(axes.flat)[len(scenes):]:
+    spare = list(axes.flat)[len(scenes):]
+    for ax in spare:
         ax.axis("off")
     handles = [plt.Line2D([], [], color=styles[lab][0], linestyle="-" if "spp 1" in lab else "--",
                           marker="o" if "spp 1" in lab else "s", label=lab) for lab in labels]
     handles.append(plt.Line2D([], [], marker="*", color="gold", markeredgecolor="black", markersize=13,
                               linestyle="none", label="service default"))
-    fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=8,
-               bbox_to_anchor=(0.5, 0.0))
+    if spare:  # the legend fills the first empty panel
+        spare[0].legend(handles=handles, loc="center", fontsize=9, title="setting (composite: TF, jitter)")
+        bottom = 0.0
+    else:
+        fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=8)
+        bottom = 0.09
     fig.suptitle(f"voxcast speed vs error - {meta['device']}, {meta['size']}x{meta['size']} px; "
                  "point labels: sample_distance in voxels (smallest spacing)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.07 + 0.02 * (len(handles) > 4), 1, 0.96))
+    fig.tight_layout(rect=(0, bottom, 1, 0.96))
     fig.savefig(path)
     plt.close(fig)
 
