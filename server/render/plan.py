@@ -242,7 +242,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         height=height,
         sample_distance=d,
         defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre,
-                        gradient_texture=interactive),
+                        gradient_texture=interactive, exact_values=volume.data.dtype.itemsize == 1),
         uniforms=uniforms,
         tf_key=key,
         tf_table=table,

@@ -105,10 +105,12 @@ INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
 
 
 def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
-            preintegration: bool = False, gradient_texture: bool = False) -> dict[str, str | int]:
+            preintegration: bool = False, gradient_texture: bool = False,
+            exact_values: bool = False) -> dict[str, str | int]:
     """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
     `preintegration` applies to composite's emission_absorption and absorption models only
-    (modes/composite.glsl); elsewhere it is dropped."""
+    (modes/composite.glsl); elsewhere it is dropped. `exact_values` (8-bit data, whose texture filter is
+    ~8-bit precise) makes the linear isosurface decide with exact trilinear values (modes/isosurface.glsl)."""
     d: dict[str, str | int] = {"MODE": MODES[mode], "INTERPOLATION": INTERPOLATIONS[interpolation]}
     if mode == "composite":
         d["MODEL"] = MODELS[volume_model]
@@ -118,6 +120,8 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
     d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
     if d["SHADING"] and gradient_texture:  # precomputed gradients (interactive quality), volume.glsl
         d["GRADIENT_TEXTURE"] = 1
+    if exact_values and mode == "isosurface" and interpolation == "linear":
+        d["EXACT_VALUES"] = 1
     return d
 
 
@@ -127,12 +131,12 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
 
 
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (34 of them: 20, 6 pre-integrated composites, and 8 shaded
-    ones with precomputed gradients)."""
+    """Every distinct program a scene can ask for (37 of them: 20, 6 pre-integrated composites, 8 shaded
+    ones with precomputed gradients, 3 linear isosurfaces with exact values for 8-bit data)."""
     seen: dict[tuple, dict] = {}
-    for mode, model, interp, shading, pre, grad in itertools.product(
-        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
+    for mode, model, interp, shading, pre, grad, exact in itertools.product(
+        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True), (False, True)
     ):
-        d = variant(mode, model, interp, shading, pre, grad)
+        d = variant(mode, model, interp, shading, pre, grad, exact)
         seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())

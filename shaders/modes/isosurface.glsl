@@ -5,13 +5,21 @@
 // Exact reconstruction: llvmpipe filters R8 with ~8-bit weights (1.6 data units off across a 0 -> 255
 // cell; discrete GPUs do so for every format), which put the 8-bit MRI skin off the contract's surface
 // (RMSE ~1e-2 at every sample distance, docs/accuracy.md). So the decision is the EXACT trilinear value
-// (value_exact: the cell's 8 samples by texelFetch): the march compares the filtered value, and a sample
-// within u_iso_margin (the host's bound on the filter's error: 0 for formats llvmpipe filters exactly)
-// below the level or above it is checked exactly; the entry sample and the refinement are exact too.
-// The exact checks run only near the surface, where the march ends, so they cost little.
+// (value_exact: the cell's 8 samples by texelFetch): the march stops at the first sample whose filtered
+// value is within u_iso_margin (the host's bound on the filter's error) below the level or above it,
+// and mode_end checks it exactly, marching on from it if it was a false candidate; the entry sample and
+// the refinement are exact too. This is the EXACT_VALUES variant, which the host picks for 8-bit data;
+// formats llvmpipe filters exactly (R16, R32F) use the filtered values throughout, at no extra cost.
 // Crossings that lie wholly between two samples (features thinner than sample_distance) are missed.
 
+#ifndef EXACT_VALUES
+#define EXACT_VALUES 0
+#endif
+#if EXACT_VALUES
 uniform float u_iso_margin;  // data units: |filtered - exact| <= this (host: per texture format)
+#else
+#define u_iso_margin 0.0
+#endif
 
 struct RayState {
     bool hit;
@@ -20,6 +28,7 @@ struct RayState {
     vec3 pb;     // the first sample at or above iso (the bracket's far end), when not hit at entry
     float vb;
     bool bracket;
+    float len;   // WORLD length of the segment p -> pb (the continuation's direction)
 };
 
 // The trilinear reconstruction at p from exactly fetched samples (nearest: the exact sample anyway).
@@ -44,38 +53,60 @@ float value_exact(vec3 p) {
 #endif
 }
 
-vec3 refine_crossing(vec3 pa, vec3 pb) {
+// The value that decides at p (v: the filtered one, when already fetched): exact in the EXACT_VALUES
+// variant (the host picks it for 8-bit data), else the filtered value, exact there and 8x cheaper. A
+// variant, not a uniform branch: llvmpipe runs an if's body whatever the condition, and the exact path
+// in every program cost the exact formats ~1.4x the frame.
+float value_iso(vec3 p, float v) {
+#if EXACT_VALUES
+    return value_exact(p);
+#else
+    return v;
+#endif
+}
+float value_iso(vec3 p) {
+#if EXACT_VALUES
+    return value_exact(p);
+#else
+    return sample_value(p);
+#endif
+}
+
+vec3 refine_crossing(vec3 pa, float va, vec3 pb, float vb) {
     // the exact field decides; where the filter's bracket is not one of the exact field (the filter's
     // error straddles the level), the crossing is within the filter error of that end
-    float va = value_exact(pa);
-    float vb = value_exact(pb);
+    va = value_iso(pa, va);
+    vb = value_iso(pb, vb);
     if (va >= u_iso_value) return pa;
     if (vb < u_iso_value) return pb;
     // invariant: v(pa) < iso <= v(pb)
     for (int i = 0; i < ISO_REFINE_STEPS; ++i) {
         float w = (i % 2 == 0) ? clamp((u_iso_value - va) / (vb - va), 0.0, 1.0) : 0.5;
         vec3 pm = mix(pa, pb, w);
-        float vm = value_exact(pm);
+        float vm = value_iso(pm);
         if (vm >= u_iso_value) { pb = pm; vb = vm; } else { pa = pm; va = vm; }
     }
     return mix(pa, pb, clamp((u_iso_value - va) / (vb - va), 0.0, 1.0));
 }
 
 bool mode_begin(out RayState s, float v, vec3 p) {
-    s.hit = value_exact(p) >= u_iso_value;
+    s.hit = value_iso(p, v) >= u_iso_value;
     s.bracket = false;
     s.p = s.pb = p;
     s.v = s.vb = v;
+    s.len = 0.0;
     return !s.hit;
 }
 
-// The march only finds the bracket; the refinement runs once, after the loop (mode_end), so the loop
-// body stays one fetch and one compare.
+// The march only finds a candidate (the filtered value at or above the level less the margin); the
+// exact check and the refinement run once, after the loop (mode_end), so the loop body stays one fetch
+// and one compare (an exact check in the loop cost ~1.5x the frame on llvmpipe, even when not taken).
 bool mode_segment(inout RayState s, float v, vec3 p, float len) {
-    if (v >= u_iso_value - u_iso_margin && value_exact(p) >= u_iso_value) {
+    if (v >= u_iso_value - u_iso_margin) {
         s.pb = p;
         s.vb = v;
         s.bracket = true;
+        s.len = len;
         return false;
     }
     s.p = p;
@@ -83,9 +114,37 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
     return true;
 }
 
+#if EXACT_VALUES
+// 8-bit data: the candidate s.pb may be a false one (exactly below the level). Confirm it, else march on
+// from it on the same grid (u_step, the direction of the last segment) to the domain's exit, checking
+// exactly only within the margin. Only rays passing within the margin of the level get here.
+bool confirm_candidate(inout RayState s) {
+    if (value_exact(s.pb) >= u_iso_value) return true;
+    if (!(s.len > 0.0)) return false;
+    vec3 dir = (s.pb - s.p) / s.len;  // index displacement per world unit
+    vec3 hi = u_dims - 1.0;
+    float texit = 3.0e38;             // world distance from pb to the box's exit
+    for (int a = 0; a < 3; ++a) {
+        if (abs(dir[a]) >= 1e-12) texit = min(texit, ((dir[a] > 0.0 ? hi[a] : 0.0) - s.pb[a]) / dir[a]);
+    }
+    int n = min(int(ceil(max(texit, 0.0) / u_step)), u_max_steps);
+    vec3 start = s.pb;
+    for (int k = 1; k <= n; ++k) {
+        vec3 q = start + (k == n ? texit : float(k) * u_step) * dir;
+        s.p = s.pb;
+        s.pb = q;
+        if (sample_value(q) >= u_iso_value - u_iso_margin && value_exact(q) >= u_iso_value) return true;
+    }
+    return false;
+}
+#endif
+
 vec4 mode_end(RayState s, float ray_length) {
+#if EXACT_VALUES
+    if (s.bracket) s.bracket = confirm_candidate(s);
+#endif
     if (s.bracket) {
-        s.p = refine_crossing(s.p, s.pb);
+        s.p = refine_crossing(s.p, s.v, s.pb, s.vb);
         s.hit = true;
     }
     if (!s.hit) return vec4(u_background, 0.0);
