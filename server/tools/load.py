@@ -99,7 +99,8 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) * 1000
 
 
-async def run(url: str, clients: int, seconds: float, size: int, pid: int | None, seed: int) -> dict:
+async def run(url: str, clients: int, seconds: float, size: int, pid: int | None, seed: int,
+              warmup: float = 5.0) -> dict:
     limits = httpx.Limits(max_connections=clients + 2)
     async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
         vols = (await client.get("/volumes")).json()
@@ -107,6 +108,11 @@ async def run(url: str, clients: int, seconds: float, size: int, pid: int | None
             raise SystemExit("the service has no volume to render; upload one or start it with the demo volume")
         vol = vols[0]
         rss = (lambda: _rss_from_proc(pid)) if pid else None
+        if warmup > 0:  # textures, programs and caches are made once: the baseline is what follows them
+            rng = random.Random(seed - 1)
+            await asyncio.gather(*(_client(client, vol, time.monotonic() + warmup, size, rng, [])
+                                   for _ in range(clients)))
+            await asyncio.sleep(1.0)
         before = rss() if rss else await _rss_from_metrics(client)
         results: list = []
         peak = before or 0
@@ -141,7 +147,7 @@ async def run(url: str, clients: int, seconds: float, size: int, pid: int | None
             "p99_ms": _pct(ok, 99),
             "statuses": dict(Counter(str(s) for s, _ in rows)),
         }
-    return {"url": url, "clients": clients, "seconds": elapsed, "render_size": size, "kinds": table,
+    return {"url": url, "clients": clients, "seconds": elapsed, "warmup_s": warmup, "render_size": size, "kinds": table,
             "rss_bytes": {"before": before, "peak": peak, "after": after}}
 
 
@@ -154,7 +160,8 @@ def print_table(res: dict) -> None:
               f"{json.dumps(row['statuses'])}")
     m = res["rss_bytes"]
     fmt = lambda b: "n/a" if not b else f"{b / 2**20:.0f} MiB"  # noqa: E731
-    print(f"\nserver RSS: before {fmt(m['before'])}, peak {fmt(m['peak'])}, after {fmt(m['after'])}")
+    print(f"\nserver RSS: before {fmt(m['before'])} (after {res['warmup_s']:g} s warm-up), peak {fmt(m['peak'])}, "
+          f"after {fmt(m['after'])} (3 s after the last request)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--size", type=int, default=256, help="render width and height")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--warmup", type=float, default=5.0, help="seconds of the same mix before the baseline")
     p.add_argument("--out", type=Path, default=Path("bench-results/load.json"))
     args = p.parse_args(argv)
     if args.clients < 1 or args.seconds <= 0 or args.seconds > 3600:
@@ -178,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         url, pid = args.url, None
     try:
-        res = asyncio.run(run(url, args.clients, args.seconds, args.size, pid, args.seed))
+        res = asyncio.run(run(url, args.clients, args.seconds, args.size, pid, args.seed, args.warmup))
     finally:
         if svc:
             svc.stop()
