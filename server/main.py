@@ -55,7 +55,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.error("renderer unavailable: %s", exc)
             if "ShaderError" in (gl.error or ""):
                 raise  # a shader bug fails the boot, not a user's request
-        app.state.renderer = gl.state
         store.on_delete.append(delete_hook(gl))
         app.state.settings, app.state.store, app.state.gl = settings, store, gl
         log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,

@@ -54,7 +54,7 @@ async def metrics(request: Request):
     m.volumes.set(len(vols))
     m.volume_bytes.set(sum(v.nbytes for v in vols))
     m.queue_depth.set(state.gl.queue_depth)
-    renderer = getattr(state, "renderer", None)
-    if renderer is not None and hasattr(renderer, "gpu_bytes"):
+    renderer = state.gl.state  # the live renderer (rebuilt with the context after a GL fault)
+    if renderer is not None:
         m.gpu_bytes.set(renderer.gpu_bytes)
     return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)

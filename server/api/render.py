@@ -43,7 +43,6 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn
     frame, render_ms = await gl.run(lambda ctx: gl.state.render(volume, plan), gone=request.is_disconnected)
-    state.renderer = gl.state  # keep app.state.renderer (metrics) the live one
     state.metrics.renders.labels(scene.mode, scene.format).inc()
     state.metrics.render_seconds.labels(scene.mode).observe(render_ms / 1e3)
     try:  # deleted while it rendered: do not keep its texture until eviction
