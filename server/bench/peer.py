@@ -15,7 +15,9 @@ Fairness rules:
   upscaled), VTK's ImageSampleDistance 2 (every mapper). The still-only voxcast time is shown as well.
 - Times are the fastest of `--repeats` warm frames (the host is shared; load only adds time): VTK's
   Render() plus the read-back; voxcast's renderer frame (draw + read-back, and the upscale when
-  interactive).
+  interactive). Also the CPU time of the process (all threads: llvmpipe's and VTK's workers) per frame,
+  which load inflates far less than wall time; both renderers use every core, so on an idle host the
+  two ratios agree.
   VTK's first frame (upload, its gradient pre-computation) and voxcast's (upload, brick grids) are not
   counted; both are reported in peer.json.
 - VTK's CPU mapper is vtkFixedPointVolumeRayCastMapper (all cores; 8-bit-quantised gradients, space
@@ -172,20 +174,21 @@ class VTKPeer:
         self.renderer.SetBackground(*scene.background)
         self.renderer.ResetCameraClippingRange()
 
-    def frame(self) -> tuple[np.ndarray, float]:
-        """Render and read back: (float64 (H, W, 3) in [0, 1], row 0 at the top; milliseconds)."""
+    def frame(self) -> tuple[np.ndarray, float, float]:
+        """Render and read back: (float64 (H, W, 3) in [0, 1], row 0 at the top; wall ms; CPU ms of the
+        whole process, every thread)."""
         from vtk.util import numpy_support
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         self.renderer.GetActiveCamera().Modified()
         self.window.Render()
         self.grab.Modified()
         self.grab.Update()
-        ms = (time.perf_counter() - t) * 1e3
+        ms, cpu = (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
         out = self.grab.GetOutput()
         w, h, _ = out.GetDimensions()
         rgb = numpy_support.vtk_to_numpy(out.GetPointData().GetScalars()).reshape(h, w, -1)[::-1, :, :3]
-        return rgb.astype(np.float64) / 255.0, ms
+        return rgb.astype(np.float64) / 255.0, ms, cpu
 
     def close(self) -> None:
         self.window.Finalize()
@@ -215,12 +218,14 @@ def time_at_error(points: list[tuple[float, float]], level: float) -> float | No
     return front[-1][1]
 
 
-def warm_min(fn, repeats: int) -> tuple[np.ndarray, float, float]:
-    """(last image, first-frame ms, fastest warm frame ms): the minimum, not the median, because the
-    2-core host is shared and other processes only ever add time."""
-    img, first = fn()
-    times = []
+def warm_min(fn, repeats: int) -> tuple[np.ndarray, float, float, float]:
+    """(last image, first-frame wall ms, fastest warm frame wall ms, least warm frame CPU ms): minima,
+    not medians, because the 2-core host is shared and other processes only ever add time. fn returns
+    (image, wall ms, CPU ms)."""
+    img, first, _ = fn()
+    walls, cpus = [], []
     for _ in range(repeats):
-        img, ms = fn()
-        times.append(ms)
-    return img, first, min(times)
+        img, ms, cpu = fn()
+        walls.append(ms)
+        cpus.append(cpu)
+    return img, first, min(walls), min(cpus)

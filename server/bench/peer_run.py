@@ -18,7 +18,7 @@ from server.bench.peer import VTKPeer, quantise, rgb_rmse, time_at_error, vtk_ve
 from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
-PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite_shaded")
+PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite", "mri_composite_shaded")
 # voxcast's curves: (label, Scene.quality, precomputed gradients at full resolution). The last one is not
 # a service setting: it measures the precomputed gradients alone (shaded scenes), to decide on them.
 VOXCAST_CURVES = (("voxcast_still", "still", False), ("voxcast_interactive", "interactive", False),
@@ -33,16 +33,21 @@ def sc_shading(body: dict):
     return body.get("shading")
 
 
-def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float]:
-    """voxcast's frame and fastest warm ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
+def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float, float]:
+    """voxcast's frame, fastest warm wall ms and least CPU ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
     from server.render.plan import build_plan
 
     plan = build_plan(scene, vol, gl.settings)
     if pregrad:
         plan.defines = {**plan.defines, "GRADIENT_TEXTURE": 1}
-    img, _ = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)
-    times = [gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1] for _ in range(repeats)]
-    return img.astype(np.float64), float(min(times))
+
+    def frame():
+        c = time.process_time()
+        img, ms = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)
+        return img.astype(np.float64), ms, (time.process_time() - c) * 1e3
+
+    img, _, ms, cpu = warm_min(frame, repeats)
+    return img, ms, cpu
 
 
 def machine() -> str:
@@ -104,10 +109,10 @@ def run_peer(args) -> int:
                 pts[label] = []
                 for dv in distances:
                     sc = Scene.model_validate({**base, "sample_distance": dv * h, "quality": quality})
-                    img, ms = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
+                    img, ms, cpu = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
                     err = rgb_rmse(quantise(img[..., :3]), ref)
-                    pts[label].append({"d_voxels": dv, "ms": ms, "rmse": err})
-                    print(f"  {label:20} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}", flush=True)
+                    pts[label].append({"d_voxels": dv, "ms": ms, "cpu_ms": cpu, "rmse": err})
+                    print(f"  {label:21} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}", flush=True)
             for kind, peer in peers.items():
                 pts[f"vtk_{kind}"] = []
                 for isd, dv in ((isd, dv) for isd in (1.0, 2.0) for dv in distances):
@@ -117,31 +122,35 @@ def run_peer(args) -> int:
                     except ValueError as exc:
                         print(f"  vtk_{kind}: {exc}")
                         break
-                    img, first, ms = warm_min(peer.frame, args.repeats)
+                    img, first, ms, cpu = warm_min(peer.frame, args.repeats)
                     err = rgb_rmse(img, ref)
                     pts[f"vtk_{kind}"].append({"d_voxels": dv, "image_sample_distance": isd, "ms": ms,
-                                               "first_ms": first, "rmse": err})
-                    print(f"  vtk_{kind:5} isd={isd:g} d={dv:<5g} {ms:8.1f} ms  rmse {err:.2e}  "
+                                               "cpu_ms": cpu, "first_ms": first, "rmse": err})
+                    print(f"  vtk_{kind:3} isd={isd:g} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}  "
                           f"(first {first:.0f} ms)", flush=True)
             entry["pairs"] = compare(pts, args.peer_error)
+            entry["pairs_cpu"] = compare(pts, args.peer_error, key="cpu_ms")
             results.append(entry)
     finally:
         gl.close()
         for p in peers.values():
             p.close()
     print()
+    print("wall time, fastest warm frame:")
     print(table(results, kinds))
+    print("\nCPU time per frame (all threads of the process):")
+    print(table(results, kinds, "pairs_cpu", "cpu-ms"))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "peer.json").write_text(json.dumps({"meta": meta, "scenes": results}, indent=1))
     print(f"wrote {args.out / 'peer.json'}")
     return 0
 
 
-def compare(pts: dict[str, list[dict]], level: float | None = None) -> dict[str, dict]:
+def compare(pts: dict[str, list[dict]], level: float | None = None, key: str = "ms") -> dict[str, dict]:
     """Per VTK mapper: the error level (given, or LEVEL_ABOVE_FLOOR times the larger of the two renderers'
     smallest errors) and the time each needs there (voxcast: its service settings, and still only)."""
     out = {}
-    curves = {k: [(p["rmse"], p["ms"]) for p in v] for k, v in pts.items() if v}
+    curves = {k: [(p["rmse"], p[key]) for p in v] for k, v in pts.items() if v}
     service = [p for k in SERVICE_CURVES for p in curves.get(k, [])]
     for k, curve in curves.items():
         if not k.startswith("vtk_") or not service:
@@ -153,10 +162,10 @@ def compare(pts: dict[str, list[dict]], level: float | None = None) -> dict[str,
     return out
 
 
-def table(results: list[dict], kinds: list[str]) -> str:
+def table(results: list[dict], kinds: list[str], pairs: str = "pairs", unit: str = "ms") -> str:
     head = ["scene"]
     for k in kinds:
-        head += [f"RMSE level (vs VTK {k.upper()})", "voxcast ms (still only)", f"VTK {k.upper()} ms",
+        head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)", f"VTK {k.upper()} {unit}",
                  "VTK / voxcast"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
 
@@ -166,7 +175,7 @@ def table(results: list[dict], kinds: list[str]) -> str:
     for r in results:
         row = [r["scene"]]
         for k in kinds:
-            c = r["pairs"].get(f"vtk_{k}")
+            c = r[pairs].get(f"vtk_{k}")
             if c is None:
                 row += ["-", "-", "n/a", "-"]
                 continue
