@@ -64,13 +64,19 @@ float refine_extremum(RayState s) {
     for (int i = 0; i < EXTREMUM_REFINE_STEPS; ++i) {
         m = BETTER(vc, m) ? vc : m;
         m = BETTER(vd, m) ? vd : m;
-        if (BETTER(vc, vd)) {
-            b = d; d = c; vd = vc;
-            c = mix(b, a, INV_PHI); vc = sample_value(c);
-        } else {
-            a = c; c = d; vc = vd;
-            d = mix(a, b, INV_PHI); vd = sample_value(d);
-        }
+        // one fetch per step, selected without a branch (llvmpipe would run both sides' fetches):
+        // left keeps [a, d] with c as its new d; right keeps [c, b] with d as its new c
+        bool left = BETTER(vc, vd);
+        a = left ? a : c;
+        b = left ? d : b;
+        vec3 kept = left ? c : d;
+        float vkept = left ? vc : vd;
+        vec3 q = left ? mix(b, a, INV_PHI) : mix(a, b, INV_PHI);
+        float vq = sample_value(q);
+        c = left ? q : kept;
+        vc = left ? vq : vkept;
+        d = left ? kept : q;
+        vd = left ? vkept : vq;
     }
     m = BETTER(vc, m) ? vc : m;
     return BETTER(vd, m) ? vd : m;
