@@ -134,3 +134,34 @@ def test_sharp_tf_rule_for_the_default():
     assert not tf_is_sharp([[0, 0], [10, 0]], (0, 255))  # flat pieces are no features
     assert not tf_is_sharp([[500, 0], [500, 1]], (0, 100))  # a step outside the data
     assert not tf_is_sharp([[0, 0.3]], (0, 255))
+
+
+def test_plan_picks_preintegration_and_jitter_per_scene(tmp_path):
+    """The defaults the service applies (server/render/plan.py): pre-integration for sharp TFs only,
+    always as asked when given, never outside composite's emission_absorption / absorption; jitter in
+    composite only."""
+    from server.api.schemas import Scene
+    from server.config import Settings
+    from server.render.plan import build_plan
+    from server.volumes.model import Geometry, Volume
+
+    vol = Volume("v1", "v", np.arange(4 * 5 * 6, dtype=np.uint8).reshape(4, 5, 6) * 2, Geometry())
+    settings = Settings(data_dir=tmp_path, demo_volume=False)
+    cam = {"position": [20, 20, 20], "target": [2.5, 2, 1.5], "up": [0, 0, 1]}
+    sharp = {"color": [[0, 1, 1, 1]], "opacity": [[0, 0], [100, 0], [100, 0.5]]}
+    smooth = {"color": [[0, 1, 1, 1]], "opacity": [[0, 0], [240, 0.5]]}
+
+    def plan(**kw):
+        return build_plan(Scene.model_validate({"camera": cam, "width": 8, "height": 8, **kw}), vol, settings)
+
+    p = plan(transfer_function=sharp)
+    assert p.defines.get("PREINTEGRATION") == 1 and p.preint_table is not None
+    assert p.uniforms["u_jitter"] == 1.0
+    assert "PREINTEGRATION" not in plan(transfer_function=smooth).defines
+    assert plan(transfer_function=smooth, preintegration=True).defines.get("PREINTEGRATION") == 1
+    assert "PREINTEGRATION" not in plan(transfer_function=sharp, preintegration=False).defines
+    assert "PREINTEGRATION" not in plan(transfer_function=sharp, volume_model="emission").defines
+    iso = plan(transfer_function=sharp, mode="isosurface", iso_value=50.0)
+    assert "PREINTEGRATION" not in iso.defines and iso.uniforms["u_jitter"] == 0.0
+    assert iso.defines.get("EXACT_VALUES") == 1  # 8-bit data
+    assert plan(transfer_function=sharp, jitter=False).uniforms["u_jitter"] == 0.0
