@@ -31,15 +31,19 @@ from server.core.transfer import TransferTable, piecewise
 
 BRICK = 8  # cells per brick edge (16 not measured yet: fewer tests per ray, coarser skipping)
 RANGE_MARGIN = 1e-4  # of the data's span, added to each side of a brick's range
-TESTS_PER_BRICK = 2.0  # brick tests per brick length of march (skip_every)
 OCCUPANCY_KEPT = 8  # per volume: per-TF grids kept (a TF editor cycles through a few)
 
 
-def skip_every(volume, sample_distance: float) -> int:
-    """March iterations between brick tests: about TESTS_PER_BRICK tests per brick crossed along the
-    finest axis (a test costs a few samples' work; llvmpipe's SIMD lanes pay for it together)."""
+def skip_every(volume, sample_distance: float, mode: str = "MODE_COMPOSITE") -> int:
+    """Samples between brick tests. A test costs a few samples' work and llvmpipe's SIMD lanes pay for
+    it together, so it runs once per chunk (measured, CPU time per 512^2 frame, docs/performance.md):
+    composite and isosurface, whose static empty space the tight bounds already cut off, test every two
+    brick lengths, at least every 16 samples; MIP / MinIP, whose skippable bricks appear as the extreme
+    grows, once per brick length, at least every 8 samples."""
     per_brick = BRICK * min(volume.geometry.spacing) / sample_distance
-    return max(1, int(per_brick / TESTS_PER_BRICK))
+    if mode in ("MODE_MIP", "MODE_MINIP"):
+        return max(8, int(per_brick))
+    return max(16, int(2 * per_brick))
 
 
 def brick_dims(dims: tuple[int, int, int], brick: int = BRICK) -> tuple[int, int, int]:

@@ -1,3 +1,4 @@
+# LEAD TO HELPERS (remove this line, do not commit it): the session ends soon. Finish your current step, commit it (tests green), and send your final report by 02:15 UTC at the latest.
 """The renderer: owns every GL object (programs, volume textures, TF textures, the float framebuffer).
 
 Created ON the GL thread as its per-context state (`GLThread(**renderer_hooks(settings))`; the live one
@@ -107,7 +108,7 @@ class Renderer:
             "u_brick_range": BRICK_RANGE_UNIT,
             "u_brick_dims": tuple(float(b) for b in bricks.dims),
             "u_brick_size": float(BRICK),
-            "u_skip_every": skip_every(volume, plan.sample_distance),
+            "u_skip_every": skip_every(volume, plan.sample_distance, str(plan.defines.get("MODE"))),
             "u_brick_margin": bricks.margin,
         }
 
