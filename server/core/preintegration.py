@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from server.core.transfer import evaluate, opacity_correct
+from server.core.transfer import ValueTable, evaluate, opacity_correct
 
 # The service pre-integrates by default only where it lowers the error (docs/accuracy.md): when the TF's
 # opacity has a feature (a step, or a piece between two different opacities) narrower than this fraction
@@ -69,27 +69,11 @@ CACHE_SIZE = 16  # tables kept (per TF, sample distance and data range)
 
 
 @dataclass(frozen=True)
-class PreintegratedTable:
-    """alpha and premultiplied colour of a segment of world length `length` from s_i (front) to s_j (back)."""
+class PreintegratedTable(ValueTable):
+    """alpha and premultiplied colour of a segment of world length `length` from s_i (front) to s_j (back);
+    rgba is (N, N, 4) float32, [back j, front i] -> (C r, C g, C b, alpha), the same value axis twice."""
 
-    lo: float
-    hi: float
-    length: float
-    rgba: np.ndarray  # (N, N, 4) float32, [back j, front i] -> (C r, C g, C b, alpha)
-
-    @property
-    def size(self) -> int:
-        return int(self.rgba.shape[0])
-
-    @property
-    def resolution(self) -> float:
-        return (self.hi - self.lo) / (self.size - 1)
-
-    def coord_affine(self) -> tuple[float, float]:
-        """(a, b): texture coordinate of value v is a v + b (texel centres at (e + 0.5) / N), both axes."""
-        n = self.size
-        a = (n - 1) / (n * (self.hi - self.lo))
-        return a, 0.5 / n - self.lo * a
+    length: float = 0.0
 
     def lookup(self, front, back) -> np.ndarray:
         """What the GPU's bilinear filter returns (for tests and the bench): (..., 4) float64."""
@@ -254,7 +238,7 @@ def build_preintegrated(color, opacity, unit_distance: float, length: float,
         q = np.arange(n - delta)
         rgba[n - 1 - q - delta, n - 1 - q, :3] = down[0]
         rgba[n - 1 - q - delta, n - 1 - q, 3] = 1.0 - down[1]
-    return PreintegratedTable(float(lo), float(hi), float(length), rgba.astype(np.float32))
+    return PreintegratedTable(float(lo), float(hi), rgba.astype(np.float32), length=float(length))
 
 
 def empty_range(table: PreintegratedTable) -> dict[str, float]:

@@ -62,12 +62,12 @@ def evaluate(color, opacity, x) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class TransferTable:
-    """The sampled TF: entry e holds the exact TF at lo + e (hi - lo) / (N - 1)."""
+class ValueTable:
+    """A table over data values: entry e (along each table axis) sits at lo + e (hi - lo) / (N - 1)."""
 
     lo: float
     hi: float
-    rgba: np.ndarray  # (N, 4) float32, straight (not premultiplied) colour + alpha
+    rgba: np.ndarray  # (N, 4) or (N, N, 4) float32
 
     @property
     def size(self) -> int:
@@ -82,6 +82,12 @@ class TransferTable:
         n = self.size
         a = (n - 1) / (n * (self.hi - self.lo))
         return a, 0.5 / n - self.lo * a
+
+
+@dataclass(frozen=True)
+class TransferTable(ValueTable):
+    """The sampled TF: entry e holds the exact TF at lo + e (hi - lo) / (N - 1); rgba (N, 4) is straight
+    (not premultiplied) colour + alpha."""
 
     def lookup(self, x) -> np.ndarray:
         """What the GPU's linear filter returns (for tests): linear interpolation between entries."""
