@@ -23,6 +23,7 @@ from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
 from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
+from server.render.upscale import Upscaler
 from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
@@ -43,6 +44,7 @@ class Renderer:
         self._tf: OrderedDict[str, moderngl.Texture] = OrderedDict()
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
         self._finish = gil_free_finish()
+        self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
 
     @property
@@ -50,7 +52,7 @@ class Renderer:
         """GPU memory held: volume textures (with their brick grids), TF tables and the frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
-        return self.textures.bytes_used + tf + fbo
+        return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes
 
     # -- lifetimes ----------------------------------------------------------------------------------
     def schedule_release(self, volume_id: str) -> None:
@@ -69,6 +71,7 @@ class Renderer:
             self._fbo[2].release()
             self._fbo[1].release()
             self._fbo = None
+        self.upscaler.release()
         self.programs.release()
 
     # -- pieces -------------------------------------------------------------------------------------
@@ -155,7 +158,10 @@ class Renderer:
         vol = self.textures.get(volume)
         prog, vao = self.programs.get(plan.defines)
         tf = self._tf_texture(plan)
-        fbo = self._framebuffer(plan.width, plan.height)
+        out_w, out_h = plan.output_size or (plan.width, plan.height)
+        upscaled = (out_w, out_h) != (plan.width, plan.height)
+        out = self._framebuffer(out_w, out_h)
+        fbo = self.upscaler.low_res_target(plan.width, plan.height) if upscaled else out
 
         vol.texture.use(location=0)
         tf.use(location=1)
@@ -182,29 +188,12 @@ class Renderer:
         fbo.viewport = (0, 0, plan.width, plan.height)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         vao.render(moderngl.TRIANGLES, vertices=3)
+        if upscaled:  # interactive quality: resample on the GPU, read back only the full-size frame
+            self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
-        raw = fbo.read(components=4, dtype="f4", alignment=1)
-        image = np.frombuffer(raw, dtype=np.float32).reshape(plan.height, plan.width, 4)[::-1].copy()
-        if plan.output_size is not None and plan.output_size != (plan.width, plan.height):
-            image = upscale(image, *plan.output_size)
+        raw = out.read(components=4, dtype="f4", alignment=1)
+        image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
         return image, (time.perf_counter() - t0) * 1e3
-
-
-def upscale(image: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Bilinear resampling of a (h, w, 4) frame to (height, width, 4), pixel centres aligned (the frame
-    covers the same view at both sizes); edge pixels clamp. Interactive quality's server-side upscale."""
-    h, w = image.shape[:2]
-
-    def axis(n_out: int, n_in: int):
-        x = np.clip((np.arange(n_out) + 0.5) * (n_in / n_out) - 0.5, 0.0, n_in - 1.0)
-        i0 = np.minimum(np.floor(x).astype(np.int64), max(n_in - 2, 0))
-        return i0, np.minimum(i0 + 1, n_in - 1), (x - i0).astype(np.float32)
-
-    r0, r1, fr = axis(height, h)
-    c0, c1, fc = axis(width, w)
-    top = image[r0][:, c0] * (1 - fc)[None, :, None] + image[r0][:, c1] * fc[None, :, None]
-    bottom = image[r1][:, c0] * (1 - fc)[None, :, None] + image[r1][:, c1] * fc[None, :, None]
-    return np.ascontiguousarray(top * (1 - fr)[:, None, None] + bottom * fr[:, None, None], dtype=np.float32)
 
 
 def renderer_hooks(settings: Settings) -> dict:
