@@ -37,7 +37,7 @@
 #define SKIP 1
 #endif
 #ifndef GRADIENT_TEXTURE
-#define GRADIENT_TEXTURE 0  // 1: precomputed gradients (interactive quality), common/volume.glsl
+#define GRADIENT_TEXTURE 0  // 1: precomputed gradients (measured, unused), common/volume.glsl
 #endif
 
 #include "common/defines.glsl"

@@ -130,8 +130,8 @@ class Scene(BaseModel):
     quality: Literal["still", "interactive"] = Field(
         default="still",
         description="extension: 'still' is the exact frame; 'interactive' renders at half the resolution "
-        "per axis (upscaled on the server), with twice the default sample distance and, shaded, "
-        "precomputed gradients: several times faster, for frames during interaction (docs/performance.md)",
+        "per axis (upscaled on the server) with twice the default sample distance: several times faster, "
+        "for frames during interaction (docs/performance.md)",
     )
 
     @model_validator(mode="after")

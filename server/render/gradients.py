@@ -1,4 +1,8 @@
-"""Precomputed gradients for interactive shaded frames: one filtered fetch per sample instead of eight.
+"""Precomputed gradients (GRADIENT_TEXTURE variants): one filtered fetch per shaded sample instead of eight.
+
+Status: measured and NOT used by any service setting (docs/performance.md): on the real MRI the exact
+gradient gives the lower error at equal time, in still and interactive frames alike, and these cost 6
+bytes a voxel. The variants compile on first use (tests; the peer benchmark's pregrad curve).
 
 About this approximation
 ------------------------
@@ -8,12 +12,11 @@ from the cell's 8 samples (shaders/common/volume.glsl). Here each sample gets th
 trilinearly. For a field that is linear per cell the two agree; elsewhere they differ by O(h^2 f''') in
 the gradient's direction inside smooth regions but by up to a cell's change of slope at sharp edges, so
 the shading of thin, sharp features is softened (what VTK's and most GPU ray casters do). Measured in
-tests/gl/test_gradients.py and docs/performance.md; used only by `quality: "interactive"`, never for a
-still frame.
+tests/gl/test_gradients.py and docs/performance.md.
 
 Storage: RGB16F (6 bytes a voxel), in data units per index step times the plan's value_norm (a power of
 two ~ 1 / max|v|, so every component is within float16's range; half precision keeps the direction to
-~1e-3). Made lazily, on the first interactive shaded frame of a volume, slab by slab (bounded host memory),
+~1e-3). Made lazily, on the first frame of a volume that asks for them, slab by slab (bounded host memory),
 counted in the GPU budget and released with the volume (server/render/textures.py).
 """
 

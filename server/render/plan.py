@@ -38,9 +38,10 @@ GRADIENT_EPSILON_REL = 1e-6
 MAX_SPP = 64  # the shader's u_offsets array
 
 # `quality: "interactive"` (a Scene extension; "still", the default, is the exact frame): the frame is
-# rendered at 1 / INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the server, the
-# default sample distance is INTERACTIVE_STEP times coarser, and shaded scenes use precomputed gradients
-# (server/render/gradients.py). Errors and times: docs/performance.md.
+# rendered at 1 / INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the GPU, and
+# the default sample distance is INTERACTIVE_STEP times coarser. Shading keeps the exact gradient:
+# precomputed gradients (server/render/gradients.py) were measured NOT to lower the error at equal time
+# on the real MRI (docs/performance.md).
 INTERACTIVE_SCALE = 2
 INTERACTIVE_STEP = 2.0
 
@@ -242,7 +243,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         height=height,
         sample_distance=d,
         defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre,
-                        gradient_texture=interactive, exact_values=volume.data.dtype.itemsize == 1),
+                        exact_values=volume.data.dtype.itemsize == 1),
         uniforms=uniforms,
         tf_key=key,
         tf_table=table,

@@ -131,12 +131,13 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
 
 
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (37 of them: 20, 6 pre-integrated composites, 8 shaded
-    ones with precomputed gradients, 3 linear isosurfaces with exact values for 8-bit data)."""
+    """Every distinct program a scene can ask for (28 of them: 20, 6 pre-integrated composites, 2 linear
+    isosurfaces with exact values for 8-bit data). Not among them: the precomputed-gradient variants
+    (gradient_texture), which no scene asks for (measured, docs/performance.md); they compile on use."""
     seen: dict[tuple, dict] = {}
-    for mode, model, interp, shading, pre, grad, exact in itertools.product(
-        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True), (False, True)
+    for mode, model, interp, shading, pre, exact in itertools.product(
+        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
     ):
-        d = variant(mode, model, interp, shading, pre, grad, exact)
+        d = variant(mode, model, interp, shading, pre, False, exact)
         seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())

@@ -59,7 +59,7 @@ class VolumeTexture:
     nbytes: int
     value_affine: tuple[float, float]
     bricks: BrickSet | None = None  # made on the first frame that skips
-    gradients: moderngl.Texture3D | None = None  # RGB16F, made on the first interactive shaded frame
+    gradients: moderngl.Texture3D | None = None  # RGB16F precomputed gradients, made on first use
 
     @property
     def total_bytes(self) -> int:

@@ -26,7 +26,7 @@ float sample_value(vec3 p) {
 }
 
 #if SHADING && GRADIENT_TEXTURE
-// Interactive quality: the precomputed central differences (server/render/gradients.py, already in data
+// GRADIENT_TEXTURE (measured, not a service setting): the precomputed central differences (server/render/gradients.py, already in data
 // units times u_value_norm), filtered trilinearly: one fetch instead of eight, an APPROXIMATION of the
 // contract's gradient (softer at sharp edges; measured in tests/gl/test_gradients.py).
 uniform sampler3D u_gradients;

@@ -1,4 +1,4 @@
-"""Precomputed gradients (GRADIENT_TEXTURE, interactive quality) and the interactive frame itself.
+"""Precomputed gradients (GRADIENT_TEXTURE: measured, not a service setting) and the interactive frame.
 
 The precomputed gradient is an APPROXIMATION of the contract's (trilinear) gradient: exact for a linear
 field (central differences of a linear field are its slope, and filtering a constant changes nothing,
@@ -63,7 +63,8 @@ def test_interactive_frame_full_size_close_to_still_and_memory_counted(gl, rende
     assert (same.width, same.height, same.defines, same.output_size) == (51, 40, still_plan.defines, None)
     inter = build_plan(scene(**base, quality="interactive"), vol, renderer.settings)
     assert (inter.width, inter.height, inter.output_size) == (26, 20, (51, 40))
-    assert inter.defines.get("GRADIENT_TEXTURE") == 1 and inter.sample_distance == 2 * still_plan.sample_distance
+    assert inter.defines == still_plan.defines and inter.sample_distance == 2 * still_plan.sample_distance
+    inter.defines = {**inter.defines, "GRADIENT_TEXTURE": 1}  # not a service setting: here for its memory
 
     before = gl.call(lambda ctx: renderer.textures.bytes_used)
     still, _ = gl.call(lambda ctx: renderer.render(vol, still_plan))
