@@ -108,7 +108,7 @@ class VTKPeer:
         ray casting (its interactive mode), the counterpart of voxcast's quality "interactive"."""
         vtk = self.vtk
         if not np.allclose(np.asarray(geometry.direction, dtype=float), np.eye(3)):
-            raise ValueError("the VTK peer supports identity direction matrices only (the CPU mapper ignores them)")
+            raise ValueError("the VTK peer supports identity directions only (the CPU mapper ignores them)")
         if self.volume is None or self._image_key != key:
             if self.volume is not None:
                 self.renderer.RemoveVolume(self.volume)
@@ -128,7 +128,8 @@ class VTKPeer:
         mapper.SetAutoAdjustSampleDistances(0)
         mapper.SetSampleDistance(sample_distance)
         blend = {"composite": mapper.SetBlendModeToComposite, "mip": mapper.SetBlendModeToMaximumIntensity,
-                 "minip": mapper.SetBlendModeToMinimumIntensity, "average": mapper.SetBlendModeToAverageIntensity,
+                 "minip": mapper.SetBlendModeToMinimumIntensity,
+                 "average": mapper.SetBlendModeToAverageIntensity,
                  "isosurface": getattr(mapper, "SetBlendModeToIsoSurface", None)}[scene.mode]
         if blend is None:
             raise ValueError(f"VTK's {self.kind} mapper has no {scene.mode} mode")
@@ -145,7 +146,10 @@ class VTKPeer:
         prop.SetColor(color)
         prop.SetScalarOpacity(opacity)
         prop.SetScalarOpacityUnitDistance(tf.unit_distance)
-        prop.SetInterpolationTypeToLinear() if scene.interpolation == "linear" else prop.SetInterpolationTypeToNearest()
+        if scene.interpolation == "linear":
+            prop.SetInterpolationTypeToLinear()
+        else:
+            prop.SetInterpolationTypeToNearest()
         if scene.mode == "isosurface":
             prop.GetIsoSurfaceValues().SetValue(0, float(scene.iso_value))
         sh = scene.shading

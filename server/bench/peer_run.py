@@ -34,7 +34,8 @@ def sc_shading(body: dict):
 
 
 def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float, float]:
-    """voxcast's frame, fastest warm wall ms and least CPU ms, optionally with GRADIENT_TEXTURE forced at full resolution."""
+    """voxcast's frame, fastest warm wall ms and least CPU ms, optionally with GRADIENT_TEXTURE forced
+    (at full resolution)."""
     from server.render.plan import build_plan
 
     plan = build_plan(scene, vol, gl.settings)
@@ -112,7 +113,8 @@ def run_peer(args) -> int:
                     img, ms, cpu = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
                     err = rgb_rmse(quantise(img[..., :3]), ref)
                     pts[label].append({"d_voxels": dv, "ms": ms, "cpu_ms": cpu, "rmse": err})
-                    print(f"  {label:21} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}", flush=True)
+                    print(f"  {label:21} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}",
+                          flush=True)
             for kind, peer in peers.items():
                 pts[f"vtk_{kind}"] = []
                 for isd, dv in ((isd, dv) for isd in (1.0, 2.0) for dv in distances):
@@ -126,7 +128,8 @@ def run_peer(args) -> int:
                     err = rgb_rmse(img, ref)
                     pts[f"vtk_{kind}"].append({"d_voxels": dv, "image_sample_distance": isd, "ms": ms,
                                                "cpu_ms": cpu, "first_ms": first, "rmse": err})
-                    print(f"  vtk_{kind:3} isd={isd:g} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}  "
+                    print(f"  vtk_{kind:3} isd={isd:g} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  "
+                          f"rmse {err:.2e}  "
                           f"(first {first:.0f} ms)", flush=True)
             entry["pairs"] = compare(pts, args.peer_error)
             entry["pairs_cpu"] = compare(pts, args.peer_error, key="cpu_ms")
@@ -165,7 +168,8 @@ def compare(pts: dict[str, list[dict]], level: float | None = None, key: str = "
 def table(results: list[dict], kinds: list[str], pairs: str = "pairs", unit: str = "ms") -> str:
     head = ["scene"]
     for k in kinds:
-        head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)", f"VTK {k.upper()} {unit}",
+        head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)",
+                 f"VTK {k.upper()} {unit}",
                  "VTK / voxcast"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
 
@@ -179,8 +183,9 @@ def table(results: list[dict], kinds: list[str], pairs: str = "pairs", unit: str
             if c is None:
                 row += ["-", "-", "n/a", "-"]
                 continue
-            ratio = "-" if not c["voxcast_ms"] or c["peer_ms"] is None else f"{c['peer_ms'] / c['voxcast_ms']:.2f}x"
-            row += [f"{c['level']:.2e}", f"{ms(c['voxcast_ms'])} ({ms(c['voxcast_still_ms'])})", ms(c["peer_ms"]),
+            vox, peer = c["voxcast_ms"], c["peer_ms"]
+            ratio = "-" if not vox or peer is None else f"{peer / vox:.2f}x"
+            row += [f"{c['level']:.2e}", f"{ms(vox)} ({ms(c['voxcast_still_ms'])})", ms(peer),
                     ratio]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)

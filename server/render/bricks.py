@@ -93,7 +93,9 @@ def preintegration_pad(value_range: tuple[float, float], integer_data: bool) -> 
     return max(span / 255.0, 1.0 if integer_data else 0.0)
 
 
-def occupancy(lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None, pad: float = 0.0) -> np.ndarray:
+def occupancy(
+    lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None, pad: float = 0.0
+) -> np.ndarray:
     """uint8 grid: 1 where some value in [lo - pad, hi + pad] can be visible (composite): the table's
     entries that the linear lookup reads there (a hundredth of a cell of slack), and, given the TF's
     opacity points, the exact piecewise-linear alpha (its max over an interval is at an end or a point;

@@ -1,4 +1,3 @@
-# LEAD TO HELPERS (remove this line, do not commit it): the session ends soon. Finish your current step, commit it (tests green), and send your final report by 02:15 UTC at the latest.
 """The renderer: owns every GL object (programs, volume textures, TF textures, the float framebuffer).
 
 Created ON the GL thread as its per-context state (`GLThread(**renderer_hooks(settings))`; the live one
@@ -98,7 +97,8 @@ class Renderer:
         bricks = self.textures.bricks(volume)
         box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
         if "u_brick_occupancy" in prog:
-            bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity).use(location=BRICK_OCCUPANCY_UNIT)
+            grid = bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity)
+            grid.use(location=BRICK_OCCUPANCY_UNIT)
             box = bricks.occupancy_box(plan.tf_key)
         if "u_brick_range" in prog:
             bricks.range_texture.use(location=BRICK_RANGE_UNIT)

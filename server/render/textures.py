@@ -63,7 +63,8 @@ class VolumeTexture:
 
     @property
     def total_bytes(self) -> int:
-        grad = self.gradients.width * self.gradients.height * self.gradients.depth * 6 if self.gradients else 0
+        g = self.gradients
+        grad = g.width * g.height * g.depth * 6 if g is not None else 0
         return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0) + grad
 
     def release(self) -> None:

@@ -76,7 +76,8 @@ def test_every_mode_same_pixels_with_and_without_skipping(gl, renderer, case, in
         data = 200.0 - data  # dark blobs in a bright volume
     vol = volume(data)
     bg = [0.1, 0.2, 0.3]
-    tf = {"isosurface": ramp_tf(0, 200), "average": ramp_tf(0, 8, peak=1.0)}.get(case["mode"], ramp_tf(10, 200))
+    special = {"isosurface": ramp_tf(0, 200), "average": ramp_tf(0, 8, peak=1.0)}
+    tf = special.get(case["mode"], ramp_tf(10, 200))
     sc = scene(width=48, height=40, camera=OUTSIDE, transfer_function=tf, background=bg,
                sample_distance=0.45, interpolation=interpolation, **case)
     assert_same(*render_both(gl, renderer, vol, sc), bg)
