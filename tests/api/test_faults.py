@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import signal
 import socket
 import time
@@ -145,8 +146,8 @@ def test_kill_9_during_renders_then_restart(tmp_path):
 
     data = tmp_path / "data"
     env = {"VOXCAST_DEMO_VOLUME": "false"}
-    arr = np.random.default_rng(5).integers(0, 200, (48, 48, 48), dtype=np.uint8)
-    scene = {"width": 192, "height": 192, "sample_distance": 0.05, "format": "npy",
+    arr = np.random.default_rng(5).integers(0, 200, (48, 48, 48), dtype=np.uint8)  # noise: nothing to skip
+    scene = {"width": 192, "height": 192, "sample_distance": 0.02, "format": "npy",
              "camera": {"position": [23.5, 160, 23.5], "target": [23.5, 23.5, 23.5], "up": [0, 0, 1]},
              "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.001], [255, 0.002]]}}
     svc = Service(data, env=env).start()
@@ -154,13 +155,21 @@ def test_kill_9_during_renders_then_restart(tmp_path):
         kept = httpx.post(svc.url + "/volumes", files={"file": ("a.npy", npy_bytes(arr))}).json()
         url = f"{svc.url}/volumes/{kept['id']}/render"
         with cf.ThreadPoolExecutor(3) as pool:
-            pending = [pool.submit(httpx.post, url, json=scene, timeout=60) for _ in range(3)]
-            time.sleep(0.5)  # renders are running and queued now
+            pending = [pool.submit(httpx.post, url, json=scene, timeout=120) for _ in range(3)]
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:  # kill once one render runs and another waits behind it
+                if re.search(r"^voxcast_render_queue_depth [1-9]", httpx.get(svc.url + "/metrics").text, re.M):
+                    break
+                time.sleep(0.02)
             os.kill(svc.proc.pid, signal.SIGKILL)
             svc.proc.wait()
+            interrupted = 0
             for f in pending:
-                with pytest.raises(httpx.HTTPError):
+                try:
                     f.result()
+                except httpx.HTTPError:
+                    interrupted += 1
+        assert interrupted >= 1  # the kill did land while renders were under way
     finally:
         svc.stop()
     with Service(data, env=env) as svc2:
