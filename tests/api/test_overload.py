@@ -15,11 +15,11 @@ import pytest
 from server.tools.service import Service
 from tests.conftest import npy_bytes
 
-SLOW = {  # ~0.3-1 s on llvmpipe: a 256x256 composite at a small step through a 64^3 volume
+SLOW = {  # ~1-2 s on llvmpipe: a 256x256 composite at a small step through 64^3 noise (nothing to skip)
     "width": 256, "height": 256,
     "camera": {"position": [31.5, 200, 31.5], "target": [31.5, 31.5, 31.5], "up": [0, 0, 1], "fov_deg": 25},
     "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.0005], [255, 0.001]]},
-    "sample_distance": 0.05, "format": "npy",
+    "sample_distance": 0.02, "format": "npy",
 }
 
 
