@@ -1,5 +1,5 @@
 # The two commands of the README. Each does all set-up it needs on a fresh Debian machine.
-.PHONY: run test lint bench
+.PHONY: run test bench load
 
 PORT ?= 8000
 HOST ?= 127.0.0.1
@@ -13,6 +13,11 @@ test:
 	@scripts/setup.sh test
 	.venv/bin/python -m pytest $(PYTEST_ARGS)
 
-bench:
+bench:  # speed vs error (docs/accuracy.md); add BENCH_ARGS="--peer cpu,gpu" after `pip install -e '.[peer]'`
 	@scripts/setup.sh test
+	@.venv/bin/pip install -q -e ".[bench]"
 	.venv/bin/voxcast bench $(BENCH_ARGS)
+
+load:  # concurrent-load benchmark against a service it starts (README, Operations)
+	@scripts/setup.sh run
+	.venv/bin/voxcast load $(LOAD_ARGS)
