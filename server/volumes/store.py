@@ -20,6 +20,7 @@ import re
 import secrets
 import shutil
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -63,16 +64,21 @@ class VolumeStore:
         if self.tmp_dir.exists():
             shutil.rmtree(self.tmp_dir, ignore_errors=True)  # half-written uploads of a crashed run
         self.tmp_dir.mkdir(parents=True, exist_ok=True)
-        for d in sorted(self.volumes_dir.iterdir()):
+        loaded = []
+        for d in self.volumes_dir.iterdir():
             if not (d.is_dir() and ID_RE.match(d.name)):
                 continue
             try:
-                self._volumes[d.name] = self._load(d)
+                loaded.append(self._load(d))
             except Exception as exc:  # a damaged entry must not stop the service
                 log.error("skipping damaged volume %s: %s", d.name, exc)
+        for _, volume in sorted(loaded, key=lambda cv: cv[0]):  # GET /volumes lists in upload order
+            self._volumes[volume.id] = volume
 
-    def _load(self, d: Path) -> Volume:
+    def _load(self, d: Path) -> tuple[float, Volume]:
+        """(creation time, volume) of a stored entry; entries from before `created` was kept use mtime."""
         meta = json.loads((d / "meta.json").read_text())
+        created = float(meta.get("created", (d / "meta.json").stat().st_mtime))
         data_path = d / "data.npy"
         if meta.get("sha256") and _sha256(data_path) != meta["sha256"]:
             raise ValueError("data.npy does not match the checksum in meta.json")
@@ -82,7 +88,7 @@ class VolumeStore:
             origin=tuple(meta["origin"]),
             direction=tuple(tuple(r) for r in meta["direction"]),
         )
-        return Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""))
+        return created, Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""))
 
     # -- queries ------------------------------------------------------------------------------------
     def list(self) -> list[Volume]:
@@ -124,6 +130,7 @@ class VolumeStore:
                 "direction": [list(r) for r in geometry.direction],
                 "range": list(rng),
                 "sha256": _sha256(data_path),
+                "created": time.time(),
             }
             with open(work / "meta.json", "w") as f:
                 json.dump(meta, f)

@@ -158,6 +158,14 @@ def test_volumes_persist_across_restart(settings):
         assert v.json()["values"] == [23.0]
 
 
+def test_list_keeps_upload_order_across_restart(settings):
+    with TestClient(create_app(settings)) as c:
+        ids = [upload_array(c, np.full((2, 2, 2), n, np.uint8), name=f"v{n}").json()["id"] for n in range(5)]
+        assert [v["id"] for v in c.get("/volumes").json()] == ids
+    with TestClient(create_app(settings)) as c:
+        assert [v["id"] for v in c.get("/volumes").json()] == ids
+
+
 def test_half_written_volume_is_invisible_after_restart(settings):
     with TestClient(create_app(settings)) as c:
         upload_array(c, np.ones((2, 2, 2), np.uint8))
