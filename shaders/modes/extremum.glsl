@@ -21,15 +21,20 @@ struct RayState {
     bool need_after;
 };
 
+// the march can stop once the extreme reaches the data's own bound: nothing further can beat it
+bool can_improve(float m) {
+#if MODE == MODE_MIP
+    return m < u_value_bounds.y;
+#else
+    return m > u_value_bounds.x;
+#endif
+}
+
 bool mode_begin(out RayState s, float v, vec3 p) {
     s.m = v;
     s.best = s.before = s.after = s.last = p;
     s.need_after = true;
-#if MODE == MODE_MIP
-    return s.m < u_value_bounds.y;
-#else
-    return s.m > u_value_bounds.x;
-#endif
+    return can_improve(s.m);
 }
 
 bool mode_segment(inout RayState s, float v, vec3 p, float len) {
@@ -44,11 +49,7 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         s.need_after = true;
     }
     s.last = p;
-#if MODE == MODE_MIP
-    return s.m < u_value_bounds.y;
-#else
-    return s.m > u_value_bounds.x;
-#endif
+    return can_improve(s.m);
 }
 
 float refine_extremum(RayState s) {
@@ -84,12 +85,7 @@ float refine_extremum(RayState s) {
 
 vec4 mode_end(RayState s, float ray_length) {
     float m = s.m;
-#if MODE == MODE_MIP
-    bool settled = m >= u_value_bounds.y;
-#else
-    bool settled = m <= u_value_bounds.x;
-#endif
-    if (!settled && ray_length > 0.0) m = refine_extremum(s);
+    if (can_improve(m) && ray_length > 0.0) m = refine_extremum(s);
     vec4 rgba = transfer(m);
     return vec4(rgba.a * rgba.rgb + (1.0 - rgba.a) * u_background, rgba.a);
 }
