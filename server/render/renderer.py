@@ -74,18 +74,21 @@ class Renderer:
         self.programs.release()
 
     # -- pieces -------------------------------------------------------------------------------------
-    def _tf_texture(self, plan: RenderPlan) -> moderngl.Texture:
-        tex = self._tf.get(plan.tf_key)
+    def _table_texture(self, key: str, table: np.ndarray) -> moderngl.Texture:
+        """A TF table as a float texture, cached by key (least recently used out first): the 1D lookup
+        table (N, 4) as N x 1, the pre-integrated table (N, N, 4) as N x N (rows = back value)."""
+        tex = self._tf.get(key)
         if tex is None:
-            rgba = np.ascontiguousarray(plan.tf_table.rgba, dtype=np.float32)
-            tex = self.ctx.texture((rgba.shape[0], 1), 4, data=rgba, dtype="f4")
+            rgba = np.ascontiguousarray(table, dtype=np.float32)
+            size = (rgba.shape[1], rgba.shape[0]) if rgba.ndim == 3 else (rgba.shape[0], 1)
+            tex = self.ctx.texture(size, 4, data=rgba, dtype="f4")
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
-            self._tf[plan.tf_key] = tex
+            self._tf[key] = tex
             while len(self._tf) > TF_TEXTURES_KEPT:
                 self._tf.popitem(last=False)[1].release()
         else:
-            self._tf.move_to_end(plan.tf_key)
+            self._tf.move_to_end(key)
         return tex
 
     def _bind_bricks(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
@@ -115,22 +118,6 @@ class Renderer:
             "u_brick_margin": bricks.margin,
         }
 
-    def _preint_texture(self, plan: RenderPlan) -> moderngl.Texture:
-        """The pre-integrated (N x N) table (rows = back value), kept with the TF tables (same LRU)."""
-        tex = self._tf.get(plan.preint_key)
-        if tex is None:
-            rgba = np.ascontiguousarray(plan.preint_table.rgba, dtype=np.float32)
-            n = rgba.shape[0]
-            tex = self.ctx.texture((n, n), 4, data=rgba, dtype="f4")
-            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            tex.repeat_x = tex.repeat_y = False
-            self._tf[plan.preint_key] = tex
-            while len(self._tf) > TF_TEXTURES_KEPT:
-                self._tf.popitem(last=False)[1].release()
-        else:
-            self._tf.move_to_end(plan.preint_key)
-        return tex
-
     def _bind_gradients(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
         """Precomputed gradients (variants with GRADIENT_TEXTURE: interactive shaded frames), unit 6."""
         if "u_gradients" not in prog:
@@ -157,7 +144,7 @@ class Renderer:
         t0 = time.perf_counter()
         vol = self.textures.get(volume)
         prog, vao = self.programs.get(plan.defines)
-        tf = self._tf_texture(plan)
+        tf = self._table_texture(plan.tf_key, plan.tf_table.rgba)
         out_w, out_h = plan.output_size or (plan.width, plan.height)
         upscaled = (out_w, out_h) != (plan.width, plan.height)
         out = self._framebuffer(out_w, out_h)
@@ -166,7 +153,7 @@ class Renderer:
         vol.texture.use(location=0)
         tf.use(location=1)
         if plan.preint_key is not None:
-            self._preint_texture(plan).use(location=PREINT_UNIT)
+            self._table_texture(plan.preint_key, plan.preint_table.rgba).use(location=PREINT_UNIT)
         uniforms = dict(
             plan.uniforms,
             **self._bind_bricks(volume, plan, prog),
