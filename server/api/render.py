@@ -28,7 +28,8 @@ router = APIRouter(tags=["render"])
     responses={
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
-            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, ETag",
+            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, X-Render-Size "
+            "(the ray-cast width x height), ETag",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
     },
@@ -57,6 +58,7 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     headers = {
         "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
         "X-Sample-Distance": repr(float(plan.sample_distance)),
+        "X-Render-Size": f"{plan.width}x{plan.height}",  # the rays cast (resolution_scale < 1: fewer)
         "ETag": etag,
         "Cache-Control": "no-cache",
     }

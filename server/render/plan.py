@@ -38,11 +38,12 @@ GRADIENT_EPSILON_REL = 1e-6
 MAX_SPP = 64  # the shader's u_offsets array
 
 # `quality: "interactive"` (a Scene extension; "still", the default, is the exact frame): the frame is
-# rendered at 1 / INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the GPU, and
-# the default sample distance is INTERACTIVE_STEP times coarser. Shading keeps the exact gradient:
-# precomputed gradients (server/render/gradients.py) were measured NOT to lower the error at equal time
-# on the real MRI (docs/performance.md).
-INTERACTIVE_SCALE = 2
+# rendered at INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the GPU, and the
+# default sample distance is INTERACTIVE_STEP times coarser. `resolution_scale` (another extension) sets
+# the fraction for either quality (0.125 to 1, the schema's bounds). Shading keeps the
+# exact gradient: precomputed gradients (server/render/gradients.py) were measured NOT to lower the error
+# at equal time on the real MRI (docs/performance.md).
+INTERACTIVE_SCALE = 0.5
 INTERACTIVE_STEP = 2.0
 
 # Composite (emission_absorption, absorption) with `"preintegration": null` integrates segments with a
@@ -91,7 +92,7 @@ class RenderPlan:
     preint_key: str | None = None  # the pre-integrated table (composite with PREINTEGRATION), if any
     preint_table: PreintegratedTable | None = None
     tf_opacity: Any = None  # the TF's opacity points: the brick occupancy grid judges the exact TF too
-    output_size: tuple[int, int] | None = None  # (width, height) to upscale to (interactive quality)
+    output_size: tuple[int, int] | None = None  # (width, height) to upscale to (resolution scale < 1)
 
 
 def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
@@ -169,11 +170,9 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     )
     per_ray = check_limits(scene, volume, settings, d, given)
     interactive = getattr(scene, "quality", "still") == "interactive"
-    width, height = scene.width, scene.height
-    if interactive:
-        width, height = -(-width // INTERACTIVE_SCALE), -(-height // INTERACTIVE_SCALE)
-        if not given:
-            d *= INTERACTIVE_STEP
+    width, height = render_size(scene)
+    if interactive and not given:
+        d *= INTERACTIVE_STEP
 
     g = volume.geometry
     m = g.index_to_world_matrix()
@@ -251,8 +250,17 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
         preint_table=pre_table,
         tf_opacity=tf.opacity,
-        output_size=(scene.width, scene.height) if interactive else None,
+        output_size=(scene.width, scene.height) if (width, height) != (scene.width, scene.height) else None,
     )
+
+
+def render_size(scene) -> tuple[int, int]:
+    """The ray-cast frame's (width, height): the scene's, times its resolution scale (null: 1 for a still
+    frame, INTERACTIVE_SCALE for an interactive one), rounded up; at least one pixel."""
+    scale = getattr(scene, "resolution_scale", None)
+    if scale is None:
+        scale = INTERACTIVE_SCALE if getattr(scene, "quality", "still") == "interactive" else 1.0
+    return tuple(max(1, math.ceil(n * scale - 1e-9)) for n in (scene.width, scene.height))
 
 
 def use_jitter(scene) -> bool:

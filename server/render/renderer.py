@@ -175,7 +175,7 @@ class Renderer:
         fbo.viewport = (0, 0, plan.width, plan.height)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         vao.render(moderngl.TRIANGLES, vertices=3)
-        if upscaled:  # interactive quality: resample on the GPU, read back only the full-size frame
+        if upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
             self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = out.read(components=4, dtype="f4", alignment=1)

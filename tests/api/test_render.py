@@ -76,6 +76,33 @@ def test_headers_name_render_time_and_the_sample_distance_used(client):
     assert float(r.headers["x-sample-distance"]) == 0.25  # never changed
 
 
+def test_resolution_scale_casts_fewer_rays_and_upscales_to_the_asked_size(client):
+    i = np.arange(N, dtype=np.float32)[None, None, :] * np.ones((N, N, N), np.float32)  # v = i (world x)
+    vid = upload_array(client, i).json()["id"]
+    tf = {"color": [[0, 0, 0, 0], [15, 1, 1, 1]], "opacity": [[0, 1]]}
+    cam = {**ORTHO_Z, "ortho_height": 8.0}  # 12.8 x 8 world units: the whole frame sees the ramp
+    full = post(client, vid, camera=cam, transfer_function=tf, mode="mip", format="npy", width=64, height=40)
+    low = post(client, vid, camera=cam, transfer_function=tf, mode="mip", format="npy", width=64, height=40,
+               resolution_scale=0.25)
+    assert full.headers["x-render-size"] == "64x40" and low.headers["x-render-size"] == "16x10"
+    a, b = npy(full), npy(low)
+    assert a.shape == b.shape == (40, 64, 4)
+    # a linear image upscaled bilinearly is itself, away from the outer half low-resolution pixel
+    np.testing.assert_allclose(b[:, 2:-2, :3], a[:, 2:-2, :3], atol=2e-5)
+    assert np.abs(b[:, :2, 0] - a[:, :2, 0]).max() > 1e-3  # ... where the edge is clamped
+
+
+def test_interactive_quality_doubles_the_default_step_and_halves_the_rays(client, constant_id):
+    still = post(client, constant_id, width=30, height=21)
+    inter = post(client, constant_id, width=30, height=21, quality="interactive")
+    full_rays = post(client, constant_id, width=30, height=21, quality="interactive", resolution_scale=1)
+    assert still.headers["x-render-size"] == full_rays.headers["x-render-size"] == "30x21"
+    assert inter.headers["x-render-size"] == "15x11"
+    assert float(inter.headers["x-sample-distance"]) == float(full_rays.headers["x-sample-distance"]) == (
+        2 * float(still.headers["x-sample-distance"]))
+    assert Image.open(io.BytesIO(inter.content)).size == (30, 21)
+
+
 def test_row_zero_is_the_top(client):
     k = np.arange(N, dtype=np.float32)[:, None, None] * np.ones((N, N, N), np.float32)  # v = k (world z)
     vid = upload_array(client, k).json()["id"]

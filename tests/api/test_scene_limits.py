@@ -77,6 +77,9 @@ CASES = [
     ("shading", {"shininess": 0.5}, ["shading.shininess", "greater than or equal to 1"]),
     ("shading", {"shininess": 300}, ["shading.shininess", "less than or equal to 256"]),
     ("format", "gif", ["format", "png", "npy"]),
+    ("quality", "best", ["quality", "still", "interactive"]),  # extensions
+    ("resolution_scale", 0.1, ["resolution_scale", "greater than or equal to 0.125"]),
+    ("resolution_scale", 1.5, ["resolution_scale", "less than or equal to 1"]),
 ]
 
 
