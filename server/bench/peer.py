@@ -11,8 +11,10 @@ Fairness rules:
 - VTK reads back only 8-bit RGB frames, so voxcast's float frame is quantised to 8 bits as its PNG
   output is; the error is the RMSE over RGB (no alpha) of [0, 1] values, for both. 8-bit quantisation
   alone costs ~1.1e-3 RMSE, a floor for both.
-- Both sweep their reduced-resolution mode too: voxcast's `quality: "interactive"` (half resolution,
-  upscaled), VTK's ImageSampleDistance 2 (every mapper). The still-only voxcast time is shown as well.
+- Both sweep their reduced-resolution modes too, at the same factors: voxcast's `quality: "interactive"`
+  with `resolution_scale` 1/2, 1/4 and 1/8 (upscaled bilinearly on the server), VTK's
+  ImageSampleDistance 2, 4 and 8 (every mapper; VTK upscales its own way). The still-only voxcast time is
+  shown as well.
 - Times are the fastest of `--repeats` warm frames (the host is shared; load only adds time): VTK's
   Render() plus the read-back; voxcast's renderer frame (draw + read-back, and the upscale when
   interactive). Also the CPU time of the process (all threads: llvmpipe's and VTK's workers) per frame,
@@ -70,6 +72,18 @@ class VTKPeer:
         self.window.SetMultiSamples(0)
         self.window.SetSize(width, height)
         self.renderer = vtk.vtkRenderer()
+        # The contract's light: one white headlight (L = V), with a WHITE ambient colour. VTK's automatic
+        # light has a black ambient colour, with which the CPU mapper drops the ambient term altogether
+        # (measured: shaded CT phantom RMSE 5.9e-2 with it, 1.1e-2 with this light; the GPU mapper is
+        # unaffected).
+        light = vtk.vtkLight()
+        light.SetLightTypeToHeadlight()
+        light.SetAmbientColor(1.0, 1.0, 1.0)
+        light.SetDiffuseColor(1.0, 1.0, 1.0)
+        light.SetSpecularColor(1.0, 1.0, 1.0)
+        light.SetIntensity(1.0)
+        self.renderer.AutomaticLightCreationOff()
+        self.renderer.AddLight(light)
         self.window.AddRenderer(self.renderer)
         self.grab = vtk.vtkWindowToImageFilter()
         self.grab.SetInput(self.window)

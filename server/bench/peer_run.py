@@ -19,11 +19,16 @@ from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
 PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite", "mri_composite_shaded")
-# voxcast's curves: (label, Scene.quality, precomputed gradients at full resolution). The last one is not
-# a service setting: it measures the precomputed gradients alone (shaded scenes), to decide on them.
-VOXCAST_CURVES = (("voxcast_still", "still", False), ("voxcast_interactive", "interactive", False),
-                  ("voxcast_still_pregrad", "still", True))
-SERVICE_CURVES = ("voxcast_still", "voxcast_interactive")  # what a client can ask for
+# voxcast's curves: (label, Scene.quality, Scene.resolution_scale, precomputed gradients at full
+# resolution). The last one is not a service setting: it measures the precomputed gradients alone
+# (shaded scenes), to decide on them. The scales match VTK's image sample distances (VTK_IMAGE_SAMPLE).
+VOXCAST_CURVES = (("voxcast_still", "still", None, False),
+                  ("voxcast_interactive", "interactive", None, False),  # resolution scale 0.5
+                  ("voxcast_interactive_s4", "interactive", 0.25, False),
+                  ("voxcast_interactive_s8", "interactive", 0.125, False),
+                  ("voxcast_still_pregrad", "still", None, True))
+SERVICE_CURVES = tuple(label for label, _, _, pregrad in VOXCAST_CURVES if not pregrad)  # a client can ask
+VTK_IMAGE_SAMPLE = (1.0, 2.0, 4.0, 8.0)  # VTK's ImageSampleDistance: 1 / voxcast's resolution_scale
 # The common level sits this much above the larger of the two error floors: at the floor itself the
 # time would be that of whichever noisy point happens to be lowest.
 LEVEL_ABOVE_FLOOR = 1.1
@@ -104,12 +109,13 @@ def run_peer(args) -> int:
             entry = {"scene": bs.name, "reference_seconds": time.perf_counter() - t, "points": {}}
             print(f"{bs.name}: reference in {entry['reference_seconds']:.0f} s", flush=True)
             pts = entry["points"]
-            for label, quality, pregrad in VOXCAST_CURVES:
+            for label, quality, scale, pregrad in VOXCAST_CURVES:
                 if pregrad and sc_shading(base) is None:
                     continue
                 pts[label] = []
                 for dv in distances:
-                    sc = Scene.model_validate({**base, "sample_distance": dv * h, "quality": quality})
+                    sc = Scene.model_validate({**base, "sample_distance": dv * h, "quality": quality,
+                                               "resolution_scale": scale})
                     img, ms, cpu = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
                     err = rgb_rmse(quantise(img[..., :3]), ref)
                     pts[label].append({"d_voxels": dv, "ms": ms, "cpu_ms": cpu, "rmse": err})
@@ -117,7 +123,7 @@ def run_peer(args) -> int:
                           flush=True)
             for kind, peer in peers.items():
                 pts[f"vtk_{kind}"] = []
-                for isd, dv in ((isd, dv) for isd in (1.0, 2.0) for dv in distances):
+                for isd, dv in ((isd, dv) for isd in VTK_IMAGE_SAMPLE for dv in distances):
                     sc = Scene.model_validate({**base, "sample_distance": dv * h})
                     try:
                         peer.setup(bs.volume, bvol.data, bvol.geometry, sc, dv * h, isd)
