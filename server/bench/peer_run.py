@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from server.api.schemas import Scene
-from server.bench.peer import VTKPeer, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
+from server.bench.peer import VTKPeer, pareto, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
 from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
@@ -165,9 +165,12 @@ def compare(pts: dict[str, list[dict]], level: float | None = None, key: str = "
         if not k.startswith("vtk_") or not service:
             continue
         e = level or LEVEL_ABOVE_FLOOR * max(min(e for e, _ in curve), min(e for e, _ in service))
+        # the same ratio at every point of the peer's own Pareto front that voxcast reaches too
+        along = [t / vox for pe, t in pareto(curve) if (vox := time_at_error(service, pe))]
         out[k] = {"level": e, "voxcast_ms": time_at_error(service, e),
                   "voxcast_still_ms": time_at_error(curves.get("voxcast_still", []), e),
-                  "peer_ms": time_at_error(curve, e)}
+                  "peer_ms": time_at_error(curve, e),
+                  "ratio_along_peer_front": [min(along), max(along)] if along else None}
     return out
 
 
@@ -176,7 +179,7 @@ def table(results: list[dict], kinds: list[str], pairs: str = "pairs", unit: str
     for k in kinds:
         head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)",
                  f"VTK {k.upper()} {unit}",
-                 "VTK / voxcast"]
+                 "VTK / voxcast", "along VTK's front"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
 
     def ms(v):
@@ -187,11 +190,12 @@ def table(results: list[dict], kinds: list[str], pairs: str = "pairs", unit: str
         for k in kinds:
             c = r[pairs].get(f"vtk_{k}")
             if c is None:
-                row += ["-", "-", "n/a", "-"]
+                row += ["-", "-", "n/a", "-", "-"]
                 continue
             vox, peer = c["voxcast_ms"], c["peer_ms"]
             ratio = "-" if not vox or peer is None else f"{peer / vox:.2f}x"
+            span = c.get("ratio_along_peer_front")
             row += [f"{c['level']:.2e}", f"{ms(vox)} ({ms(c['voxcast_still_ms'])})", ms(peer),
-                    ratio]
+                    ratio, "-" if not span else f"{span[0]:.1f}x-{span[1]:.1f}x"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
