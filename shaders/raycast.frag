@@ -13,7 +13,9 @@
 // extreme for MIP / MinIP, below the level for the isosurface), staying on its sample grid, so the frame
 // equals the full march's (tests/gl/test_skipping.py). This also gives tight ray bounds: the empty space
 // before the first and after the last visible brick costs one brick test per brick, not a sample per step.
-// Composite's value-based skipping (shaded variants, `mode_is_empty`) still runs inside visible bricks.
+// Inside visible bricks every sample goes to the mode: a value-based skip there (a nested loop past
+// TF-transparent samples, shaded composite) was measured 5-20 % SLOWER on llvmpipe once bricks skip the
+// empty space (docs/performance.md), and a transparent sample already skips its gradient per SIMD group.
 // Room to grow: precomputed gradients replace gradient_world(), pre-integration replaces a composite
 // segment, and adaptive quality scales u_step per ray.
 //
@@ -29,9 +31,6 @@
 #endif
 #ifndef SHADING
 #define SHADING 0
-#endif
-#ifndef MODE_SKIPS_EMPTY
-#define MODE_SKIPS_EMPTY 0
 #endif
 #ifndef SKIP
 #define SKIP 1
@@ -68,25 +67,12 @@ float ray_jitter(int i) {
     return u_jitter * fract(ign + 0.6180339887 * float(i));
 }
 
-// Takes sample k (k <= n): fetches it, lets the mode's value-based skipping run (which may advance k),
-// hands the sample to the mode. ta: the previous taken sample's parameter (updated). False: the mode
-// ended the march.
-bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, inout int k, inout float ta) {
+// Takes sample k (k <= n): fetches it and hands it to the mode. ta: the previous taken sample's
+// parameter (updated). False: the mode ended the march.
+bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, int k, inout float ta) {
     float tb = next_t(t0, k, n, t1);
     vec3 p = r.origin + tb * r.dir;
     float v = sample_value(p);
-#if MODE_SKIPS_EMPTY
-    // Empty-space skipping: while the mode says the segment ending here adds nothing, only fetch.
-    // A nested loop (not an `if`) keeps this cheap on SIMD software rasterisers, which run both
-    // sides of a branch; the last sample always goes to the mode.
-    while (k < n && mode_is_empty(s, v, p)) {
-        ta = tb;
-        ++k;
-        tb = next_t(t0, k, n, t1);
-        p = r.origin + tb * r.dir;
-        v = sample_value(p);
-    }
-#endif
     bool go_on = mode_segment(s, v, p, tb - ta);
     ta = tb;
     return go_on;
@@ -124,7 +110,7 @@ vec4 cast_ray(Ray r, float jitter) {
                     break;
                 }
             }
-            --k;  // the last sample taken (a value-based skip may have gone past `last`)
+            --k;  // the last sample taken
         }
 #else
         for (int k = 1; k <= n; ++k) {

@@ -241,27 +241,6 @@ def build_preintegrated(color, opacity, unit_distance: float, length: float,
     return PreintegratedTable(float(lo), float(hi), rgba.astype(np.float32), length=float(length))
 
 
-def empty_range(table: PreintegratedTable) -> dict[str, float]:
-    """Values for composite's empty-space test with pre-integration: a segment whose both ends are <=
-    u_empty_below (or both >= u_empty_above) looks up only entries that are exactly 0, so skipping it
-    changes nothing. Derived from the table itself (one hundredth of a cell inside the zero block)."""
-    a = table.rgba[..., 3]
-    n, h = table.size, table.resolution
-    flt_max = float(np.finfo(np.float32).max)
-    diag = np.diagonal(a)
-    # block [0, m]^2 is zero iff the entries (front 0, back m) (its interval holds the others' off the
-    # diagonal) and the diagonal up to m (a step AT s_m has zero integral but a non-zero point value) are
-    low = np.nonzero((a[:, 0] > 0) | (diag > 0))[0]
-    if not low.size:  # all transparent
-        return {"u_empty_below": flt_max, "u_empty_above": -flt_max}
-    m = int(low[0]) - 1
-    below = table.lo + m * h - 0.01 * h if m >= 0 else -flt_max
-    high = np.nonzero((a[:, n - 1] > 0) | (diag > 0))[0]
-    m2 = int(high[-1]) + 1
-    above = table.lo + m2 * h + 0.01 * h if m2 <= n - 1 else flt_max
-    return {"u_empty_below": float(below), "u_empty_above": float(above)}
-
-
 _cache: OrderedDict[tuple, PreintegratedTable] = OrderedDict()
 _lock = threading.Lock()
 

@@ -17,7 +17,6 @@ import numpy as np
 from server.config import Settings
 from server.core.camera import basis_from_schema, subpixel_offsets
 from server.core.preintegration import PreintegratedTable, cached_table, table_key, tf_is_sharp
-from server.core.preintegration import empty_range as preintegrated_empty_range
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
 from server.render.shaders import preintegration_applies, variant
@@ -197,7 +196,6 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         "u_tf_affine": _split_affine(*table.coord_affine()),
         "u_value_norm": value_norm(vmin, vmax),
         "u_unit_distance": float(tf.unit_distance),
-        **empty_range(table),
         "u_resolution": (float(width), float(height)),
         "u_orthographic": cam.projection == "orthographic",
         "u_eye": tuple((inv @ np.append(cam.position, 1.0))[:3]),
@@ -235,7 +233,6 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         pre_table = cached_table(key, tf.color, tf.opacity, float(tf.unit_distance), d, volume.value_range,
                                  integer_data)
         uniforms["u_pi_affine"] = _split_affine(*pre_table.coord_affine())
-        uniforms.update(preintegrated_empty_range(pre_table))  # what the 2D table makes transparent
     return RenderPlan(
         volume_id=volume.id,
         width=width,
@@ -285,22 +282,6 @@ def use_preintegration(scene, volume: Volume) -> bool:
     return tf_is_sharp(scene.transfer_function.opacity, volume.value_range)
 
 
-FLT_MAX = float(np.finfo(np.float32).max)
-
-
-def empty_range(table: TransferTable) -> dict[str, float]:
-    """Values the TF table makes fully transparent, for composite's empty-space skipping: alpha is 0 for
-    v <= u_empty_below and v >= u_empty_above. Taken from the entries (so it agrees with the lookup), one
-    hundredth of a cell inside them so float32 rounding of the lookup coordinate (~5e-4 cell) cannot
-    make a skipped sample non-transparent."""
-    nonzero = np.nonzero(table.rgba[:, 3] > 0)[0]
-    if nonzero.size == 0:
-        return {"u_empty_below": FLT_MAX, "u_empty_above": -FLT_MAX}  # all transparent
-    h = table.resolution
-    first, last = int(nonzero[0]), int(nonzero[-1])
-    below = table.lo + (first - 1) * h - 0.01 * h if first > 0 else -FLT_MAX
-    above = table.lo + (last + 1) * h + 0.01 * h if last < table.size - 1 else FLT_MAX
-    return {"u_empty_below": float(max(below, -FLT_MAX)), "u_empty_above": float(min(above, FLT_MAX))}
 
 
 def value_norm(vmin: float, vmax: float) -> float:

@@ -10,8 +10,6 @@ uniform sampler2D u_tf;          // (N x 1) RGBA32F lookup table of the transfer
 uniform vec3 u_tf_affine;        // texture coordinate = (value * x) * y + z (a split so that the scale
                                  // stays a normal float32 for data near the float32 limits)
 uniform float u_unit_distance;   // the TF's unit_distance (world)
-uniform float u_empty_below;     // the table's alpha is 0 for values <= this ...
-uniform float u_empty_above;     // ... and >= this (composite's empty-space skipping)
 
 uniform vec2 u_resolution;       // (width, height) of the image
 uniform bool u_orthographic;

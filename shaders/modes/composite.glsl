@@ -40,22 +40,6 @@ bool mode_begin(out RayState s, float v, vec3 p) {
     return true;
 }
 
-// Empty space: both ends <= u_empty_below (or both >= u_empty_above) look up only zero entries of the
-// table (host-computed from the table, server/core/preintegration.py), so skipping adds nothing. The
-// skipped sample becomes the next segment's front.
-#if SHADING && !defined(NO_EMPTY_SKIP)
-#undef MODE_SKIPS_EMPTY
-#define MODE_SKIPS_EMPTY 1
-#endif
-bool mode_is_empty(inout RayState s, float v, vec3 p) {
-    bool empty = (s.v <= u_empty_below && v <= u_empty_below) || (s.v >= u_empty_above && v >= u_empty_above);
-    if (empty) {
-        s.v = v;
-        s.p = p;
-    }
-    return empty;
-}
-
 // -ln(1 - a) without cancellation for small a (the first dropped term of the series is a^5 / 5)
 float optical_depth(float a) {
     if (a >= 1.0) return 1e30;
@@ -115,19 +99,6 @@ void classify(vec3 p, float v, out vec3 cs, out float sigma) {
 #endif
     cs = c * sigma;  // c >= 0, sigma <= SIGMA_OPAQUE: finite, never 0 * inf
 #endif
-}
-
-// Empty space: the TF table gives alpha = 0 for v <= u_empty_below or v >= u_empty_above (host-computed
-// from the table's entries, so exactly where the lookup would give 0). A segment between two such
-// samples adds nothing in any volume model and the skeleton skips it. Only shaded variants skip: there
-// it saves the gradient (~3x on llvmpipe, whose SIMD lanes pay for a branch either way); unshaded, the
-// nested loop cost more than the lookups it saved (~15 %, demo head 384^2).
-#if SHADING && !defined(NO_EMPTY_SKIP)  // NO_EMPTY_SKIP: for tests that compare with and without
-#undef MODE_SKIPS_EMPTY
-#define MODE_SKIPS_EMPTY 1
-#endif
-bool mode_is_empty(inout RayState s, float v, vec3 p) {
-    return s.sigma == 0.0 && (v <= u_empty_below || v >= u_empty_above);
 }
 
 bool mode_begin(out RayState s, float v, vec3 p) {

@@ -3,11 +3,8 @@
 //   bool mode_segment(inout RayState s, float v, vec3 p, float len) the sample closing a segment of
 //                                                                  WORLD length len (the last one shorter)
 //   vec4 mode_end(RayState s, float ray_length)                    the pixel: (linear rgb, alpha)
-// A hook returns false to end the march early. Only the selected mode is compiled.
-// Optional: a mode that #defines MODE_SKIPS_EMPTY 1 provides
-//   bool mode_is_empty(inout RayState s, float v, vec3 p)   true when the segment ending at this sample
-// (value v at p) adds nothing; the skeleton then fetches through such segments without calling
-// mode_segment (a mode whose segments need their front sample records it here).
+// A hook returns false to end the march early. Only the selected mode is compiled. What a mode may
+// skip over is common/bricks.glsl's brick_skippable.
 #if MODE == MODE_COMPOSITE
 #include "modes/composite.glsl"
 #elif MODE == MODE_MIP || MODE == MODE_MINIP

@@ -143,20 +143,3 @@ def test_shading_of_a_linear_field_matches_the_formula(gl, renderer):
     lit = np.minimum(C * (0.1 + 0.6 * nl) + 0.4 * nl**5, 1.0)
     lo, hi = envelope(composite_expected(0.2, 1.0, "emission_absorption", color=lit), vol, *pixel_rays(sc))
     assert_within(img, lo, hi, 1e-4, "shaded linear")
-
-
-def test_empty_space_skipping_changes_nothing(gl, renderer):
-    """Shaded composite skips segments whose both ends the TF makes transparent; the image must be the
-    one the full march gives (the skipped segments add exactly nothing)."""
-    from server.render.plan import build_plan
-
-    k, j, i = (np.mgrid[0:N, 0:N, 0:N] - 7.5) / 7.5
-    vol = volume((100 * np.exp(-2 * (i**2 + j**2 + k**2))).astype(np.float32))  # a blob, 0 at the edges
-    tfn = {"color": [[0, 1, 0, 0], [100, 0, 1, 1]], "opacity": [[40, 0], [40, 0.3], [100, 0.6]]}
-    sc = scene(camera=OUTSIDE, transfer_function=tfn, shading={}, background=BG, sample_distance=0.3)
-    skipping = render(gl, renderer, vol, sc)
-    plan = build_plan(sc, vol, renderer.settings)
-    plan.defines = {**plan.defines, "NO_EMPTY_SKIP": 1}
-    full, _ = gl.call(lambda ctx: renderer.render(vol, plan))
-    assert (skipping[..., 3] > 0.2).sum() > 50  # the blob shows
-    np.testing.assert_allclose(skipping, full, atol=1e-6)

@@ -114,22 +114,3 @@ def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
     err = np.abs(img - ref).max()
     assert err < 1e-3, f"step crossing off by {err:.3g}"
     assert ref[..., 3].min() > 0.5
-
-
-def test_empty_space_skipping_changes_nothing_with_preintegration(gl, renderer):
-    from server.render.plan import build_plan
-
-    n = 16
-    k, j, i = (np.mgrid[0:n, 0:n, 0:n] - 7.5) / 7.5
-    vol = volume((100 * np.exp(-2 * (i**2 + j**2 + k**2))).astype(np.float32))
-    tfn = {"color": [[0, 1, 0, 0], [100, 0, 1, 1]], "opacity": [[40, 0], [40, 0.3], [100, 0.6]]}
-    cam = {"position": [30, 20, 25], "target": [7.5, 7.5, 7.5], "up": [0, 0, 1], "fov_deg": 40}
-    sc = scene(camera=cam, transfer_function=tfn, shading={}, background=BG, sample_distance=0.3,
-               preintegration=True)
-    skipping = render(gl, renderer, vol, sc)
-    plan = build_plan(sc, vol, renderer.settings)
-    assert plan.defines.get("PREINTEGRATION") == 1
-    plan.defines = {**plan.defines, "NO_EMPTY_SKIP": 1}
-    full, _ = gl.call(lambda ctx: renderer.render(vol, plan))
-    assert (skipping[..., 3] > 0.2).sum() > 50
-    np.testing.assert_allclose(skipping, full, atol=1e-6)

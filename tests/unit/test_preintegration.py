@@ -10,7 +10,6 @@ import pytest
 from server.core.preintegration import (
     build_preintegrated,
     cached_table,
-    empty_range,
     table_grid,
 )
 from server.core.transfer import evaluate, opacity_correct
@@ -103,19 +102,6 @@ def test_bilinear_lookup_error_between_nodes():
     assert err.max() < 1.3e-3
     assert np.sqrt(np.mean(err**2)) < 1e-4
     assert np.median(err) < 2e-5
-
-
-def test_empty_range_lookups_there_are_zero():
-    tf = STEP_SPIKE_TF
-    t = build_preintegrated(tf["color"], tf["opacity"], 1.0, 0.5, (0, 255), True)
-    e = empty_range(t)
-    assert -0.02 < e["u_empty_below"] < 0  # alpha(0) = 0 but alpha(1) > 0: only the node 0 is empty
-    assert 170.25 < e["u_empty_above"] < 172
-    lo = np.linspace(-5, e["u_empty_below"], 7)
-    hi = np.linspace(e["u_empty_above"], 255, 7)
-    assert np.all(t.lookup(lo[:, None], lo[None, :]) == 0)
-    assert np.all(t.lookup(hi[:, None], hi[None, :]) == 0)
-    assert t.lookup(170.1, 170.2)[3] > 0  # and the spike (smeared over its cell) is not
 
 
 def test_tables_are_cached_per_tf_length_and_range():
