@@ -38,6 +38,9 @@
 #ifndef GRADIENT_TEXTURE
 #define GRADIENT_TEXTURE 0  // 1: precomputed gradients (measured, unused), common/volume.glsl
 #endif
+#ifndef GRADIENT_CORNERS
+#define GRADIENT_CORNERS 0  // 1: the exact gradient from the corner texture (renderer's choice), volume.glsl
+#endif
 
 #include "common/defines.glsl"
 #include "common/uniforms.glsl"

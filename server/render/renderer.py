@@ -20,6 +20,7 @@ from server.config import Settings
 from server.render.bricks import BRICK, skip_every
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
+from server.render.shaders import corners_variant
 from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
 from server.render.upscale import Upscaler
@@ -32,6 +33,7 @@ PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
 GRADIENT_UNIT = 6
+CORNERS_UNIT = 3  # the corner texture (shaded composite, GRADIENT_CORNERS)
 
 
 class Renderer:
@@ -48,7 +50,7 @@ class Renderer:
 
     @property
     def gpu_bytes(self) -> int:
-        """GPU memory held: volume textures (with their brick grids), TF tables and the frame buffer."""
+        """GPU memory held: volume textures (with their brick grids and corner textures), TF tables and the frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
         return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes
@@ -94,7 +96,7 @@ class Renderer:
     def _bind_bricks(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
         """Bind the brick grids the variant samples (empty-space skipping) and return their uniforms; none
         when the variant has no skipping (average, or compiled with SKIP 0). Units 4 and 5 (0-3 are the
-        volume, TF and pre-integration tables)."""
+        volume, TF and pre-integration tables and the corner texture)."""
         if "u_brick_size" not in prog:
             return {}
         bricks = self.textures.bricks(volume)
@@ -143,7 +145,11 @@ class Renderer:
         """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
         t0 = time.perf_counter()
         vol = self.textures.get(volume)
-        prog, vao = self.programs.get(plan.defines)
+        defines, corners = plan.defines, None
+        twin = corners_variant(defines)
+        if twin is not None and (corners := self.textures.corners(volume)) is not None:
+            defines = twin  # the same pixels from 2 fetches a gradient instead of 8
+        prog, vao = self.programs.get(defines)
         tf = self._table_texture(plan.tf_key, plan.tf_table.rgba)
         out_w, out_h = plan.output_size or (plan.width, plan.height)
         upscaled = (out_w, out_h) != (plan.width, plan.height)
@@ -154,6 +160,8 @@ class Renderer:
         tf.use(location=1)
         if plan.preint_key is not None:
             self._table_texture(plan.preint_key, plan.preint_table.rgba).use(location=PREINT_UNIT)
+        if corners is not None:
+            corners.use(location=CORNERS_UNIT)
         uniforms = dict(
             plan.uniforms,
             **self._bind_bricks(volume, plan, prog),
@@ -162,6 +170,7 @@ class Renderer:
             u_volume=0,
             u_tf=1,
             u_preint=PREINT_UNIT,
+            u_corners=CORNERS_UNIT,
             u_gradient_scale=vol.value_affine[0] * plan.uniforms["u_value_norm"],
         )
         for name, value in uniforms.items():

@@ -125,19 +125,31 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
     return d
 
 
+def corners_variant(defines: dict[str, str | int]) -> dict[str, str | int] | None:
+    """The twin of a shaded composite variant that takes its exact gradient from the corner texture
+    (GRADIENT_CORNERS, common/volume.glsl; the renderer uses it when that texture fits the GPU budget);
+    None for every other variant (an isosurface takes one gradient per pixel: not worth the memory)."""
+    if defines.get("MODE") != MODES["composite"] or not defines.get("SHADING") or defines.get("GRADIENT_TEXTURE"):
+        return None
+    return {**defines, "GRADIENT_CORNERS": 1}
+
+
 def preintegration_applies(mode: str, volume_model: str) -> bool:
     """Pre-integrated segments exist for these (the emission model keeps the trapezoid)."""
     return mode == "composite" and volume_model in ("emission_absorption", "absorption")
 
 
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (28 of them: 20, 6 pre-integrated composites, 2 linear
-    isosurfaces with exact values for 8-bit data). Not among them: the precomputed-gradient variants
-    (gradient_texture), which no scene asks for (measured, docs/performance.md); they compile on use."""
+    """Every distinct program a scene can ask for (34 of them: 20, 6 pre-integrated composites, 2 linear
+    isosurfaces with exact values for 8-bit data, and the 6 shaded composites' corner-texture twins).
+    Not among them: the precomputed-gradient variants (gradient_texture), which no scene asks for
+    (measured, docs/performance.md); they compile on use."""
     seen: dict[tuple, dict] = {}
     for mode, model, interp, shading, pre, exact in itertools.product(
         MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
     ):
         d = variant(mode, model, interp, shading, pre, False, exact)
-        seen.setdefault(tuple(sorted(d.items())), d)
+        for v in (d, corners_variant(d)):
+            if v is not None:
+                seen.setdefault(tuple(sorted(v.items())), v)
     return list(seen.values())

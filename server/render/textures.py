@@ -22,6 +22,14 @@ Each volume's brick grids for empty-space skipping (server/render/bricks.py) are
 in the same byte budget (other volumes are evicted if they push the total over) and released with the
 volume.
 
+Shaded composite frames also get a CORNER texture, made on the first such frame: texel (i, j, k) holds the
+four stored texels (i, j, k), (i + 1, j, k), (i, j + 1, k), (i + 1, j + 1, k) (clamped at the last
+sample) as RGBA of the volume's own format, so the exact trilinear gradient (common/volume.glsl) needs 2
+texelFetch instead of 8 from the same numbers: identical pixels, 24-37 % less time a shaded frame for
+8-bit data and 10-22 % for 16-bit (docs/performance.md). It costs 4x the volume's bytes and is made only when it fits
+the budget beside what is already resident (it never evicts another volume; without it the 8-fetch path
+runs).
+
 Runs on the GL thread only.
 """
 
@@ -60,15 +68,20 @@ class VolumeTexture:
     value_affine: tuple[float, float]
     bricks: BrickSet | None = None  # made on the first frame that skips
     gradients: moderngl.Texture3D | None = None  # RGB16F precomputed gradients, made on first use
+    corners: moderngl.Texture3D | None = None  # RGBA corner texels (shaded composite), made on first use
 
     @property
     def total_bytes(self) -> int:
         g = self.gradients
         grad = g.width * g.height * g.depth * 6 if g is not None else 0
-        return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0) + grad
+        corners = 4 * self.nbytes if self.corners is not None else 0
+        return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0) + grad + corners
 
     def release(self) -> None:
         self.texture.release()
+        if self.corners is not None:
+            self.corners.release()
+            self.corners = None
         if self.bricks is not None:
             self.bricks.release()
             self.bricks = None
@@ -151,6 +164,35 @@ class TextureCache:
             tex.gradients = grad
         return tex.gradients
 
+    def corners(self, volume: Volume) -> moderngl.Texture3D | None:
+        """The volume's corner texture (module docstring), made on first use when 4x the volume's bytes
+        fit the budget beside everything resident; None when they do not (the 8-fetch gradient runs)."""
+        tex = self.get(volume)
+        if tex.corners is None:
+            if self.bytes_used + 4 * volume.nbytes > self.budget:
+                return None
+            tex.corners = self._upload_corners(volume)
+        return tex.corners
+
+    def _upload_corners(self, volume: Volume) -> moderngl.Texture3D:
+        data = volume.data
+        mgl_dtype, flip, _, _ = FORMATS[data.dtype.name]
+        nz, ny, nx = data.shape
+        tex = self.ctx.texture3d((nx, ny, nz), 4, dtype=mgl_dtype, alignment=1)
+        try:
+            slab = max(1, UPLOAD_SLAB_BYTES // max(1, 4 * nx * ny * data.dtype.itemsize))
+            for z0 in range(0, nz, slab):
+                part = np.ascontiguousarray(data[z0 : z0 + slab])
+                if flip:
+                    part = part.view(np.dtype(f"u{data.dtype.itemsize}")) ^ flip
+                tex.write(corner_texels(part), viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
+        except BaseException:
+            tex.release()
+            raise
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)  # read with texelFetch only
+        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        return tex
+
     def _check_fits(self, volume: Volume) -> None:
         if max(volume.dims) > self.max_dim:
             raise VolumeTooLarge(
@@ -201,3 +243,15 @@ class TextureCache:
     def release_all(self) -> None:
         for vid in list(self._textures):
             self.release(vid)
+
+
+def corner_texels(slab: np.ndarray) -> np.ndarray:
+    """(nz, ny, nx) texels -> (nz, ny, nx, 4): per texel itself, its +x, +y and +x+y neighbours in the same
+    slice (the last column / row repeated at the far faces, where the gradient's cell is clamped anyway)."""
+    x1 = np.concatenate([slab[:, :, 1:], slab[:, :, -1:]], axis=2)
+    out = np.empty(slab.shape + (4,), dtype=slab.dtype)
+    out[..., 0] = slab
+    out[..., 1] = x1
+    out[..., 2] = np.concatenate([slab[:, 1:, :], slab[:, -1:, :]], axis=1)
+    out[..., 3] = np.concatenate([x1[:, 1:, :], x1[:, -1:, :]], axis=1)
+    return out

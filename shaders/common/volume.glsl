@@ -40,12 +40,25 @@ vec3 gradient_world(vec3 p) {
 // samples fetched exactly (no filtering error). The result is the world gradient times u_value_norm (a
 // power of two ~ 1 / max|v|): only its direction and the vanishing test are used, and differences of
 // values near the float32 limit would overflow unscaled.
+// GRADIENT_CORNERS (shaded composite, when the corner texture fits the GPU budget; server/render/
+// textures.py): u_corners holds texels (i, j, k), (i+1, j, k), (i, j+1, k), (i+1, j+1, k) as RGBA, so
+// the same 8 numbers come in 2 fetches instead of 8: identical pixels, less time on llvmpipe.
+#if GRADIENT_CORNERS
+uniform sampler3D u_corners;
+#else
 float texel_at(ivec3 i) { return texelFetch(u_volume, i, 0).r; }
+#endif
 
 vec3 gradient_world(vec3 p) {
     vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
     ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
     vec3 f = q - vec3(i0);
+#if GRADIENT_CORNERS
+    vec4 z0 = texelFetch(u_corners, i0, 0);
+    vec4 z1 = texelFetch(u_corners, i0 + ivec3(0, 0, 1), 0);
+    float c000 = z0.x, c100 = z0.y, c010 = z0.z, c110 = z0.w;
+    float c001 = z1.x, c101 = z1.y, c011 = z1.z, c111 = z1.w;
+#else
     float c000 = texel_at(i0);
     float c100 = texel_at(i0 + ivec3(1, 0, 0));
     float c010 = texel_at(i0 + ivec3(0, 1, 0));
@@ -54,6 +67,7 @@ vec3 gradient_world(vec3 p) {
     float c101 = texel_at(i0 + ivec3(1, 0, 1));
     float c011 = texel_at(i0 + ivec3(0, 1, 1));
     float c111 = texel_at(i0 + ivec3(1, 1, 1));
+#endif
     vec3 g = vec3(
         mix(mix(c100 - c000, c110 - c010, f.y), mix(c101 - c001, c111 - c011, f.y), f.z),
         mix(mix(c010 - c000, c110 - c100, f.x), mix(c011 - c001, c111 - c101, f.x), f.z),

@@ -1,0 +1,113 @@
+"""The corner texture (server/render/textures.py): shaded composite takes the exact trilinear gradient's
+8 samples from 2 RGBA fetches instead of 8. The pixels must be the 8-fetch path's, bit for bit, for every
+stored format, interpolation and integrator; its memory is counted, released with the volume, and a
+volume whose corner texture does not fit the budget renders the same frame without one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.config import Settings
+from server.render.plan import build_plan
+from server.render.renderer import Renderer
+from server.render.shaders import corners_variant
+from server.render.textures import corner_texels
+from tests.gl.helpers import scene, volume
+
+CAM = {"position": [30, -22, 20], "target": [8.5, 6.5, 5.5], "up": [0, 0, 1], "fov_deg": 40}
+
+
+def field(dtype) -> np.ndarray:
+    """A curved field with detail at the voxel scale, over most of the dtype's range (signed: negative
+    values included, so the offset-binary encoding is exercised)."""
+    k, j, i = np.mgrid[0:12, 0:14, 0:18].astype(np.float64)
+    f = np.sin(0.7 * i) * np.cos(0.5 * j) + 0.4 * np.sin(0.9 * k + 0.3 * i)  # in [-1.4, 1.4]
+    if dtype == np.float32:
+        return (300.0 * f).astype(np.float32)
+    info = np.iinfo(dtype)
+    lo, hi = float(info.min), float(info.max)
+    return np.round(lo + (f + 1.4) / 2.8 * (hi - lo)).astype(dtype)
+
+
+def tf_for(data: np.ndarray) -> dict:
+    lo, hi = float(data.min()), float(data.max())
+    mid = 0.5 * (lo + hi)
+    return {"color": [[lo, 0.9, 0.4, 0.1], [hi, 0.2, 0.6, 1.0]],
+            "opacity": [[lo, 0.0], [mid, 0.05], [hi, 0.6]], "unit_distance": 2.0}
+
+
+def frames(gl, renderer, vol, sc):
+    """(8-fetch frame, corner-texture frame) of one plan; the renderer picks corners by itself."""
+    plan = build_plan(sc, vol, renderer.settings)
+    twin = corners_variant(plan.defines)
+    assert twin is not None
+    with_corners, _ = gl.call(lambda ctx: renderer.render(vol, plan))
+    assert gl.call(lambda ctx: renderer.textures._textures[vol.id].corners) is not None
+    plan_8 = build_plan(sc, vol, renderer.settings)
+    eight = gl.call(lambda ctx: _render_8(renderer, vol, plan_8))
+    return eight, with_corners
+
+
+def _render_8(renderer, vol, plan):
+    """The 8-fetch variant: hide the corner texture for one frame."""
+    tex = renderer.textures._textures[vol.id]
+    saved, tex.corners = tex.corners, None
+    budget, renderer.textures.budget = renderer.textures.budget, renderer.textures.bytes_used  # no room
+    try:
+        image, _ = renderer.render(vol, plan)
+    finally:
+        renderer.textures.budget = budget
+        tex.corners = saved
+    return image
+
+
+def test_corner_texels_hold_each_texels_x_y_and_xy_neighbours():
+    a = np.arange(2 * 3 * 4).reshape(2, 3, 4)
+    c = corner_texels(a)
+    assert c.shape == (2, 3, 4, 4)
+    assert list(c[1, 0, 0]) == [a[1, 0, 0], a[1, 0, 1], a[1, 1, 0], a[1, 1, 1]]
+    assert list(c[0, 2, 3]) == [a[0, 2, 3]] * 4  # the far corner repeats itself
+    assert list(c[0, 1, 3]) == [a[0, 1, 3], a[0, 1, 3], a[0, 2, 3], a[0, 2, 3]]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
+@pytest.mark.parametrize("extra", [{}, {"interpolation": "nearest"}, {"preintegration": True},
+                                   {"preintegration": False, "volume_model": "emission"}])
+def test_corner_gradient_frames_equal_the_8_fetch_frames(gl, renderer, dtype, extra):
+    data = field(dtype)
+    vol = volume(data, spacing=(1.0, 0.8, 1.3))
+    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data),
+               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **extra)
+    eight, corners = frames(gl, renderer, vol, sc)
+    assert (eight[..., 3] > 0.2).sum() > 300  # the field shows
+    lit = eight[..., :3].std()
+    assert lit > 0.02  # and is shaded, not flat
+    np.testing.assert_array_equal(corners, eight)
+    renderer.schedule_release(vol.id)
+    gl.call(lambda ctx: renderer.release_pending())
+
+
+def test_corner_texture_is_counted_released_and_skipped_when_over_budget(gl, tmp_path):
+    data = field(np.uint16)
+    vol = volume(data)
+    sc = scene(width=24, height=24, camera=CAM, transfer_function=tf_for(data), shading={})
+    settings = Settings(data_dir=tmp_path, demo_volume=False)
+    r = gl.call(lambda ctx: Renderer(ctx, settings, compile_all=False), timeout=120)
+    try:
+        plan = build_plan(sc, vol, settings)
+        with_corners, _ = gl.call(lambda ctx: r.render(vol, plan))
+        tex = r.textures._textures[vol.id]
+        assert tex.corners is not None
+        assert tex.total_bytes == 5 * data.nbytes + tex.bricks.nbytes  # the volume, 4x it, the bricks
+        r.schedule_release(vol.id)
+        gl.call(lambda ctx: r.release_pending())
+        assert r.textures.bytes_used == 0
+
+        # a budget with room for the volume and its bricks but not 4x more: no corner texture, same frame
+        r.textures.budget = 2 * data.nbytes
+        without, _ = gl.call(lambda ctx: r.render(vol, plan))
+        assert r.textures._textures[vol.id].corners is None
+        np.testing.assert_array_equal(without, with_corners)
+    finally:
+        gl.call(lambda ctx: r.release())
