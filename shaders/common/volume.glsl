@@ -3,6 +3,10 @@
 //   linear:  GL's trilinear filter at (p + 0.5) / n (exact to ~6e-8 for R16 / R32F on llvmpipe; R8 and
 //            every format on discrete GPUs filter with 8-bit weights: up to 1/256 of a cell's step)
 //   nearest: the sample floor(p + 0.5) per axis, fetched exactly (texelFetch, no filter ambiguity)
+//   linear with GRADIENT_CORNERS (shaded composite, when the corner texture fits the GPU budget): the
+//            exact trilinear interpolant of the cell's 8 samples from 2 fetches of u_corners (below), no
+//            filter weights involved: exact for R8 too, and 12-21 % faster than the filter on 8-bit data
+//            (docs/performance.md)
 // The gradient is always that of the trilinear reconstruction (the contract says so whatever the
 // interpolation), in WORLD units.
 
@@ -17,9 +21,35 @@ float value_nearest(vec3 p) {
     return to_data(texelFetch(u_volume, i, 0).r);
 }
 
+#if GRADIENT_CORNERS
+// The corner texture (server/render/textures.py): texel (i, j, k) holds the volume's texels (i, j, k),
+// (i+1, j, k), (i, j+1, k), (i+1, j+1, k) as RGBA, so a cell's 8 samples come in 2 fetches. The cell is
+// floor(p) clamped to the last one (every axis has at least 2 samples), f the position inside it.
+uniform sampler3D u_corners;
+
+void corner_cell(vec3 p, out vec3 f, out vec4 z0, out vec4 z1) {
+    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
+    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
+    f = q - vec3(i0);
+    z0 = texelFetch(u_corners, i0, 0);                   // (c000, c100, c010, c110)
+    z1 = texelFetch(u_corners, i0 + ivec3(0, 0, 1), 0);  // (c001, c101, c011, c111)
+}
+
+float value_corners(vec3 p) {
+    vec3 f;
+    vec4 z0, z1;
+    corner_cell(p, f, z0, z1);
+    vec4 z = mix(z0, z1, f.z);
+    vec2 y = mix(z.xz, z.yw, f.x);  // along x at j and j + 1
+    return to_data(mix(y.x, y.y, f.y));
+}
+#endif
+
 float sample_value(vec3 p) {
 #if INTERPOLATION == INTERP_NEAREST
     return value_nearest(p);
+#elif GRADIENT_CORNERS
+    return value_corners(p);
 #else
     return value_linear(p);
 #endif
@@ -40,25 +70,23 @@ vec3 gradient_world(vec3 p) {
 // samples fetched exactly (no filtering error). The result is the world gradient times u_value_norm (a
 // power of two ~ 1 / max|v|): only its direction and the vanishing test are used, and differences of
 // values near the float32 limit would overflow unscaled.
-// GRADIENT_CORNERS (shaded composite, when the corner texture fits the GPU budget; server/render/
-// textures.py): u_corners holds texels (i, j, k), (i+1, j, k), (i, j+1, k), (i+1, j+1, k) as RGBA, so
-// the same 8 numbers come in 2 fetches instead of 8: identical pixels, less time on llvmpipe.
-#if GRADIENT_CORNERS
-uniform sampler3D u_corners;
-#else
+// GRADIENT_CORNERS: the same 8 numbers from 2 fetches of the corner texture instead of 8 (identical
+// gradients, less time on llvmpipe).
+#if !GRADIENT_CORNERS
 float texel_at(ivec3 i) { return texelFetch(u_volume, i, 0).r; }
 #endif
 
 vec3 gradient_world(vec3 p) {
-    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
-    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
-    vec3 f = q - vec3(i0);
 #if GRADIENT_CORNERS
-    vec4 z0 = texelFetch(u_corners, i0, 0);
-    vec4 z1 = texelFetch(u_corners, i0 + ivec3(0, 0, 1), 0);
+    vec3 f;
+    vec4 z0, z1;
+    corner_cell(p, f, z0, z1);
     float c000 = z0.x, c100 = z0.y, c010 = z0.z, c110 = z0.w;
     float c001 = z1.x, c101 = z1.y, c011 = z1.z, c111 = z1.w;
 #else
+    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
+    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
+    vec3 f = q - vec3(i0);
     float c000 = texel_at(i0);
     float c100 = texel_at(i0 + ivec3(1, 0, 0));
     float c010 = texel_at(i0 + ivec3(0, 1, 0));

@@ -1,7 +1,8 @@
 """The corner texture (server/render/textures.py): shaded composite takes the exact trilinear gradient's
-8 samples from 2 RGBA fetches instead of 8. The pixels must be the 8-fetch path's, bit for bit, for every
-stored format, interpolation and integrator; its memory is counted, released with the volume, and a
-volume whose corner texture does not fit the budget renders the same frame without one."""
+8 samples from 2 RGBA fetches instead of 8, and linear values the exact trilinear interpolant of the same
+texels. Nearest frames must be the 8-fetch path's bit for bit, linear ones the exactly filtered frame;
+its memory is counted, released with the volume, and a volume whose corner texture does not fit the
+budget renders without one."""
 
 from __future__ import annotations
 
@@ -72,19 +73,47 @@ def test_corner_texels_hold_each_texels_x_y_and_xy_neighbours():
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
-@pytest.mark.parametrize("extra", [{}, {"interpolation": "nearest"}, {"preintegration": True},
-                                   {"preintegration": False, "volume_model": "emission"}])
-def test_corner_gradient_frames_equal_the_8_fetch_frames(gl, renderer, dtype, extra):
+@pytest.mark.parametrize("integrator", [{"preintegration": True},
+                                        {"preintegration": False, "volume_model": "emission"}])
+def test_nearest_frames_equal_the_8_fetch_frames_bit_for_bit(gl, renderer, dtype, integrator):
+    """Nearest values are fetched as before; the gradient's 8 numbers are the same numbers."""
     data = field(dtype)
     vol = volume(data, spacing=(1.0, 0.8, 1.3))
-    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data),
-               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **extra)
+    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data), interpolation="nearest",
+               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **integrator)
     eight, corners = frames(gl, renderer, vol, sc)
     assert (eight[..., 3] > 0.2).sum() > 300  # the field shows
-    lit = eight[..., :3].std()
-    assert lit > 0.02  # and is shaded, not flat
+    assert eight[..., :3].std() > 0.02  # and is shaded, not flat
     np.testing.assert_array_equal(corners, eight)
     renderer.schedule_release(vol.id)
+    gl.call(lambda ctx: renderer.release_pending())
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
+@pytest.mark.parametrize("integrator", [{"preintegration": True},
+                                        {"preintegration": False, "volume_model": "emission"}])
+def test_linear_values_from_the_corners_are_the_exact_trilinear_ones(gl, renderer, dtype, integrator):
+    """Linear values come from the corner texels too, interpolated in float32 without filter weights: for
+    16-bit and float data the frame is the filtered one (llvmpipe filters those exactly), for 8-bit data
+    it is closer to the exact interpolant (a float32 copy of the data, filtered exactly) than llvmpipe's
+    ~8-bit-weighted R8 filter is."""
+    data = field(dtype)
+    spacing = (1.0, 0.8, 1.3)
+    vol = volume(data, spacing=spacing)
+    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data),
+               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **integrator)
+    eight, corners = frames(gl, renderer, vol, sc)
+    assert (eight[..., 3] > 0.2).sum() > 300
+    exact_copy = volume(data.astype(np.float32), spacing=spacing)
+    exact, _ = frames(gl, renderer, exact_copy, sc)
+    if data.dtype.itemsize > 1:
+        np.testing.assert_allclose(corners, eight, atol=2e-5)
+    else:
+        rms = lambda a: float(np.sqrt(np.mean((a - exact) ** 2)))  # noqa: E731
+        assert rms(corners) < rms(eight) / 3, (rms(corners), rms(eight))
+        assert np.abs(corners - eight).max() < 2e-2  # the same picture
+    for v in (vol, exact_copy):
+        renderer.schedule_release(v.id)
     gl.call(lambda ctx: renderer.release_pending())
 
 
@@ -104,10 +133,11 @@ def test_corner_texture_is_counted_released_and_skipped_when_over_budget(gl, tmp
         gl.call(lambda ctx: r.release_pending())
         assert r.textures.bytes_used == 0
 
-        # a budget with room for the volume and its bricks but not 4x more: no corner texture, same frame
+        # a budget with room for the volume and its bricks but not 4x more: no corner texture, the same
+        # frame (16-bit data: llvmpipe's filter is exact there)
         r.textures.budget = 2 * data.nbytes
         without, _ = gl.call(lambda ctx: r.render(vol, plan))
         assert r.textures._textures[vol.id].corners is None
-        np.testing.assert_array_equal(without, with_corners)
+        np.testing.assert_allclose(without, with_corners, atol=2e-5)
     finally:
         gl.call(lambda ctx: r.release())
