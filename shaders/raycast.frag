@@ -41,6 +41,9 @@
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: the exact gradient from the corner texture (renderer's choice), volume.glsl
 #endif
+#ifndef PREINTEGRATION
+#define PREINTEGRATION 0  // 1: composite's pre-integrated segments (modes/composite.glsl)
+#endif
 
 #include "common/defines.glsl"
 #include "common/uniforms.glsl"

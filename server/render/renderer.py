@@ -146,7 +146,7 @@ class Renderer:
         t0 = time.perf_counter()
         vol = self.textures.get(volume)
         defines, corners = plan.defines, None
-        twin = corners_variant(defines)
+        twin = corners_variant(defines, volume.data.dtype.itemsize)
         if twin is not None and (corners := self.textures.corners(volume)) is not None:
             defines = twin  # the same pixels from 2 fetches a gradient instead of 8
         prog, vao = self.programs.get(defines)

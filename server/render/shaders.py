@@ -125,11 +125,18 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
     return d
 
 
-def corners_variant(defines: dict[str, str | int]) -> dict[str, str | int] | None:
-    """The twin of a shaded composite variant that takes its exact gradient from the corner texture
-    (GRADIENT_CORNERS, common/volume.glsl; the renderer uses it when that texture fits the GPU budget);
-    None for every other variant (an isosurface takes one gradient per pixel: not worth the memory)."""
-    if defines.get("MODE") != MODES["composite"] or not defines.get("SHADING") or defines.get("GRADIENT_TEXTURE"):
+def corners_variant(defines: dict[str, str | int], itemsize: int) -> dict[str, str | int] | None:
+    """The twin of a composite variant that reads the corner texture (GRADIENT_CORNERS, common/volume.glsl;
+    the renderer uses it when that texture fits the GPU budget), for data of `itemsize` bytes a sample:
+    shaded composites (the exact gradient from 2 fetches; trapezoidal ones exact linear values too), and
+    unshaded trapezoidal linear composites of 8-bit data (exact linear values, where llvmpipe's filter has
+    ~8-bit weights: 15 % faster at the default step, docs/performance.md; for 16-bit data it measured
+    5-14 % slower). None for every other variant (an isosurface takes one gradient per pixel: not worth
+    the memory)."""
+    if defines.get("MODE") != MODES["composite"] or defines.get("GRADIENT_TEXTURE"):
+        return None
+    exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and not defines.get("PREINTEGRATION")
+    if not defines.get("SHADING") and not (itemsize == 1 and exact_values):
         return None
     return {**defines, "GRADIENT_CORNERS": 1}
 
@@ -140,8 +147,9 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
 
 
 def all_variants() -> list[dict[str, str | int]]:
-    """Every distinct program a scene can ask for (34 of them: 20, 6 pre-integrated composites, 2 linear
-    isosurfaces with exact values for 8-bit data, and the 6 shaded composites' corner-texture twins).
+    """Every distinct program a scene can ask for (37 of them: 20, 6 pre-integrated composites, 2 linear
+    isosurfaces with exact values for 8-bit data, and the corner-texture twins of the 6 shaded and the 3
+    unshaded trapezoidal linear composites).
     Not among them: the precomputed-gradient variants (gradient_texture), which no scene asks for
     (measured, docs/performance.md); they compile on use."""
     seen: dict[tuple, dict] = {}
@@ -149,7 +157,7 @@ def all_variants() -> list[dict[str, str | int]]:
         MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
     ):
         d = variant(mode, model, interp, shading, pre, False, exact)
-        for v in (d, corners_variant(d)):
+        for v in (d, corners_variant(d, 1)):
             if v is not None:
                 seen.setdefault(tuple(sorted(v.items())), v)
     return list(seen.values())

@@ -22,11 +22,12 @@ Each volume's brick grids for empty-space skipping (server/render/bricks.py) are
 in the same byte budget (other volumes are evicted if they push the total over) and released with the
 volume.
 
-Shaded composite frames also get a CORNER texture, made on the first such frame: texel (i, j, k) holds the
-four stored texels (i, j, k), (i + 1, j, k), (i, j + 1, k), (i + 1, j + 1, k) (clamped at the last
-sample) as RGBA of the volume's own format, so the exact trilinear gradient (common/volume.glsl) needs 2
-texelFetch instead of 8 from the same numbers: identical pixels, 24-37 % less time a shaded frame for
-8-bit data and 10-22 % for 16-bit (docs/performance.md). It costs 4x the volume's bytes and is made only when it fits
+Shaded composite frames (and unshaded trapezoidal ones of 8-bit data) also get a CORNER texture, made on
+the first such frame: texel (i, j, k) holds the four stored texels (i, j, k), (i + 1, j, k), (i, j + 1, k),
+(i + 1, j + 1, k) (clamped at the last sample) as RGBA of the volume's own format, so the exact trilinear
+gradient (common/volume.glsl) needs 2 texelFetch instead of 8 from the same numbers, and the exact linear
+value comes from the same 2: 24-37 % less time a shaded frame for 8-bit data and 10-22 % for 16-bit
+(docs/performance.md; shaders.corners_variant says which variants). It costs 4x the volume's bytes and is made only when it fits
 the budget beside what is already resident (it never evicts another volume; without it the 8-fetch path
 runs).
 

@@ -3,10 +3,13 @@
 //   linear:  GL's trilinear filter at (p + 0.5) / n (exact to ~6e-8 for R16 / R32F on llvmpipe; R8 and
 //            every format on discrete GPUs filter with 8-bit weights: up to 1/256 of a cell's step)
 //   nearest: the sample floor(p + 0.5) per axis, fetched exactly (texelFetch, no filter ambiguity)
-//   linear with GRADIENT_CORNERS (shaded composite, when the corner texture fits the GPU budget): the
-//            exact trilinear interpolant of the cell's 8 samples from 2 fetches of u_corners (below), no
-//            filter weights involved: exact for R8 too, and 12-21 % faster than the filter on 8-bit data
-//            (docs/performance.md)
+//   linear with GRADIENT_CORNERS and without PREINTEGRATION (trapezoidal composite, when the corner
+//            texture fits the GPU budget): the exact trilinear interpolant of the cell's 8 samples from 2
+//            fetches of u_corners (below), no filter weights involved: exact for R8 too, and 12-21 %
+//            faster than the filter on 8-bit data (docs/performance.md). Not with pre-integration: its
+//            table is exact at integer values, which llvmpipe's R8 filter returns, and exact non-integer
+//            values show the table's interpolation error on thin TF spikes (0.043 in alpha,
+//            tests/gl/test_preintegration.py's spike) instead of the filter's.
 // The gradient is always that of the trilinear reconstruction (the contract says so whatever the
 // interpolation), in WORLD units.
 
@@ -20,6 +23,8 @@ float value_nearest(vec3 p) {
     ivec3 i = clamp(ivec3(floor(p + 0.5)), ivec3(0), ivec3(u_dims) - 1);
     return to_data(texelFetch(u_volume, i, 0).r);
 }
+
+#define VALUE_CORNERS (GRADIENT_CORNERS && !PREINTEGRATION && INTERPOLATION == INTERP_LINEAR)
 
 #if GRADIENT_CORNERS
 // The corner texture (server/render/textures.py): texel (i, j, k) holds the volume's texels (i, j, k),
@@ -35,6 +40,7 @@ void corner_cell(vec3 p, out vec3 f, out vec4 z0, out vec4 z1) {
     z1 = texelFetch(u_corners, i0 + ivec3(0, 0, 1), 0);  // (c001, c101, c011, c111)
 }
 
+#if VALUE_CORNERS
 float value_corners(vec3 p) {
     vec3 f;
     vec4 z0, z1;
@@ -44,11 +50,12 @@ float value_corners(vec3 p) {
     return to_data(mix(y.x, y.y, f.y));
 }
 #endif
+#endif
 
 float sample_value(vec3 p) {
 #if INTERPOLATION == INTERP_NEAREST
     return value_nearest(p);
-#elif GRADIENT_CORNERS
+#elif VALUE_CORNERS
     return value_corners(p);
 #else
     return value_linear(p);

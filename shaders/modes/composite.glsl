@@ -17,9 +17,6 @@
 //   emission:            E += (c_a sigma_a + c_b sigma_b) / 2 len; pixel = min(background + E, 1)
 //   absorption:          pixel = T background
 // alpha = 1 - T in every model. Early termination at T < ERT_TRANSMITTANCE (see defines.glsl).
-#ifndef PREINTEGRATION
-#define PREINTEGRATION 0
-#endif
 
 #if PREINTEGRATION
 uniform sampler2D u_preint;  // (N x N) RGBA32F: [back, front] -> (C rgb premultiplied, alpha) for u_step

@@ -1,6 +1,7 @@
 """The corner texture (server/render/textures.py): shaded composite takes the exact trilinear gradient's
-8 samples from 2 RGBA fetches instead of 8, and linear values the exact trilinear interpolant of the same
-texels. Nearest frames must be the 8-fetch path's bit for bit, linear ones the exactly filtered frame;
+8 samples from 2 RGBA fetches instead of 8, and trapezoidal composites take linear values as the exact
+trilinear interpolant of the same texels. Frames whose values are fetched as before must be the 8-fetch
+path's bit for bit, the others the exactly filtered frame;
 its memory is counted, released with the volume, and a volume whose corner texture does not fit the
 budget renders without one."""
 
@@ -41,7 +42,7 @@ def tf_for(data: np.ndarray) -> dict:
 def frames(gl, renderer, vol, sc):
     """(8-fetch frame, corner-texture frame) of one plan; the renderer picks corners by itself."""
     plan = build_plan(sc, vol, renderer.settings)
-    twin = corners_variant(plan.defines)
+    twin = corners_variant(plan.defines, vol.data.dtype.itemsize)
     assert twin is not None
     with_corners, _ = gl.call(lambda ctx: renderer.render(vol, plan))
     assert gl.call(lambda ctx: renderer.textures._textures[vol.id].corners) is not None
@@ -73,14 +74,17 @@ def test_corner_texels_hold_each_texels_x_y_and_xy_neighbours():
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
-@pytest.mark.parametrize("integrator", [{"preintegration": True},
-                                        {"preintegration": False, "volume_model": "emission"}])
-def test_nearest_frames_equal_the_8_fetch_frames_bit_for_bit(gl, renderer, dtype, integrator):
-    """Nearest values are fetched as before; the gradient's 8 numbers are the same numbers."""
+@pytest.mark.parametrize("extra", [{"interpolation": "nearest", "preintegration": True},
+                                   {"interpolation": "nearest", "preintegration": False, "volume_model": "emission"},
+                                   {"preintegration": True}])
+def test_frames_with_the_values_fetched_as_before_equal_the_8_fetch_frames_bit_for_bit(gl, renderer, dtype,
+                                                                                       extra):
+    """Nearest values, and linear ones under pre-integration, are fetched as before; the gradient's 8
+    numbers are the same numbers."""
     data = field(dtype)
     vol = volume(data, spacing=(1.0, 0.8, 1.3))
-    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data), interpolation="nearest",
-               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **integrator)
+    sc = scene(width=40, height=36, camera=CAM, transfer_function=tf_for(data),
+               shading={"specular": 0.5, "shininess": 12}, sample_distance=0.4, **extra)
     eight, corners = frames(gl, renderer, vol, sc)
     assert (eight[..., 3] > 0.2).sum() > 300  # the field shows
     assert eight[..., :3].std() > 0.02  # and is shaded, not flat
@@ -90,10 +94,11 @@ def test_nearest_frames_equal_the_8_fetch_frames_bit_for_bit(gl, renderer, dtype
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
-@pytest.mark.parametrize("integrator", [{"preintegration": True},
+@pytest.mark.parametrize("integrator", [{"preintegration": False},
                                         {"preintegration": False, "volume_model": "emission"}])
 def test_linear_values_from_the_corners_are_the_exact_trilinear_ones(gl, renderer, dtype, integrator):
-    """Linear values come from the corner texels too, interpolated in float32 without filter weights: for
+    """Trapezoidal composites take linear values from the corner texels too, interpolated in float32
+    without filter weights: for
     16-bit and float data the frame is the filtered one (llvmpipe filters those exactly), for 8-bit data
     it is closer to the exact interpolant (a float32 copy of the data, filtered exactly) than llvmpipe's
     ~8-bit-weighted R8 filter is."""
@@ -114,6 +119,25 @@ def test_linear_values_from_the_corners_are_the_exact_trilinear_ones(gl, rendere
         assert np.abs(corners - eight).max() < 2e-2  # the same picture
     for v in (vol, exact_copy):
         renderer.schedule_release(v.id)
+    gl.call(lambda ctx: renderer.release_pending())
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.float32])
+def test_unshaded_composite_reads_exact_values_from_the_corners_for_8_bit_data_only(gl, renderer, dtype):
+    data = field(dtype)
+    vol = volume(data)
+    sc = scene(width=32, height=30, camera=CAM, transfer_function=tf_for(data), sample_distance=0.4)
+    plan = build_plan(sc, vol, renderer.settings)
+    frame, _ = gl.call(lambda ctx: renderer.render(vol, plan))
+    made = gl.call(lambda ctx: renderer.textures._textures[vol.id].corners) is not None
+    assert made == (data.dtype.itemsize == 1)
+    assert (frame[..., 3] > 0.2).sum() > 100
+    if made:
+        exact_copy = volume(data.astype(np.float32))
+        exact, _ = gl.call(lambda ctx: renderer.render(exact_copy, build_plan(sc, exact_copy, renderer.settings)))
+        np.testing.assert_allclose(frame, exact, atol=2e-5)  # exact trilinear values, not 8-bit weights
+        renderer.schedule_release(exact_copy.id)
+    renderer.schedule_release(vol.id)
     gl.call(lambda ctx: renderer.release_pending())
 
 
