@@ -151,8 +151,12 @@ def test_orbit_drops_stale_states_and_refines(page):
     last = log.bodies[-1]
     assert last["format"] == "png"
     interactive = [b for b in log.bodies if b["format"] == "jpeg"]
-    assert interactive and all(b["width"] < last["width"] for b in interactive)
-    assert all(b["sample_distance"] > 0 for b in interactive)
+    # interactive frames: never larger than the still (smaller while frames are slow: the page adapts
+    # their size to its time target, up to the still's size when the server is fast) and at least twice
+    # the still's sample distance
+    assert interactive and all(b["width"] <= last["width"] for b in interactive)
+    still_d = last["sample_distance"] or page.evaluate("window.voxcast.viewer.stillDistance")
+    assert still_d and all(b["sample_distance"] >= 2 * still_d * (1 - 1e-9) for b in interactive)
     assert last["camera"]["position"][0] != pytest.approx(0.0)  # the eye moved round
     pan = RenderLog(page)
     page.keyboard.down("Shift")
