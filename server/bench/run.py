@@ -58,8 +58,12 @@ def parse(argv):
     p.add_argument("--peer", default="", metavar="cpu,gpu",
                    help="compare with VTK's CPU and/or GPU volume mapper at equal error instead (the `peer` "
                         "extra: pip install vtk); writes peer.json (server/bench/peer.py)")
-    p.add_argument("--ct-size", type=int, default=256,
-                   help="--peer: the CT phantom's width (n x n x 0.75 n voxels; default 256)")
+    p.add_argument("--fps", action="store_true",
+                   help="warm frames per second of every scene, still and interactive, at --size (default 1024) "
+                        "with the CT phantom at --ct-size (the GPU-host check; server/bench/fps.py)")
+    p.add_argument("--ct-size", type=int, default=None,
+                   help="--peer / --fps: the CT phantom's width (n x n x 0.75 n voxels; default 256 for --peer, "
+                        "512 for --fps)")
     p.add_argument("--peer-distances", default="2,1,0.5,0.25",
                    help="--peer: sample distances in voxels (smallest spacing), every renderer")
     p.add_argument("--peer-error", type=float, default=None,
@@ -135,9 +139,15 @@ def is_default(row: dict) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
+    if args.fps:
+        from server.bench.fps import run_fps
+
+        args.ct_size = args.ct_size or 512
+        return run_fps(args)
     if args.peer:
         from server.bench.peer_run import run_peer
 
+        args.ct_size = args.ct_size or 256
         return run_peer(args)
     from server.bench.plot import markdown_table
 

@@ -1,0 +1,69 @@
+"""`voxcast bench --fps`: warm frames per second of every benchmark scene, still and interactive.
+
+The GPU-host check of issue #8 (1024x1024 frames of a 512^3-class volume; on a CPU host it runs the same,
+slowly): the CT-like phantom at `--ct-size` (default 512: 512 x 512 x 384 int16) and the real MRI when
+../shared/data has it, each benchmark scene at its service defaults (`sample_distance` null) in `quality`
+"still" and "interactive", `--size` x `--size` pixels (default 1024). Per point: the first frame (texture
+upload, brick grids, corner texture, TF tables) and the median of `--repeats` warm frames of the renderer
+(draw + read-back, as the service runs it; no encoding). Prints a table and writes fps.json with the GL
+device's vendor and renderer strings.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+from server.api.schemas import Scene
+from server.bench.scenes import bench_scenes, ct_phantom, mri_head
+
+
+def run_fps(args) -> int:
+    from server.bench.run import GLBench
+    from server.render.plan import build_plan
+    from server.volumes.model import Volume
+
+    size = args.size or 1024
+    t = time.perf_counter()
+    vols = {"ct_phantom": ct_phantom(args.ct_size)}
+    if args.mri.exists():
+        import server.bench.scenes as sc_mod
+
+        sc_mod.MRI_PATH = args.mri
+        vols["mri_ch2"] = mri_head()
+    print(f"volumes ready in {time.perf_counter() - t:.0f} s: "
+          + ", ".join(f"{k} {list(v.data.shape[::-1])} {v.data.dtype}" for k, v in vols.items()), flush=True)
+    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
+              if s.volume in vols and (not args.scenes or s.name in args.scenes.split(","))]
+    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
+    gl = GLBench()
+    vendor = gl.gl.call(lambda ctx: ctx.info.get("GL_VENDOR", "?"))
+    print(f"GL: {vendor} / {gl.device}; {size}x{size}, {args.repeats} warm frames a point", flush=True)
+    print(f"{'scene':22} {'quality':12} {'first ms':>9} {'warm ms':>9} {'fps':>7} {'step':>7}")
+    rows = []
+    try:
+        for bs in scenes:
+            vol = volumes[bs.volume]
+            for quality in ("still", "interactive"):
+                scene = Scene.model_validate({**bs.scene, "width": size, "height": size, "format": "png",
+                                              "quality": quality})
+                plan = build_plan(scene, vol, gl.settings)
+                first = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1]
+                warm = [gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1]
+                        for _ in range(args.repeats)]
+                ms = statistics.median(warm)
+                row = {"scene": bs.name, "volume": bs.volume, "dims": list(vol.dims), "quality": quality,
+                       "width": size, "height": size, "sample_distance": plan.sample_distance,
+                       "first_ms": first, "warm_ms": warm, "median_ms": ms, "fps": 1e3 / ms}
+                rows.append(row)
+                print(f"{bs.name:22} {quality:12} {first:9.1f} {ms:9.1f} {1e3 / ms:7.1f} "
+                      f"{plan.sample_distance:7.3g}", flush=True)
+    finally:
+        gl.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta = {"gl_vendor": vendor, "gl_renderer": gl.device, "size": size, "repeats": args.repeats,
+            "volumes": {k: list(v.data.shape[::-1]) for k, v in vols.items()}}
+    (args.out / "fps.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    print(f"wrote {args.out / 'fps.json'}")
+    return 0

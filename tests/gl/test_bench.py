@@ -1,0 +1,51 @@
+"""The benchmark commands a reader is told to run: `voxcast bench --fps` end to end (tiny), and the
+equal-error arithmetic of the peer comparison."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from server.bench.peer import pareto, time_at_error
+from server.bench.peer_run import compare
+from server.bench.run import main
+
+
+def test_fps_reports_every_ct_scene_in_both_qualities(tmp_path):
+    rc = main(["--fps", "--size", "24", "--ct-size", "20", "--repeats", "2", "--out", str(tmp_path),
+               "--mri", str(tmp_path / "no-mri.nii.gz")])
+    assert rc == 0
+    out = json.loads((tmp_path / "fps.json").read_text())
+    assert out["meta"]["volumes"] == {"ct_phantom": [20, 20, 15]} and out["meta"]["gl_renderer"]
+    rows = {(r["scene"], r["quality"]): r for r in out["rows"]}
+    scenes = {s for s, _ in rows}
+    assert scenes == {"ct_composite", "ct_composite_shaded", "ct_mip", "ct_iso_bone"}
+    for s in scenes:
+        still, inter = rows[(s, "still")], rows[(s, "interactive")]
+        assert len(still["warm_ms"]) == 2 and still["fps"] == pytest.approx(1e3 / still["median_ms"])
+        assert inter["sample_distance"] == pytest.approx(2 * still["sample_distance"])
+
+
+def test_pareto_and_time_at_error():
+    pts = [(1e-2, 10.0), (5e-3, 40.0), (2e-3, 100.0), (6e-3, 50.0)]  # (6e-3, 50) is beaten by (5e-3, 40)
+    assert pareto(pts) == [(2e-3, 100.0), (5e-3, 40.0), (1e-2, 10.0)]
+    assert time_at_error(pts, 1e-3) is None  # below every error: not reached
+    assert time_at_error(pts, 5e-3) == pytest.approx(40.0)
+    assert time_at_error(pts, 1e-1) == 10.0  # above the coarsest point: its time
+    mid = time_at_error(pts, (5e-3 * 1e-2) ** 0.5)  # log-log halfway between two front points
+    assert mid == pytest.approx((40.0 * 10.0) ** 0.5)
+
+
+def test_compare_takes_the_level_above_both_floors_and_the_ratio_along_the_peer_front():
+    pts = {"voxcast_still": [{"rmse": 1e-3, "ms": 100.0}, {"rmse": 4e-3, "ms": 20.0}],
+           "voxcast_interactive": [{"rmse": 5e-3, "ms": 8.0}],
+           "vtk_cpu": [{"rmse": 4e-3, "ms": 80.0}, {"rmse": 2e-2, "ms": 16.0}]}
+    c = compare(pts)["vtk_cpu"]
+    assert c["level"] == pytest.approx(1.1 * 4e-3)  # VTK's floor is the larger
+    w = math.log(1.1) / math.log(2e-2 / 4e-3)  # log-log between VTK's two points
+    assert c["peer_ms"] == pytest.approx(80.0 * (16.0 / 80.0) ** w)
+    assert c["voxcast_ms"] < c["voxcast_still_ms"]  # the interactive point is the faster service setting
+    lo, hi = c["ratio_along_peer_front"]
+    assert lo == pytest.approx(16.0 / 8.0) and hi == pytest.approx(80.0 / 20.0)
