@@ -29,7 +29,7 @@ import numpy as np
 
 from server.core.transfer import TransferTable, piecewise
 
-BRICK = 8  # cells per brick edge (16 not measured yet: fewer tests per ray, coarser skipping)
+BRICK = 8  # cells per brick edge (16 measured: no difference beyond run-to-run noise, docs/performance.md)
 RANGE_MARGIN = 1e-4  # of the data's span, added to each side of a brick's range
 OCCUPANCY_KEPT = 8  # per volume: per-TF grids kept (a TF editor cycles through a few)
 
