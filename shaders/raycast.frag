@@ -39,7 +39,7 @@
 #define GRADIENT_TEXTURE 0  // 1: precomputed gradients (measured, unused), common/volume.glsl
 #endif
 #ifndef GRADIENT_CORNERS
-#define GRADIENT_CORNERS 0  // 1: the exact gradient from the corner texture (renderer's choice), volume.glsl
+#define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl
 #endif
 #ifndef PREINTEGRATION
 #define PREINTEGRATION 0  // 1: composite's pre-integrated segments (modes/composite.glsl)

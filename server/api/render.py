@@ -28,8 +28,8 @@ router = APIRouter(tags=["render"])
     responses={
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
-            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, X-Render-Size "
-            "(the ray-cast width x height), ETag",
+            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, "
+            "X-Render-Size (the ray-cast width x height), ETag",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
     },

@@ -135,9 +135,9 @@ class Scene(BaseModel):
     )
     resolution_scale: Annotated[float, Field(ge=0.125, le=1.0, allow_inf_nan=False)] | None = Field(
         default=None,
-        description="extension: ray-cast ceil(width * s) x ceil(height * s) pixels and upscale them bilinearly "
-        "on the server to width x height (VTK's ImageSampleDistance is 1 / s); null = 1 for 'still', 0.5 for "
-        "'interactive' (docs/performance.md)",
+        description="extension: ray-cast ceil(width * s) x ceil(height * s) pixels and upscale them "
+        "bilinearly on the server to width x height (VTK's ImageSampleDistance is 1 / s); null = 1 for "
+        "'still', 0.5 for 'interactive' (docs/performance.md)",
     )
 
     @model_validator(mode="after")

@@ -59,11 +59,11 @@ def parse(argv):
                    help="compare with VTK's CPU and/or GPU volume mapper at equal error instead (the `peer` "
                         "extra: pip install vtk); writes peer.json (server/bench/peer.py)")
     p.add_argument("--fps", action="store_true",
-                   help="warm frames per second of every scene, still and interactive, at --size (default 1024) "
-                        "with the CT phantom at --ct-size (the GPU-host check; server/bench/fps.py)")
+                   help="warm frames per second of every scene, still and interactive, at --size (default "
+                        "1024) with the CT phantom at --ct-size (the GPU-host check; server/bench/fps.py)")
     p.add_argument("--ct-size", type=int, default=None,
-                   help="--peer / --fps: the CT phantom's width (n x n x 0.75 n voxels; default 256 for --peer, "
-                        "512 for --fps)")
+                   help="--peer / --fps: the CT phantom's width (n x n x 0.75 n voxels; default 256 for "
+                        "--peer, 512 for --fps)")
     p.add_argument("--peer-distances", default="2,1,0.5,0.25",
                    help="--peer: sample distances in voxels (smallest spacing), every renderer")
     p.add_argument("--peer-error", type=float, default=None,

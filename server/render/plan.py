@@ -282,8 +282,6 @@ def use_preintegration(scene, volume: Volume) -> bool:
     return tf_is_sharp(scene.transfer_function.opacity, volume.value_range)
 
 
-
-
 def value_norm(vmin: float, vmax: float) -> float:
     """A power of two close to 1 / max|v| that stays a normal float32 (values up to 2^128 map to <= 4)."""
     top = max(abs(vmin), abs(vmax))

@@ -50,7 +50,8 @@ class Renderer:
 
     @property
     def gpu_bytes(self) -> int:
-        """GPU memory held: volume textures (with their brick grids and corner textures), TF tables and the frame buffer."""
+        """GPU memory held: volume textures (with their brick grids and corner textures), TF tables and the
+        frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
         return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes
@@ -148,7 +149,7 @@ class Renderer:
         defines, corners = plan.defines, None
         twin = corners_variant(defines, volume.data.dtype.itemsize)
         if twin is not None and (corners := self.textures.corners(volume)) is not None:
-            defines = twin  # the same pixels from 2 fetches a gradient instead of 8
+            defines = twin  # a cell's 8 samples in 2 fetches (shaders.corners_variant)
         prog, vao = self.programs.get(defines)
         tf = self._table_texture(plan.tf_key, plan.tf_table.rgba)
         out_w, out_h = plan.output_size or (plan.width, plan.height)

@@ -27,9 +27,9 @@ the first such frame: texel (i, j, k) holds the four stored texels (i, j, k), (i
 (i + 1, j + 1, k) (clamped at the last sample) as RGBA of the volume's own format, so the exact trilinear
 gradient (common/volume.glsl) needs 2 texelFetch instead of 8 from the same numbers, and the exact linear
 value comes from the same 2: 24-37 % less time a shaded frame for 8-bit data and 10-22 % for 16-bit
-(docs/performance.md; shaders.corners_variant says which variants). It costs 4x the volume's bytes and is made only when it fits
-the budget beside what is already resident (it never evicts another volume; without it the 8-fetch path
-runs).
+(docs/performance.md; shaders.corners_variant says which variants). It costs 4x the volume's bytes and
+is made only when it fits the budget beside what is already resident (it never evicts another volume;
+without it the 8-fetch gradient and the filtered value run).
 
 Runs on the GL thread only.
 """
@@ -69,7 +69,7 @@ class VolumeTexture:
     value_affine: tuple[float, float]
     bricks: BrickSet | None = None  # made on the first frame that skips
     gradients: moderngl.Texture3D | None = None  # RGB16F precomputed gradients, made on first use
-    corners: moderngl.Texture3D | None = None  # RGBA corner texels (shaded composite), made on first use
+    corners: moderngl.Texture3D | None = None  # RGBA corner texels (shaders.corners_variant), on first use
 
     @property
     def total_bytes(self) -> int:

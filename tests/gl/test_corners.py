@@ -74,9 +74,11 @@ def test_corner_texels_hold_each_texels_x_y_and_xy_neighbours():
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.float32])
-@pytest.mark.parametrize("extra", [{"interpolation": "nearest", "preintegration": True},
-                                   {"interpolation": "nearest", "preintegration": False, "volume_model": "emission"},
-                                   {"preintegration": True}])
+@pytest.mark.parametrize("extra", [
+    {"interpolation": "nearest", "preintegration": True},
+    {"interpolation": "nearest", "preintegration": False, "volume_model": "emission"},
+    {"preintegration": True},
+])
 def test_frames_with_the_values_fetched_as_before_equal_the_8_fetch_frames_bit_for_bit(gl, renderer, dtype,
                                                                                        extra):
     """Nearest values, and linear ones under pre-integration, are fetched as before; the gradient's 8
@@ -134,7 +136,8 @@ def test_unshaded_composite_reads_exact_values_from_the_corners_for_8_bit_data_o
     assert (frame[..., 3] > 0.2).sum() > 100
     if made:
         exact_copy = volume(data.astype(np.float32))
-        exact, _ = gl.call(lambda ctx: renderer.render(exact_copy, build_plan(sc, exact_copy, renderer.settings)))
+        exact_plan = build_plan(sc, exact_copy, renderer.settings)
+        exact, _ = gl.call(lambda ctx: renderer.render(exact_copy, exact_plan))
         np.testing.assert_allclose(frame, exact, atol=2e-5)  # exact trilinear values, not 8-bit weights
         renderer.schedule_release(exact_copy.id)
     renderer.schedule_release(vol.id)
