@@ -172,27 +172,8 @@ class TextureCache:
         if tex.corners is None:
             if self.bytes_used + 4 * volume.nbytes > self.budget:
                 return None
-            tex.corners = self._upload_corners(volume)
+            tex.corners = self._texture(volume, 4, corner_texels, moderngl.NEAREST)  # texelFetch only
         return tex.corners
-
-    def _upload_corners(self, volume: Volume) -> moderngl.Texture3D:
-        data = volume.data
-        mgl_dtype, flip, _, _ = FORMATS[data.dtype.name]
-        nz, ny, nx = data.shape
-        tex = self.ctx.texture3d((nx, ny, nz), 4, dtype=mgl_dtype, alignment=1)
-        try:
-            slab = max(1, UPLOAD_SLAB_BYTES // max(1, 4 * nx * ny * data.dtype.itemsize))
-            for z0 in range(0, nz, slab):
-                part = np.ascontiguousarray(data[z0 : z0 + slab])
-                if flip:
-                    part = part.view(np.dtype(f"u{data.dtype.itemsize}")) ^ flip
-                tex.write(corner_texels(part), viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
-        except BaseException:
-            tex.release()
-            raise
-        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)  # read with texelFetch only
-        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
-        return tex
 
     def _check_fits(self, volume: Volume) -> None:
         if max(volume.dims) > self.max_dim:
@@ -207,23 +188,30 @@ class TextureCache:
             )
 
     def _upload(self, volume: Volume) -> VolumeTexture:
+        _, _, scale, offset = FORMATS[volume.data.dtype.name]
+        tex = self._texture(volume, 1, lambda part: part, moderngl.LINEAR)
+        return VolumeTexture(tex, volume.nbytes, (scale, offset))
+
+    def _texture(self, volume: Volume, components: int, texels, filter_: int) -> moderngl.Texture3D:
+        """A 3D texture of the volume's stored format (FORMATS) with `components` channels, written in
+        z-slabs of at most UPLOAD_SLAB_BYTES: texels(slab of stored texels) gives each slab's channels."""
         data = volume.data
-        mgl_dtype, flip, scale, offset = FORMATS[data.dtype.name]
+        mgl_dtype, flip, _, _ = FORMATS[data.dtype.name]
         nz, ny, nx = data.shape
-        tex = self.ctx.texture3d((nx, ny, nz), 1, dtype=mgl_dtype, alignment=1)
+        tex = self.ctx.texture3d((nx, ny, nz), components, dtype=mgl_dtype, alignment=1)
         try:
-            slab = max(1, UPLOAD_SLAB_BYTES // max(1, nx * ny * data.dtype.itemsize))
+            slab = max(1, UPLOAD_SLAB_BYTES // max(1, components * nx * ny * data.dtype.itemsize))
             for z0 in range(0, nz, slab):
                 part = np.ascontiguousarray(data[z0 : z0 + slab])
                 if flip:  # offset binary: reinterpret as unsigned and flip the sign bit (v + 2^(bits-1))
                     part = part.view(np.dtype(f"u{data.dtype.itemsize}")) ^ flip
-                tex.write(part, viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
+                tex.write(texels(part), viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
         except BaseException:
             tex.release()
             raise
-        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        tex.filter = (filter_, filter_)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False
-        return VolumeTexture(tex, volume.nbytes, (scale, offset))
+        return tex
 
     def release(self, volume_id: str) -> None:
         tex = self._textures.pop(volume_id, None)
