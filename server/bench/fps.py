@@ -16,27 +16,17 @@ import statistics
 import time
 
 from server.api.schemas import Scene
-from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 
 
 def run_fps(args) -> int:
-    from server.bench.run import GLBench
+    from server.bench.run import GLBench, load_bench
     from server.render.plan import build_plan
-    from server.volumes.model import Volume
 
     size = args.size or 1024
     t = time.perf_counter()
-    vols = {"ct_phantom": ct_phantom(args.ct_size)}
-    if args.mri.exists():
-        import server.bench.scenes as sc_mod
-
-        sc_mod.MRI_PATH = args.mri
-        vols["mri_ch2"] = mri_head()
+    vols, scenes, volumes = load_bench(args.ct_size, args.mri, args.scenes)
     print(f"volumes ready in {time.perf_counter() - t:.0f} s: "
           + ", ".join(f"{k} {list(v.data.shape[::-1])} {v.data.dtype}" for k, v in vols.items()), flush=True)
-    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
-              if s.volume in vols and (not args.scenes or s.name in args.scenes.split(","))]
-    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
     gl = GLBench()
     vendor = gl.gl.call(lambda ctx: ctx.info.get("GL_VENDOR", "?"))
     print(f"GL: {vendor} / {gl.device}; {size}x{size}, {args.repeats} warm frames a point", flush=True)
@@ -49,9 +39,7 @@ def run_fps(args) -> int:
                 scene = Scene.model_validate({**bs.scene, "width": size, "height": size, "format": "png",
                                               "quality": quality})
                 plan = build_plan(scene, vol, gl.settings)
-                first = gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1]
-                warm = [gl.gl.call(lambda ctx: gl.renderer.render(vol, plan), timeout=600)[1]
-                        for _ in range(args.repeats)]
+                _, first, warm = gl.frames(vol, plan, args.repeats)
                 ms = statistics.median(warm)
                 row = {"scene": bs.name, "volume": bs.volume, "dims": list(vol.dims), "quality": quality,
                        "width": size, "height": size, "sample_distance": plan.sample_distance,

@@ -15,7 +15,6 @@ import numpy as np
 
 from server.api.schemas import Scene
 from server.bench.peer import VTKPeer, pareto, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
-from server.bench.scenes import bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 
 PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite", "mri_composite_shaded")
@@ -71,22 +70,12 @@ def run_peer(args) -> int:
     if version is None:
         print("the peer comparison needs VTK: pip install 'voxcast[peer]' (or pip install vtk)")
         return 2
-    from server.bench.run import GLBench
-    from server.volumes.model import Volume
+    from server.bench.run import GLBench, load_bench
 
     size = args.size or 512
     kinds = [k for k in args.peer.split(",") if k]
     distances = [float(d) for d in args.peer_distances.split(",")]
-    vols = {"ct_phantom": ct_phantom(args.ct_size)}
-    if args.mri.exists():
-        import server.bench.scenes as sc_mod
-
-        sc_mod.MRI_PATH = args.mri
-        vols["mri_ch2"] = mri_head()
-    want = set(args.scenes.split(",")) if args.scenes else set(PEER_SCENES)
-    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
-              if s.name in want and s.volume in vols]
-    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
+    vols, scenes, volumes = load_bench(args.ct_size, args.mri, args.scenes or ",".join(PEER_SCENES))
 
     gl = GLBench()
     peers = {k: VTKPeer(k, size, size) for k in kinds}

@@ -71,6 +71,24 @@ def parse(argv):
     return p.parse_args(argv)
 
 
+def load_bench(ct_size: int, mri: Path, names: str = ""):
+    """The benchmark's volumes and scenes: the CT phantom of width ct_size, the MRI when `mri` exists, and
+    the scenes on them (only the comma-separated `names`, when given). Returns (BenchVolume by name, the
+    scenes, the service's Volume by name)."""
+    from server.volumes.model import Volume
+
+    vols: dict[str, BenchVolume] = {"ct_phantom": ct_phantom(ct_size)}
+    if mri.exists():
+        vols["mri_ch2"] = mri_head(mri)
+    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
+              if s.volume in vols]
+    if names:
+        want = set(names.split(","))
+        scenes = [s for s in scenes if s.name in want]
+    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
+    return vols, scenes, volumes
+
+
 class GLBench:
     """The GL renderer on its own thread, as the service runs it."""
 
@@ -93,12 +111,17 @@ class GLBench:
         t = time.perf_counter()
         plan = build_plan(scene, volume, self.settings)
         plan_ms = (time.perf_counter() - t) * 1e3
-        image, _ = self.gl.call(lambda ctx: self.renderer.render(volume, plan), timeout=600)  # warm-up
+        image, _, times = self.frames(volume, plan, repeats)
+        return image.astype(np.float64), times, plan_ms
+
+    def frames(self, volume, plan, repeats: int) -> tuple[np.ndarray, float, list[float]]:
+        """(the last frame, the first frame's ms: the warm-up, the `repeats` warm frames' ms)."""
+        image, first = self.gl.call(lambda ctx: self.renderer.render(volume, plan), timeout=600)
         times = []
         for _ in range(repeats):
             image, ms = self.gl.call(lambda ctx: self.renderer.render(volume, plan), timeout=600)
             times.append(ms)
-        return image.astype(np.float64), times, plan_ms
+        return image, first, times
 
     def close(self):
         self.gl.call(lambda ctx: self.renderer.release())
@@ -163,20 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out / 'speed_vs_error.png'} and {args.out / 'results.md'}")
         return 0
     size = args.size or (512 if args.full else 48)
-    from server.volumes.model import Volume
-
-    vols: dict[str, BenchVolume] = {"ct_phantom": ct_phantom(192 if args.full else 96)}
-    if args.mri.exists():
-        import server.bench.scenes as sc_mod
-
-        sc_mod.MRI_PATH = args.mri
-        vols["mri_ch2"] = mri_head()
-    scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
-              if s.volume in vols]
-    if args.scenes:
-        want = set(args.scenes.split(","))
-        scenes = [s for s in scenes if s.name in want]
-    volumes = {k: Volume(f"bench-{k}", k, v.data, v.geometry) for k, v in vols.items()}
+    _, scenes, volumes = load_bench(192 if args.full else 96, args.mri, args.scenes)
     if args.distances:
         distances = tuple(float(d) for d in args.distances.split(","))
     else:

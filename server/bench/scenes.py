@@ -55,11 +55,11 @@ def ct_phantom(n: int = 96) -> BenchVolume:
     return BenchVolume("ct_phantom", np.round(hu).astype(np.int16), Geometry(spacing=(1.0, 1.0, 1.5)))
 
 
-def mri_head() -> BenchVolume:
+def mri_head(path: Path | None = None) -> BenchVolume:
     """Colin27 'ch2' T1 head (181 x 217 x 181, uint8, 1 mm, RAS), read with nibabel."""
     import nibabel as nib
 
-    img = nib.load(str(MRI_PATH))
+    img = nib.load(str(path or MRI_PATH))
     vol = np.asanyarray(img.dataobj)  # (i, j, k)
     a = img.affine
     spacing = np.linalg.norm(a[:3, :3], axis=0)
