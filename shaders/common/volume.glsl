@@ -28,35 +28,47 @@ float value_nearest(vec3 p) {
 
 #if GRADIENT_CORNERS
 // The corner texture (server/render/textures.py): texel (i, j, k) holds the volume's texels (i, j, k),
-// (i+1, j, k), (i, j+1, k), (i+1, j+1, k) as RGBA, so a cell's 8 samples come in 2 fetches. The cell is
-// floor(p) clamped to the last one (every axis has at least 2 samples), f the position inside it.
+// (i+1, j, k), (i, j+1, k), (i+1, j+1, k) as RGBA, so a cell's 8 samples come in 2 fetches.
 uniform sampler3D u_corners;
+#endif
 
-void corner_cell(vec3 p, out vec3 f, out vec4 z0, out vec4 z1) {
+// The cell of p, floor(p) clamped to the last one (every axis has at least 2 samples), f the position
+// inside it, and its 8 stored texels, fetched exactly: z0 = (c000, c100, c010, c110), z1 = (c001, c101,
+// c011, c111). GRADIENT_CORNERS: 2 fetches of the corner texture, else 8 of the volume; the same numbers.
+void cell_samples(vec3 p, out vec3 f, out vec4 z0, out vec4 z1) {
     vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
-    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
-    f = q - vec3(i0);
-    z0 = texelFetch(u_corners, i0, 0);                   // (c000, c100, c010, c110)
-    z1 = texelFetch(u_corners, i0 + ivec3(0, 0, 1), 0);  // (c001, c101, c011, c111)
+    ivec3 i = min(ivec3(floor(q)), ivec3(u_dims) - 2);
+    f = q - vec3(i);
+#if GRADIENT_CORNERS
+    z0 = texelFetch(u_corners, i, 0);
+    z1 = texelFetch(u_corners, i + ivec3(0, 0, 1), 0);
+#else
+    z0 = vec4(texelFetch(u_volume, i, 0).r, texelFetch(u_volume, i + ivec3(1, 0, 0), 0).r,
+              texelFetch(u_volume, i + ivec3(0, 1, 0), 0).r, texelFetch(u_volume, i + ivec3(1, 1, 0), 0).r);
+    z1 = vec4(texelFetch(u_volume, i + ivec3(0, 0, 1), 0).r, texelFetch(u_volume, i + ivec3(1, 0, 1), 0).r,
+              texelFetch(u_volume, i + ivec3(0, 1, 1), 0).r, texelFetch(u_volume, i + ivec3(1, 1, 1), 0).r);
+#endif
 }
 
-#if VALUE_CORNERS
-float value_corners(vec3 p) {
+// The exact trilinear interpolant of a cell's samples (texel units): along x, then y, then z.
+float trilinear(vec3 f, vec4 z0, vec4 z1) {
+    vec4 x = mix(vec4(z0.xz, z1.xz), vec4(z0.yw, z1.yw), f.x);  // (c.00, c.10, c.01, c.11)
+    vec2 y = mix(x.xz, x.yw, f.y);                               // (c..0, c..1)
+    return mix(y.x, y.y, f.z);
+}
+
+float value_trilinear(vec3 p) {
     vec3 f;
     vec4 z0, z1;
-    corner_cell(p, f, z0, z1);
-    vec4 z = mix(z0, z1, f.z);
-    vec2 y = mix(z.xz, z.yw, f.x);  // along x at j and j + 1
-    return to_data(mix(y.x, y.y, f.y));
+    cell_samples(p, f, z0, z1);
+    return to_data(trilinear(f, z0, z1));
 }
-#endif
-#endif
 
 float sample_value(vec3 p) {
 #if INTERPOLATION == INTERP_NEAREST
     return value_nearest(p);
 #elif VALUE_CORNERS
-    return value_corners(p);
+    return value_trilinear(p);
 #else
     return value_linear(p);
 #endif
@@ -79,30 +91,12 @@ vec3 gradient_world(vec3 p) {
 // values near the float32 limit would overflow unscaled.
 // GRADIENT_CORNERS: the same 8 numbers from 2 fetches of the corner texture instead of 8 (identical
 // gradients, less time on llvmpipe).
-#if !GRADIENT_CORNERS
-float texel_at(ivec3 i) { return texelFetch(u_volume, i, 0).r; }
-#endif
-
 vec3 gradient_world(vec3 p) {
-#if GRADIENT_CORNERS
     vec3 f;
     vec4 z0, z1;
-    corner_cell(p, f, z0, z1);
+    cell_samples(p, f, z0, z1);
     float c000 = z0.x, c100 = z0.y, c010 = z0.z, c110 = z0.w;
     float c001 = z1.x, c101 = z1.y, c011 = z1.z, c111 = z1.w;
-#else
-    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
-    ivec3 i0 = min(ivec3(floor(q)), ivec3(u_dims) - 2);
-    vec3 f = q - vec3(i0);
-    float c000 = texel_at(i0);
-    float c100 = texel_at(i0 + ivec3(1, 0, 0));
-    float c010 = texel_at(i0 + ivec3(0, 1, 0));
-    float c110 = texel_at(i0 + ivec3(1, 1, 0));
-    float c001 = texel_at(i0 + ivec3(0, 0, 1));
-    float c101 = texel_at(i0 + ivec3(1, 0, 1));
-    float c011 = texel_at(i0 + ivec3(0, 1, 1));
-    float c111 = texel_at(i0 + ivec3(1, 1, 1));
-#endif
     vec3 g = vec3(
         mix(mix(c100 - c000, c110 - c010, f.y), mix(c101 - c001, c111 - c011, f.y), f.z),
         mix(mix(c010 - c000, c110 - c100, f.x), mix(c011 - c001, c111 - c101, f.x), f.z),

@@ -36,20 +36,7 @@ float value_exact(vec3 p) {
 #if INTERPOLATION == INTERP_NEAREST
     return value_nearest(p);
 #else
-    vec3 q = clamp(p, vec3(0.0), u_dims - 1.0);
-    ivec3 i = min(ivec3(floor(q)), ivec3(u_dims) - 2);
-    vec3 f = q - vec3(i);
-    float c000 = texelFetch(u_volume, i, 0).r;
-    float c100 = texelFetch(u_volume, i + ivec3(1, 0, 0), 0).r;
-    float c010 = texelFetch(u_volume, i + ivec3(0, 1, 0), 0).r;
-    float c110 = texelFetch(u_volume, i + ivec3(1, 1, 0), 0).r;
-    float c001 = texelFetch(u_volume, i + ivec3(0, 0, 1), 0).r;
-    float c101 = texelFetch(u_volume, i + ivec3(1, 0, 1), 0).r;
-    float c011 = texelFetch(u_volume, i + ivec3(0, 1, 1), 0).r;
-    float c111 = texelFetch(u_volume, i + ivec3(1, 1, 1), 0).r;
-    float c0 = mix(mix(c000, c100, f.x), mix(c010, c110, f.x), f.y);
-    float c1 = mix(mix(c001, c101, f.x), mix(c011, c111, f.x), f.y);
-    return to_data(mix(c0, c1, f.z));
+    return value_trilinear(p);  // the cell's 8 samples by texelFetch (common/volume.glsl)
 #endif
 }
 
