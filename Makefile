@@ -16,8 +16,8 @@ test:
 bench:  # speed vs error (docs/accuracy.md); add BENCH_ARGS="--peer cpu,gpu" after `pip install -e '.[peer]'`
 	@scripts/setup.sh test
 	@.venv/bin/pip install -q -e ".[bench]"
-	.venv/bin/voxcast bench $(BENCH_ARGS)
+	.venv/bin/voxcast-bench $(BENCH_ARGS)
 
 load:  # concurrent-load benchmark against a service it starts (README, Operations)
 	@scripts/setup.sh run
-	.venv/bin/voxcast load $(LOAD_ARGS)
+	.venv/bin/voxcast-load $(LOAD_ARGS)

@@ -4,7 +4,7 @@
 #
 #   entrypoint.sh                 voxcast serve --host H --port P --data D --log-level L
 #   entrypoint.sh --flag ...      the same, with the extra flags appended
-#   entrypoint.sh CMD ARGS...     exec CMD ARGS... instead (e.g. `voxcast bench`, `sh`)
+#   entrypoint.sh CMD ARGS...     exec CMD ARGS... instead (e.g. `voxcast-bench`, `sh`)
 #
 # Conventions: every message starts with "voxcast-entrypoint:"; an error names the variable, the value and
 # what is allowed, and exits 64 (EX_USAGE) before the server starts. A variable that is set but empty counts

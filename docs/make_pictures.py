@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from server.tools.service import Service
+from bench.service import Service
 
 HERE = Path(__file__).parent
 CAM = {"position": [0, 420, 40], "target": [0, -17, 19], "up": [0, 0, 1], "fov_deg": 30}

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU-host check of issue #8: warm frames per second of every benchmark scene at 1024x1024, the CT-like
-# phantom at 512 x 512 x 384 and the real MRI (`python -m server.bench --fps`, server/bench/fps.py).
+# phantom at 512 x 512 x 384 and the real MRI (`python -m bench --fps`, bench/fps.py).
 #
 # For a GPU machine lent through the device tool, where nothing can be fetched: first, HERE, once
 #     bash scripts/gpu-check.sh --fetch
@@ -49,4 +49,4 @@ case "${1:-}" in
 esac
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT"
-"$PY" -m server.bench --fps --size 1024 --ct-size 512 --repeats 5 --out "$OUT" 2>&1 | tee "$OUT/fps.log"
+"$PY" -m bench --fps --size 1024 --ct-size 512 --repeats 5 --out "$OUT" 2>&1 | tee "$OUT/fps.log"

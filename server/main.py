@@ -84,20 +84,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-TOOLS = {  # subcommands with their own argument parsers, imported only when used
-    "bench": ("server.bench", "speed-vs-error benchmark of the renderer against the reference"),
-    "load": ("server.tools.load", "concurrent-load benchmark of a running service"),
-}
-
-
 def cli(argv: list[str] | None = None) -> None:
-    import sys
-    from importlib import import_module
-
-    argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] in TOOLS:
-        raise SystemExit(import_module(TOOLS[argv[0]][0]).main(argv[1:]))
-
+    """`voxcast serve`. The measurement tools are separate commands (`voxcast-bench`, `voxcast-load`, the
+    top-level `bench` package): the service never imports them."""
     parser = argparse.ArgumentParser(prog="voxcast", description="volume-rendering service")
     sub = parser.add_subparsers(dest="command", required=True)
     serve = sub.add_parser("serve", help="run the HTTP service")
@@ -105,8 +94,6 @@ def cli(argv: list[str] | None = None) -> None:
     serve.add_argument("--port", type=int, default=None, help="default 8000 (VOXCAST_PORT)")
     serve.add_argument("--data", type=Path, default=None, help="data directory, default ./data (VOXCAST_DATA_DIR)")
     serve.add_argument("--log-level", default="info")
-    for name, (_, text) in TOOLS.items():
-        sub.add_parser(name, help=text + " (--help for its options)")
     args = parser.parse_args(argv)
 
     import uvicorn

@@ -16,7 +16,7 @@ from fastapi.testclient import TestClient
 
 from server.main import create_app
 from tests.conftest import npy_bytes, upload_array
-from server.tools.service import Service
+from bench.service import Service
 
 
 def test_full_disk_during_upload_is_507_and_store_stays_consistent(settings, monkeypatch):

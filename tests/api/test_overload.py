@@ -12,7 +12,7 @@ import httpx
 import numpy as np
 import pytest
 
-from server.tools.service import Service
+from bench.service import Service
 from tests.conftest import npy_bytes
 
 SLOW = {  # ~1-2 s on llvmpipe: a 256x256 composite at a small step through 64^3 noise (nothing to skip)

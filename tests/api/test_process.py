@@ -6,7 +6,7 @@ import httpx
 import numpy as np
 
 from tests.conftest import npy_bytes
-from server.tools.service import Service
+from bench.service import Service
 
 
 def test_serve_loads_demo_and_keeps_uploads_across_restart(tmp_path):

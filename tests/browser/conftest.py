@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.tools.service import Service
+from bench.service import Service
 
 CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"

@@ -16,7 +16,7 @@ from schemathesis.checks import not_a_server_error
 from server.config import Settings
 from server.main import create_app
 from tests.conftest import npy_bytes
-from server.tools.service import Service
+from bench.service import Service
 
 
 @pytest.fixture(scope="module")

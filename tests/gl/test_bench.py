@@ -1,4 +1,4 @@
-"""The benchmark commands a reader is told to run: `voxcast bench --fps` end to end (tiny), and the
+"""The benchmark commands a reader is told to run: `voxcast-bench --fps` end to end (tiny), and the
 equal-error arithmetic of the peer comparison."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from server.bench.peer import pareto, time_at_error
-from server.bench.peer_run import compare
-from server.bench.run import main
+from bench.peer import pareto, time_at_error
+from bench.peer_run import compare
+from bench.run import main
 
 
 def test_fps_reports_every_ct_scene_in_both_qualities(tmp_path):

@@ -1,4 +1,4 @@
-"""Peer comparison with VTK: `voxcast bench --peer cpu,gpu` (the optional extra `peer`: pip install vtk).
+"""Peer comparison with VTK: `voxcast-bench --peer cpu,gpu` (the optional extra `peer`: pip install vtk).
 
 For each benchmark scene it sweeps the sample distance of voxcast and of VTK's volume mappers on the SAME
 volume, transfer function, camera, background, shading coefficients and sample distances, measures each

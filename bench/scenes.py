@@ -1,6 +1,7 @@
 """The benchmark's fixed scenes: the volumes (synthetic CT-like phantom, real MRI) and their renders.
 
-Everything is deterministic: the phantom is analytic, the MRI is read byte for byte from ../shared/data.
+Everything is deterministic: the phantom is analytic, the MRI is the service's embedded demo head
+(server/demo/ch2.nii.gz, the Colin27 T1 'ch2'), read byte for byte.
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+import server
 from server.volumes.model import Geometry
 
-MRI_PATH = Path(__file__).resolve().parents[3] / "shared" / "data" / "colin27_ch2_mricron" / "ch2.nii.gz"
+MRI_PATH = Path(server.__file__).resolve().parent / "demo" / "ch2.nii.gz"  # package data: a plain file
 
 
 @dataclass(frozen=True)

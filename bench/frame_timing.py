@@ -1,11 +1,11 @@
-"""Frame times of the GL renderer on the demo head: `python -m server.render.frame_timing [size] [modes]`.
+"""Frame times of the GL renderer on the demo head: `python -m bench.frame_timing [size] [modes]`.
 
 Renders the embedded Colin27 head (181 x 217 x 181 uint8, 1 mm) from a fixed camera at size x size
 pixels (default 512) with the default sample distance, and prints per mode the first frame (texture
 upload + shader JIT included), the median of the warm frames, and the samples per second that implies
 (samples counted in float64 from the exact chord lengths: an upper bound, since composite stops early at
 T < 1e-4, bricks are skipped and an isosurface stops at its hit). A quick,
-reproducible number to compare drivers and changes with; the speed-vs-error benchmark is server/bench.
+reproducible number to compare drivers and changes with; the speed-vs-error benchmark is bench/run.py.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The `--peer` run of the benchmark: voxcast against VTK's CPU and GPU mappers at equal error.
 
-See server/bench/peer.py for the rules (8-bit frames, RGB RMSE, fastest warm frames, Pareto fronts, the common
+See bench/peer.py for the rules (8-bit frames, RGB RMSE, fastest warm frames, Pareto fronts, the common
 error level). Writes peer.json and prints a Markdown table (the one docs/performance.md shows).
 """
 
@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from server.api.schemas import Scene
-from server.bench.peer import VTKPeer, pareto, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
+from bench.peer import VTKPeer, pareto, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
 from server.core.reference import render_reference
 
 PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite", "mri_composite_shaded")
@@ -70,7 +70,7 @@ def run_peer(args) -> int:
     if version is None:
         print("the peer comparison needs VTK: pip install 'voxcast[peer]' (or pip install vtk)")
         return 2
-    from server.bench.run import GLBench, load_bench
+    from bench.run import GLBench, load_bench
 
     size = args.size or 512
     kinds = [k for k in args.peer.split(",") if k]

@@ -1,4 +1,4 @@
-"""`voxcast bench`: sweep quality settings, time the GL renderer warm, measure its error against the
+"""`voxcast-bench`: sweep quality settings, time the GL renderer warm, measure its error against the
 converged reference, print a table, write results.json and speed_vs_error.png with the DEFAULT marked.
 
 Settings swept per scene: sample_distance (fractions of the smallest spacing, `DISTANCES_VOXELS`), and for
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from server.api.schemas import Scene
-from server.bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head
+from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head
 from server.core.reference import render_reference
 from server.render.plan import use_preintegration
 
@@ -39,7 +39,7 @@ SPP = (1, 4)
 
 
 def parse(argv):
-    p = argparse.ArgumentParser(prog="voxcast bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="voxcast-bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--full", action="store_true", help="512x512 images and the full sweep (slow)")
     p.add_argument("--size", type=int, default=None,
                    help="image width = height (default 48; 512 with --full)")
@@ -51,16 +51,16 @@ def parse(argv):
     p.add_argument("--out", type=Path, default=Path("bench-results"),
                    help="folder for results.json and the plot")
     p.add_argument("--mri", type=Path, default=MRI_PATH,
-                   help="the Colin27 ch2.nii.gz (MRI scenes skipped if absent)")
+                   help="the MRI (default: the embedded Colin27 head; MRI scenes skipped if absent)")
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("--replot", type=Path, default=None,
                    help="only redraw the plot (and the default marks) from an earlier results.json")
     p.add_argument("--peer", default="", metavar="cpu,gpu",
                    help="compare with VTK's CPU and/or GPU volume mapper at equal error instead (the `peer` "
-                        "extra: pip install vtk); writes peer.json (server/bench/peer.py)")
+                        "extra: pip install vtk); writes peer.json (bench/peer.py)")
     p.add_argument("--fps", action="store_true",
                    help="warm frames per second of every scene, still and interactive, at --size (default "
-                        "1024) with the CT phantom at --ct-size (the GPU-host check; server/bench/fps.py)")
+                        "1024) with the CT phantom at --ct-size (the GPU-host check; bench/fps.py)")
     p.add_argument("--ct-size", type=int, default=None,
                    help="--peer / --fps: the CT phantom's width (n x n x 0.75 n voxels; default 256 for "
                         "--peer, 512 for --fps)")
@@ -163,19 +163,19 @@ def is_default(row: dict) -> bool:
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     if args.fps:
-        from server.bench.fps import run_fps
+        from bench.fps import run_fps
 
         args.ct_size = args.ct_size or 512
         return run_fps(args)
     if args.peer:
-        from server.bench.peer_run import run_peer
+        from bench.peer_run import run_peer
 
         args.ct_size = args.ct_size or 256
         return run_peer(args)
-    from server.bench.plot import markdown_table
+    from bench.plot import markdown_table
 
     if args.replot is not None:
-        from server.bench.plot import plot
+        from bench.plot import plot
 
         saved = json.loads(args.replot.read_text())
         for row in saved["rows"]:
@@ -240,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "results.md").write_text(markdown_table(rows))
     if not args.no_plot:
-        from server.bench.plot import plot
+        from bench.plot import plot
 
         plot(rows, args.out / "speed_vs_error.png", meta)
     plot_note = "" if args.no_plot else f" and {args.out / 'speed_vs_error.png'}"

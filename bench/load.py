@@ -1,4 +1,4 @@
-"""`voxcast load`: N concurrent clients for a bounded time against a running service, or one it starts.
+"""`voxcast-load`: N concurrent clients for a bounded time against a running service, or one it starts.
 
 Each client loops over a weighted mix of requests (renders, probes, slices, uploads) until the time is up.
 The table reports, per kind: requests, throughput, p50/p99 latency, and answers by status (503s are the
@@ -165,7 +165,7 @@ def print_table(res: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="voxcast load", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="voxcast-load", description=__doc__.splitlines()[0])
     p.add_argument("--url", help="a running service; default: start one on a free loopback port with the demo")
     p.add_argument("--clients", type=int, default=8)
     p.add_argument("--seconds", type=float, default=20.0)
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
 
     svc = None
     if args.url is None:
-        from server.tools.service import Service
+        from bench.service import Service
 
         svc = Service(Path(tempfile.mkdtemp(prefix="voxcast-load-")) / "data").start()
         url, pid = svc.url, svc.proc.pid

@@ -1,4 +1,4 @@
-"""The speed-vs-error plot of `voxcast bench`: one panel per scene, warm frame time against RMSE (log-log),
+"""The speed-vs-error plot of `voxcast-bench`: one panel per scene, warm frame time against RMSE (log-log),
 one line per setting (pre-integration / jitter / samples_per_pixel) through the sample distances, and the
 service's DEFAULT setting marked with a star (matplotlib, the `bench` extra)."""
 

@@ -1,4 +1,4 @@
-"""`voxcast bench --fps`: warm frames per second of every benchmark scene, still and interactive.
+"""`voxcast-bench --fps`: warm frames per second of every benchmark scene, still and interactive.
 
 The GPU-host check of issue #8 (1024x1024 frames of a 512^3-class volume; on a CPU host it runs the same,
 slowly): the CT-like phantom at `--ct-size` (default 512: 512 x 512 x 384 int16) and the real MRI when
@@ -19,7 +19,7 @@ from server.api.schemas import Scene
 
 
 def run_fps(args) -> int:
-    from server.bench.run import GLBench, load_bench
+    from bench.run import GLBench, load_bench
     from server.render.plan import build_plan
 
     size = args.size or 1024

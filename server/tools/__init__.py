@@ -1,1 +1,0 @@
-"""Operator tools behind the `voxcast` CLI (load benchmark)."""
