@@ -79,7 +79,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         from fastapi.middleware.cors import CORSMiddleware
 
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
-                           allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag"])
+                           allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag", "X-Render-Size",
+                                                          "X-Pixel-Size", "X-Slice-Corner", "X-Slice-Axes",
+                                                          "X-Orientation"])
     app.add_middleware(AccessLog, observe=app.state.metrics.observe_request)
     return app
 

@@ -1,7 +1,8 @@
-"""The volumes resource: upload, list, metadata, delete, histogram, probe, slices."""
+"""The volumes resource: upload, list, metadata, delete, histogram, probe, slices, anatomical reslices."""
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Annotated, Literal
 
@@ -12,7 +13,7 @@ from fastapi.responses import Response
 from server.api.deps import SettingsDep, StoreDep
 from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo
 from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
-from server.volumes import queries
+from server.volumes import queries, reslice
 from server.volumes.model import normalize_array, validate_geometry
 from server.volumes.readers import read_volume, suffix_of, supported_suffixes
 
@@ -130,3 +131,65 @@ async def get_slice(
         index = volume.dims["ijk".index(axis)] // 2
     png = await run_in_threadpool(queries.slice_png, volume, axis, index, window, level, threshold)
     return Response(png, media_type="image/png")
+
+
+RESLICE_HEADERS = {
+    "X-Pixel-Size": {"description": "the pixel size used, mm (the query's pixel_size, or its default)",
+                     "schema": {"type": "string"}},
+    "X-Slice-Corner": {"description": "JSON [x, y, z]: the world point (mm, RAS) of the top-left pixel's centre",
+                       "schema": {"type": "string"}},
+    "X-Slice-Axes": {"description": "extension: JSON {\"column\": [dx, dy, dz], \"row\": [dx, dy, dz]}, the world "
+                     "vectors from one pixel centre to the next column (right) and the next row (down): pixel "
+                     "(row, col) lies at corner + col * column + row * row", "schema": {"type": "string"}},
+    "X-Orientation": {"description": "extension: JSON {\"left\", \"right\", \"top\", \"bottom\"}: the patient side "
+                      "(R, L, A, P, S, I) at each image edge", "schema": {"type": "string"}},
+}
+
+
+@router.get(
+    "/{volume_id}/reslice",
+    summary="An anatomical (axial, coronal, sagittal) slice of the RAS world as PNG",
+    description=(
+        "A slice through the world (RAS) frame, whatever the volume's index order or orientation (contract v2). "
+        "The image covers the plane's cut through the world-axis-aligned bounding box [lo, hi] of the volume's "
+        "corner samples: on each in-plane axis `floor((hi - lo) / pixel_size + 1e-6) + 1` pixel centres at "
+        "`lo + n pixel_size`. Display (radiological): axial - image left = patient right (+x), top = anterior "
+        "(+y); coronal - left = patient right, top = superior (+z); sagittal - left = anterior, top = superior. "
+        "`neurological` mirrors axial and coronal left-right. Each pixel is the volume reconstructed at its "
+        "centre (as `probe`), then windowed like `slice`; points outside the volume's domain are black. "
+        "422 for a position outside the box or an image over VOXCAST_MAX_IMAGE_PIXELS pixels."
+    ),
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "headers": RESLICE_HEADERS,
+                     "description": "8-bit PNG (grey, or RGB with a threshold), row 0 at the top"}},
+)
+async def get_reslice(
+    volume_id: str,
+    store: StoreDep,
+    settings: SettingsDep,
+    plane: Annotated[Literal["axial", "coronal", "sagittal"], Query(description="the world plane: axial "
+                     "(normal z), coronal (normal y) or sagittal (normal x)")],
+    position: Annotated[float | None, Query(description="world coordinate (mm) along the plane's normal: z for "
+                        "axial, y for coronal, x for sagittal; inside the volume's bounding box; default its "
+                        "centre")] = None,
+    pixel_size: Annotated[float | None, Query(gt=0, description="mm per pixel; default the volume's smallest "
+                          "spacing")] = None,
+    convention: Annotated[Literal["radiological", "neurological"], Query(
+        description="radiological: patient right on the image's left (axial, coronal); neurological: "
+        "mirrored")] = "radiological",
+    interpolation: Annotated[Literal["linear", "nearest"], Query(description="trilinear or nearest sample, as "
+                             "for probe")] = "linear",
+    window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
+    level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
+    threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
+):
+    volume = store.get(volume_id)
+    grid = reslice.reslice_grid(volume, plane, position, pixel_size, convention, settings.max_image_pixels)
+    png = await run_in_threadpool(reslice.reslice_png, volume, grid, interpolation, window, level, threshold)
+    headers = {
+        "X-Pixel-Size": repr(grid.pixel_size),
+        "X-Slice-Corner": json.dumps(list(grid.corner)),
+        "X-Slice-Axes": json.dumps({"column": list(grid.column_step), "row": list(grid.row_step)}),
+        "X-Orientation": json.dumps(grid.orientation),
+    }
+    return Response(png, media_type="image/png", headers=headers)

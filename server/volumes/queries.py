@@ -87,9 +87,16 @@ def slice_plane(volume: Volume, axis: str, index: int) -> np.ndarray:
 
 def slice_png(volume: Volume, axis: str, index: int, window: float | None, level: float | None,
               threshold: float | None = None) -> bytes:
-    """Window/level a slice to 8-bit grey: (v - (level - window/2)) / window, clamped to [0, 1].
+    """An index-aligned slice as an 8-bit PNG with window/level (window_png)."""
+    return window_png(volume, slice_plane(volume, axis, index).astype(np.float64), window, level, threshold)
 
-    With a threshold, samples >= threshold are tinted red (an RGB image) so a person sees the segmented part.
+
+def window_png(volume: Volume, plane: np.ndarray, window: float | None, level: float | None,
+               threshold: float | None = None) -> bytes:
+    """Window/level values to 8-bit grey: (v - (level - window/2)) / window, clamped to [0, 1].
+
+    window and level default to the volume's value range. With a threshold, samples >= threshold are tinted
+    red (an RGB image) so a person sees the segmented part. NaN (outside the domain) is black, never tinted.
     """
     lo, hi = volume.value_range
     if window is None:
@@ -100,14 +107,14 @@ def slice_png(volume: Volume, axis: str, index: int, window: float | None, level
         raise InvalidRequest(f"window must be > 0; got {window}")
     if not np.isfinite(level):
         raise InvalidRequest(f"level must be finite; got {level}")
-    plane = slice_plane(volume, axis, index).astype(np.float64)
+    outside = np.isnan(plane)
     grey = np.clip((plane - (level - window / 2)) / window, 0.0, 1.0)
-    g8 = np.round(grey * 255).astype(np.uint8)
+    g8 = np.round(np.where(outside, 0.0, grey) * 255).astype(np.uint8)
     if threshold is None:
         img = Image.fromarray(g8)
     else:
         rgb = np.stack([g8, g8, g8], axis=-1)
-        mask = plane >= threshold
+        mask = ~outside & (np.where(outside, -np.inf, plane) >= threshold)
         rgb[mask] = (0.5 * rgb[mask] + np.array([127.5, 0, 0])).astype(np.uint8)
         img = Image.fromarray(rgb)
     buf = io.BytesIO()
