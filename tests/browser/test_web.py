@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import math
 import re
 import time
 
@@ -55,12 +56,14 @@ class RenderLog:
 
     def __init__(self, page):
         self.bodies: list[dict] = []
+        self.answered: list[tuple[dict, str | None]] = []  # (body, X-Render-Size) as answers come
         self.failed: list[dict] = []
         self.in_flight = 0
         self.max_in_flight = 0
         page.on("request", self._start)
         page.on("requestfinished", self._end)
         page.on("requestfailed", self._end)
+        page.on("response", self._answer)
 
     @staticmethod
     def _is_render(req) -> bool:
@@ -72,11 +75,16 @@ class RenderLog:
             self.in_flight += 1
             self.max_in_flight = max(self.max_in_flight, self.in_flight)
 
+    def _answer(self, resp):
+        if self._is_render(resp.request):
+            self.answered.append((resp.request.post_data_json, resp.headers.get("x-render-size")))
+
     def _end(self, req):
         if self._is_render(req):
             self.in_flight -= 1
             if req.failure:
                 self.failed.append(req.post_data_json)
+
 
 
 def drag(page, x0: float, y0: float, dx: float, dy: float, steps: int = 25, pause: float = 0.03, **down):
@@ -149,14 +157,20 @@ def test_orbit_drops_stale_states_and_refines(page):
     assert len(log.bodies) < 40, "every pointer move was sent: stale states are not being dropped"
     assert v1 >= v0 + 40  # every move bumped the state version, even the ones never sent
     last = log.bodies[-1]
-    assert last["format"] == "png"
-    interactive = [b for b in log.bodies if b["format"] == "jpeg"]
-    # interactive frames: never larger than the still (smaller while frames are slow: the page adapts
-    # their size to its time target, up to the still's size when the server is fast) and at least twice
-    # the still's sample distance
-    assert interactive and all(b["width"] <= last["width"] for b in interactive)
-    still_d = last["sample_distance"] or page.evaluate("window.voxcast.viewer.stillDistance")
-    assert still_d and all(b["sample_distance"] >= 2 * still_d * (1 - 1e-9) for b in interactive)
+    assert last["format"] == "png" and "quality" not in last and "resolution_scale" not in last
+    interactive = [(b, size) for b, size in log.answered if b["format"] == "jpeg"]
+    # Interactive frames leave the policy to the service: the still's size and step fields, plus
+    # `quality: "interactive"` and the page's adaptive resolution_scale; X-Render-Size says the service
+    # cast fewer rays and upscaled them.
+    assert interactive
+    for body, size in interactive:
+        assert body["quality"] == "interactive"
+        assert (body["width"], body["height"]) == (last["width"], last["height"])
+        assert body["sample_distance"] == last["sample_distance"]
+        s = body["resolution_scale"]
+        assert 0.125 <= s <= 1
+        assert size == f"{math.ceil(body['width'] * s - 1e-9)}x{math.ceil(body['height'] * s - 1e-9)}"
+    assert any(size != f"{b['width']}x{b['height']}" for b, size in interactive), "every frame cast full size"
     assert last["camera"]["position"][0] != pytest.approx(0.0)  # the eye moved round
     pan = RenderLog(page)
     page.keyboard.down("Shift")
@@ -175,7 +189,7 @@ def test_a_still_in_flight_is_aborted_when_interaction_resumes(page):
     page.mouse.move(cx, cy)
     page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
     page.wait_for_function(
-        "() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.inflight?.quality === 'still'"
+        "() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.scheduler.current?.quality === 'still'"
     )
     drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
     wait_still(page, v0)
@@ -355,3 +369,65 @@ def test_refused_upload_shows_the_service_detail(page, service):
     page.dispatch_event("#dropzone", "drop", {"dataTransfer": drop})
     page.wait_for_selector("#upload-status.error")
     assert expected in page.inner_text("#upload-status")
+
+
+# Transfer functions with steps AT the constant volume's value (100): the contract takes the LAST point's
+# value there. Each: (colour list, opacity list).
+STEP_TFS = [
+    ([[0, 1, 0, 0], [100, 1, 0, 0], [100, 0, 1, 0], [254, 0, 0, 1]], [[0, 1]]),  # colour step: green
+    ([[0, 1, 0, 0], [100, 1, 0, 0], [100, 0.5, 0.5, 0.5], [100, 0, 0, 1], [200, 1, 1, 1]], [[0, 1]]),  # run of 3
+    ([[0, 0, 0, 0], [100, 1, 0, 0], [100, 0, 0, 1]], [[0, 1]]),  # a step as the last points
+    ([[0, 1, 1, 1]], [[0, 0.2], [100, 0.2], [100, 0.9]]),  # opacity step up
+    ([[0, 1, 0.6, 0.2]], [[0, 1], [100, 1], [100, 0.3], [254, 0.3]]),  # opacity step down
+    ([[50, 0, 0, 0], [150, 1, 0.5, 0]], [[0, 1]]),  # no step: linear, halfway
+    ([[120, 0.2, 0.4, 0.6], [200, 1, 1, 1]], [[150, 0.7], [200, 1]]),  # below the first points: constant
+]
+
+
+def test_page_tf_evaluation_matches_the_renderer_at_steps(page, service):
+    """What the editor draws is what the service renders: tf.js against MIP frames of a constant volume.
+
+    MIP's pixel is alpha(m) c(m) over a black background, m = 100 everywhere inside the cube, so the
+    frame's centre pixel is the service's TF at exactly 100."""
+    wait_still(page)
+    meta = httpx.post(
+        service.url + "/volumes", files={"file": ("const.npy", npy_bytes(np.full((4, 4, 4), 100, np.uint8)))}
+    ).json()
+    try:
+        cam = {"position": [1.5, -50, 1.5], "target": [1.5, 1.5, 1.5], "up": [0, 0, 1],
+               "projection": "orthographic", "ortho_height": 4}
+        for color, opacity in STEP_TFS:
+            tf = {"color": color, "opacity": opacity}
+            scene = {"width": 16, "height": 16, "camera": cam, "mode": "mip", "interpolation": "nearest",
+                     "transfer_function": tf}
+            resp = httpx.post(service.url + f"/volumes/{meta['id']}/render", json=scene, timeout=60.0)
+            assert resp.status_code == 200, resp.text
+            served = np.asarray(Image.open(io.BytesIO(resp.content)).convert("RGB"))[8, 8].astype(int)
+            rgb, alpha = page.evaluate(
+                """async ([tf]) => { const t = await import('/js/tf.js');
+                     return [t.colourAt(tf.color, 100), t.opacityAt(tf.opacity, 100)]; }""",
+                [tf],
+            )
+            expected = np.round(255 * alpha * np.asarray(rgb))
+            assert np.abs(served - expected).max() <= 1, (tf, served, expected)
+        # The editor draws with the same evaluation: a point at the step takes the colour above it.
+        color, _ = STEP_TFS[0]
+        fill = page.evaluate(
+            """([color]) => { const t = window.voxcast.tf;
+                 t.setTF({color, opacity: [[0, 0.5], [100, 0.5], [254, 0.5]], unit_distance: 1});
+                 return document.querySelectorAll('[data-testid=tf-editor] .tf-point')[1].getAttribute('fill'); }""",
+            [color],
+        )
+        assert fill == "#00ff00"
+    finally:
+        httpx.delete(service.url + f"/volumes/{meta['id']}")
+
+
+def test_interactive_resolution_scale_adapts_towards_the_frame_time_target(page):
+    """The page's one policy knob: resolution_scale follows sqrt(target / time), 25 % at most per frame."""
+    got = page.evaluate(
+        """async () => { const v = await import('/js/viewer.js');
+             return [v.nextScale(0.5, 100), v.nextScale(0.5, 400), v.nextScale(0.5, 64), v.nextScale(0.5, 10),
+                     v.nextScale(0.13, 1000), v.nextScale(0.9, 10), v.nextScale(0.5, null)]; }"""
+    )
+    assert got == [0.5, 0.4, 0.625, 0.625, 0.125, 1, 0.5]

@@ -1,5 +1,5 @@
 // api.js: the only module that talks HTTP. One function per endpoint of the public contract
-// (../shared/CONTRACT.md); every failure becomes an ApiError carrying the server's `detail` text.
+// (docs/api.md, the OpenAPI document at /openapi.json); every failure becomes an ApiError carrying the server's `detail` text.
 //
 // A bearer token (for services started with VOXCAST_TOKEN) is taken from `?token=` once and kept in
 // sessionStorage; it is sent on every request, including the slice and render images, which is why images
@@ -93,8 +93,15 @@ export function renderDuration(header) {
   return m ? parseFloat(m[1]) : null;
 }
 
+/** "X-Render-Size: 160x120" (the rays the service cast) -> [160, 120], or null. */
+export function renderSize(header) {
+  const m = /^\s*(\d+)x(\d+)\s*$/.exec(header || "");
+  return m ? [Number(m[1]), Number(m[2])] : null;
+}
+
 /**
- * POST a Scene; resolves to {blob, renderMs, sampleDistance, bytes, format, width, height, wallMs}.
+ * POST a Scene; resolves to {blob, renderMs, sampleDistance, renderSize ([w, h] of the rays cast, or null),
+ * bytes, format, width, height, wallMs}.
  * Rejects with ApiError, or an AbortError when `signal` fires.
  */
 export async function render(id, scene, signal) {
@@ -106,6 +113,7 @@ export async function render(id, scene, signal) {
     blob,
     renderMs: renderDuration(resp.headers.get("Server-Timing")),
     sampleDistance: sd === null ? null : parseFloat(sd),
+    renderSize: renderSize(resp.headers.get("X-Render-Size")),
     bytes: blob.size,
     format: scene.format,
     width: scene.width,

@@ -2,7 +2,7 @@
 // background, projection) read into the Scene fields of the contract. Only the fields a control sets are
 // produced; the viewer adds camera, size and format.
 
-import { rgbOf } from "./tf-editor.js";
+import { rgbOf } from "./tf.js";
 
 const $ = (id) => document.getElementById(id);
 

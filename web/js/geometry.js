@@ -1,6 +1,6 @@
 // geometry.js: small vector math and the contract's geometry, shared by the viewer and the slice views.
 //
-// Conventions (../shared/CONTRACT.md): world frame RAS (+x right, +y anterior, +z superior), millimetres.
+// Conventions (the HTTP contract, docs/api.md): world frame RAS (+x right, +y anterior, +z superior), millimetres.
 // Sample (i, j, k) lies at origin + D @ (spacing * [i, j, k]); `direction` arrives as 3 ROWS, so
 // direction[r][c] is component r of index axis c. Camera: forward = normalize(target - position),
 // right = normalize(forward x up), true_up = right x forward; screen x spans [-W/H, W/H], y spans [-1, 1].

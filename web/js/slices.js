@@ -9,11 +9,12 @@
 // cols i; axis i: rows k, cols j). We draw it flipped vertically, so the highest row index is at the top:
 // anterior up in the axial view and superior up in the coronal and sagittal views (for RAS-aligned data;
 // the edge letters, taken from the direction matrix, say what is where for any orientation). Each view
-// keeps the physical aspect from the spacing. At most one request per view is in flight; a change while
-// it runs is sent, newest only, when it returns.
+// keeps the physical aspect from the spacing. Each view schedules its requests with scheduler.js: one in
+// flight, the newest state next.
 
 import * as api from "./api.js";
 import { axisDirection, directionLetter, dominantAxis, indexToWorld, scale } from "./geometry.js";
+import { LatestScheduler } from "./scheduler.js";
 
 const VIEWS = [
   { name: "axial", axis: "k", rows: 1, cols: 0, colour: "#e0554f" },
@@ -46,7 +47,20 @@ export class SliceViews {
       <input type="range" min="0" max="0" value="0" data-testid="slice-${spec.name}-index" aria-label="${spec.name} slice index">`;
     root.append(el);
     const view = { ...spec, el, canvas: el.querySelector("canvas"), slider: el.querySelector("input"),
-      pos: el.querySelector(".slice-pos"), bitmap: null, inflight: false, dirty: false };
+      pos: el.querySelector(".slice-pos"), bitmap: null, shownKey: null, failedKey: null };
+    view.scheduler = new LatestScheduler({
+      take: () => this.nextJob(view),
+      done: (job, bitmap) => {
+        view.bitmap = bitmap;
+        view.shownKey = job.key;
+        view.shownIndex = job.params.index;
+        this.paint(view);
+      },
+      failed: (job, err) => {
+        view.failedKey = job.key;
+        this.onError(`slice ${view.name}: ${err.detail || err.message}`);
+      },
+    });
     view.slider.addEventListener("input", () => this.setIndex(view.axis, Number(view.slider.value)));
     this.bindPointer(view);
     new ResizeObserver(() => this.paint(view)).observe(el.querySelector(".slice-canvas-wrap"));
@@ -60,6 +74,7 @@ export class SliceViews {
     this.wl = { ...this.defaultWL };
     this.index = { i: Math.floor(meta.dims[0] / 2), j: Math.floor(meta.dims[1] / 2), k: Math.floor(meta.dims[2] / 2) };
     for (const v of this.views) {
+      v.scheduler.abort();
       v.bitmap = null;
       v.slider.max = String(meta.dims[AXIS_NUM[v.axis]] - 1);
       v.slider.value = String(this.index[v.axis]);
@@ -96,30 +111,19 @@ export class SliceViews {
     for (const v of this.views) this.fetch(v);
   }
 
-  async fetch(view) {
-    if (!this.volume) return;
-    if (view.inflight) {
-      view.dirty = true;
-      return;
-    }
-    view.inflight = true;
-    view.dirty = false;
+  fetch(view) {
+    view.scheduler.pump();
+  }
+
+  /** The slice request that brings `view` up to date, or null when its image is current. */
+  nextJob(view) {
+    if (!this.volume) return null;
     const id = this.volume.id;
     const params = { axis: view.axis, index: this.index[view.axis], window: +this.wl.window.toPrecision(6),
       level: +this.wl.level.toPrecision(6), threshold: this.threshold };
-    try {
-      const blob = await api.slice(id, params);
-      if (this.volume?.id === id) {
-        view.bitmap = await createImageBitmap(blob);
-        view.shownIndex = params.index;
-        this.paint(view);
-      }
-    } catch (err) {
-      this.onError(`slice ${view.name}: ${err.detail || err.message}`);
-    } finally {
-      view.inflight = false;
-      if (view.dirty) this.fetch(view);
-    }
+    const key = JSON.stringify([id, params]);
+    if (key === view.shownKey || key === view.failedKey) return null;
+    return { key, params, run: async (signal) => createImageBitmap(await api.slice(id, params, signal)) };
   }
 
   /** Fit rectangle of the slice in the canvas (CSS px), keeping the physical aspect. */

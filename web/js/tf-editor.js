@@ -6,27 +6,14 @@
 // The TF is the contract's: {color: [[value, r, g, b]], opacity: [[value, alpha]], unit_distance}, values in
 // the volume's data units, lists kept in non-decreasing value order (the editor never lets a point pass
 // its neighbour). Colours are linear RGB in [0, 1]; the service writes them to 8 bits with no transfer curve,
-// so a picker's hex/255 is exactly what appears on screen, and that is the mapping used here.
+// so a picker's hex/255 is exactly what appears on screen. Everything drawn is evaluated by tf.js, the
+// page's one TF evaluation (the contract's, steps included), so the editor shows what the service renders.
+
+import { colourAt, hexOf, rgbOf, vertices } from "./tf.js";
 
 const SVG = "http://www.w3.org/2000/svg";
 const PAD = 6; // px kept free around the curve so end points stay grabbable
 const DOUBLE_MS = 400;
-
-export const hexOf = (r, g, b) => "#" + [r, g, b].map((c) => Math.round(Math.max(0, Math.min(1, c)) * 255).toString(16).padStart(2, "0")).join("");
-export const rgbOf = (hex) => [1, 3, 5].map((n) => parseInt(hex.slice(n, n + 2), 16) / 255);
-
-/** Piecewise-linear interpolation of the colour list at value v (constant beyond the ends). */
-export function colourAt(color, v) {
-  if (v <= color[0][0]) return color[0].slice(1);
-  for (let n = 1; n < color.length; n++) {
-    const [a, b] = [color[n - 1], color[n]];
-    if (v <= b[0]) {
-      const t = b[0] > a[0] ? (v - a[0]) / (b[0] - a[0]) : 1;
-      return [1, 2, 3].map((c) => a[c] + t * (b[c] - a[c]));
-    }
-  }
-  return color[color.length - 1].slice(1);
-}
 
 export class TFEditor {
   /**
@@ -264,15 +251,9 @@ export class TFEditor {
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.clearRect(0, 0, w, h);
     // Area under the opacity curve, filled with the TF colours: the TF at a glance.
-    const grad = g.createLinearGradient(this.xOf(this.range[0], w), 0, this.xOf(this.range[1], w), 0);
-    for (const p of this.tf.color) {
-      const t = (p[0] - this.range[0]) / (this.range[1] - this.range[0]);
-      if (t >= 0 && t <= 1) grad.addColorStop(t, hexOf(p[1], p[2], p[3]));
-    }
-    const first = this.tf.color[0];
-    const last = this.tf.color[this.tf.color.length - 1];
-    if (first[0] > this.range[0]) grad.addColorStop(0, hexOf(first[1], first[2], first[3]));
-    if (last[0] < this.range[1]) grad.addColorStop(1, hexOf(last[1], last[2], last[3]));
+    const [lo, hi] = this.range;
+    const grad = g.createLinearGradient(this.xOf(lo, w), 0, this.xOf(hi, w), 0);
+    for (const [v, r, gr, b] of vertices(this.tf.color, lo, hi)) grad.addColorStop((v - lo) / (hi - lo), hexOf(r, gr, b));
     if (this.hist) {
       const { counts } = this.hist;
       // Linear: scale to the second-tallest bin, since one bin (air, background) usually dwarfs the rest.
@@ -298,11 +279,9 @@ export class TFEditor {
     g.globalAlpha = 1;
   }
 
-  /** The opacity curve as screen points, extended flat to both edges (constant beyond the end points). */
+  /** The opacity function over the range as screen points (a step is a vertical edge). */
   curvePoints(w, h) {
-    const op = this.tf.opacity;
-    const pts = op.map(([v, a]) => [this.xOf(v, w), this.yOf(a, h)]);
-    return [[PAD, pts[0][1]], ...pts, [w - PAD, pts[pts.length - 1][1]]];
+    return vertices(this.tf.opacity, ...this.range).map(([v, a]) => [this.xOf(v, w), this.yOf(a, h)]);
   }
 
   drawCurve() {
@@ -336,11 +315,8 @@ export class TFEditor {
     const { bar, stops } = this.els;
     const w = bar.getBoundingClientRect().width || 1;
     const [lo, hi] = this.range;
-    const parts = [];
-    for (let n = 0; n <= 32; n++) {
-      const v = lo + ((hi - lo) * n) / 32;
-      parts.push(`${hexOf(...colourAt(this.tf.color, v))} ${((this.xOf(v, w) / w) * 100).toFixed(2)}%`);
-    }
+    const parts = vertices(this.tf.color, lo, hi)
+      .map(([v, r, g, b]) => `${hexOf(r, g, b)} ${((this.xOf(v, w) / w) * 100).toFixed(3)}%`);
     bar.style.background = `linear-gradient(to right, ${parts.join(", ")})`;
     stops.replaceChildren();
     this.tf.color.forEach(([v, r, g, b], n) => {

@@ -1,25 +1,40 @@
 // viewer.js: the 3D view. Shows the rendered frame, owns the orbit camera, and schedules render requests.
 //
-// Scheduling, the heart of responsiveness on a slow renderer:
-// * Every change (camera, transfer function, controls) bumps `version` and calls pump().
-// * At most ONE request is in flight. When it returns, pump() sends the NEWEST state; the states in
-//   between were never sent (dropped, not queued), so the view follows the mouse without a backlog.
+// Scheduling, the heart of responsiveness on a slow renderer (scheduler.js: one request in flight, the
+// newest state next; states in between are dropped, not queued):
+// * Every change (camera, transfer function, controls) bumps `version` and pumps the scheduler.
 // * While the user interacts (a pointer is down, or a change came less than SETTLE_MS ago) frames are
-//   "interactive": smaller (adaptively scaled towards INTERACTIVE_TARGET_MS), a doubled sample distance,
-//   JPEG. Once things are quiet, one "still" frame follows at full size, the chosen step, PNG.
-// * A still request in flight is aborted (AbortController) as soon as the next change arrives: it is
-//   stale, and waiting for it would stall the interactive frames.
+//   "interactive": the Scene says `quality: "interactive"` and the service chooses what that means (a
+//   coarser default step, fewer rays upscaled on the server); the page only picks `resolution_scale`,
+//   adaptively, so interactive frames take about INTERACTIVE_TARGET_MS. The frame keeps its size: the
+//   response's X-Render-Size says how many rays were cast. JPEG while interacting.
+// * Once things are quiet, one "still" frame (the exact frame, PNG) follows.
+// * A still request in flight is aborted as soon as the next change arrives: it is stale, and waiting for
+//   it would stall the interactive frames.
 // The overlay canvas draws the slice planes, projected with the camera of the frame on screen (not the
 // current one), so outlines and picture always agree.
 
 import * as api from "./api.js";
 import { attachGestures, OrbitCamera } from "./camera.js";
 import { cameraBasis, directionLetter, indexToWorld, projectToFrame, scale } from "./geometry.js";
+import { LatestScheduler } from "./scheduler.js";
 
 const SETTLE_MS = 220;
 const INTERACTIVE_TARGET_MS = 100;
-const BUSY_RETRY_MS = 1000;
+// The Scene's bounds for resolution_scale (server/api/schemas.py) and the service's own interactive default.
+export const MIN_SCALE = 0.125;
+export const MAX_SCALE = 1;
+const START_SCALE = 0.5;
 const PLANE_COLOURS = { k: "#e0554f", j: "#5fbf6a", i: "#e8c547" }; // axial red, coronal green, sagittal yellow (as 3D Slicer)
+
+/** The next interactive resolution scale after a frame that took `ms` at `scale`: the ray count (scale
+ * squared) goes with the time, so scale by sqrt(target / ms), at most 25 % per frame (one slow frame, say
+ * a texture upload, should not throw the size away), within the Scene's bounds. */
+export function nextScale(scale, ms) {
+  if (!(ms > 0)) return scale;
+  const f = Math.max(0.8, Math.min(1.25, Math.sqrt(INTERACTIVE_TARGET_MS / ms)));
+  return +Math.max(MIN_SCALE, Math.min(MAX_SCALE, scale * f)).toFixed(3);
+}
 
 export class Viewer {
   /**
@@ -34,18 +49,29 @@ export class Viewer {
     this.camera = new OrbitCamera();
     this.volume = null;
     this.version = 0;
-    this.inflight = null; // {quality, version, controller}
     this.shown = null; // {version, quality, scene, blob, result}
     this.failedVersion = -1;
-    this.backoffUntil = 0;
     this.pointerDown = false;
     this.settleTimer = null;
-    this.interactiveScale = 0.5;
-    this.interactiveStep = 2; // interactive sample distance = this x the still one
-    this.stillDistance = null; // X-Sample-Distance of the last still frame (the service's default step)
+    this.resolutionScale = START_SCALE; // of interactive frames, adapted to INTERACTIVE_TARGET_MS
     this.planes = {}; // axis -> index, drawn on the overlay
     this.showPlanes = true;
     this.frameTimes = []; // recent interactive render times (ms), for the status line and tests
+    this.scheduler = new LatestScheduler({
+      take: () => this.nextJob(),
+      done: (job, result) => this.show({ ...job, result }),
+      failed: (job, err) => {
+        this.failedVersion = job.version;
+        this.message(err.status === 404 && /Not Found/.test(err.detail)
+          ? "this service has no render endpoint (POST /volumes/{id}/render) yet"
+          : `render refused: ${err.detail || err.message}`);
+      },
+      busy: (job, err) => this.message(`${err.detail} (retrying)`),
+      activity: (busy) => {
+        if (busy) this.els.container.dataset.busy = "true";
+        else delete this.els.container.dataset.busy;
+      },
+    });
 
     attachGestures(els.container, this.camera, {
       onStart: () => this.beginInteraction(),
@@ -56,9 +82,8 @@ export class Viewer {
   }
 
   setVolume(meta) {
-    this.abortInflight();
+    this.scheduler.abort();
     this.volume = meta;
-    this.stillDistance = null;
     this.shown = null;
     this.camera.frame(meta);
     this.changed();
@@ -88,96 +113,53 @@ export class Viewer {
   /** Something that changes the picture happened. */
   changed() {
     this.version += 1;
-    if (this.inflight?.quality === "still") this.abortInflight();
+    if (this.scheduler.current?.quality === "still") this.scheduler.abort();
     this.restartSettle();
-    this.pump();
+    this.scheduler.pump();
   }
 
   restartSettle() {
     clearTimeout(this.settleTimer);
     this.settleTimer = setTimeout(() => {
       this.settleTimer = null;
-      this.pump();
+      this.scheduler.pump();
     }, SETTLE_MS);
-  }
-
-  abortInflight() {
-    if (!this.inflight) return;
-    this.inflight.controller.abort();
-    this.inflight = null;
   }
 
   get interacting() {
     return this.pointerDown || this.settleTimer !== null;
   }
 
-  pump() {
-    if (!this.volume || this.inflight || this.failedVersion === this.version) return;
-    if (performance.now() < this.backoffUntil) return;
+  /** The request that brings the view up to date, or null when the frame on screen is current. */
+  nextJob() {
+    if (!this.volume || this.failedVersion === this.version) return null;
     const quality = this.interacting ? "interactive" : "still";
     const s = this.shown;
-    if (s && s.version === this.version && (s.quality === "still" || quality === "interactive")) return;
-    this.send(quality);
-  }
-
-  send(quality) {
-    const version = this.version;
+    if (s && s.version === this.version && (s.quality === "still" || quality === "interactive")) return null;
     const scene = this.scene(quality);
-    const controller = new AbortController();
-    const volumeId = this.volume.id;
-    this.inflight = { quality, version, controller };
-    this.els.container.dataset.busy = "true";
-    api
-      .render(volumeId, scene, controller.signal)
-      .then((result) => {
-        if (this.inflight?.controller !== controller) return; // superseded meanwhile
-        this.inflight = null;
-        this.show({ version, quality, scene, result });
-      })
-      .catch((err) => {
-        if (this.inflight?.controller === controller) this.inflight = null;
-        if (api.isAbort(err)) return;
-        if (err.status === 503) {
-          // The service is busy (its render queue is full): try again shortly, with the newest state.
-          this.message(`${err.detail} (retrying)`);
-          this.backoffUntil = performance.now() + BUSY_RETRY_MS;
-          setTimeout(() => this.pump(), BUSY_RETRY_MS);
-          return;
-        }
-        this.failedVersion = version;
-        this.message(err.status === 404 && /Not Found/.test(err.detail)
-          ? "this service has no render endpoint (POST /volumes/{id}/render) yet"
-          : `render refused: ${err.detail}`);
-      })
-      .finally(() => {
-        if (!this.inflight) delete this.els.container.dataset.busy;
-        this.pump();
-      });
+    const id = this.volume.id;
+    return { quality, version: this.version, scene, run: (signal) => api.render(id, scene, signal) };
   }
 
   /** The full render request for the current state. */
   scene(quality) {
-    const o = this.sceneOptions();
-    const { width, height } = this.frameSize(quality);
-    const scene = { ...o, width, height, camera: this.camera.toContract(), format: quality === "still" ? "png" : "jpeg" };
+    const { width, height } = this.frameSize();
+    const scene = { ...this.sceneOptions(), width, height, camera: this.camera.toContract(),
+      format: quality === "still" ? "png" : "jpeg" };
     if (quality === "interactive") {
-      const minSpacing = Math.min(...this.volume.spacing);
-      const base = o.sample_distance ?? this.stillDistance ?? 0.5 * minSpacing;
-      scene.sample_distance = this.interactiveStep * base;
+      scene.quality = "interactive";
+      scene.resolution_scale = this.resolutionScale;
     }
     return scene;
   }
 
-  frameSize(quality) {
+  frameSize() {
     const c = this.els.container;
     const dpr = window.devicePixelRatio || 1;
-    let w = Math.max(16, c.clientWidth * dpr);
-    let h = Math.max(16, c.clientHeight * dpr);
+    const w = Math.max(16, c.clientWidth * dpr);
+    const h = Math.max(16, c.clientHeight * dpr);
     const fit = Math.min(1, this.maxSize / Math.max(w, h));
-    const s = fit * (quality === "still" ? 1 : this.interactiveScale);
-    w = Math.max(16, Math.round(w * s));
-    h = Math.max(16, Math.round(h * s));
-    return { width: w, height: h };
+    return { width: Math.max(16, Math.round(w * fit)), height: Math.max(16, Math.round(h * fit)) };
   }
 
   show(frame) {
@@ -190,24 +172,17 @@ export class Viewer {
     ds.quality = quality;
     ds.format = result.format;
     ds.size = `${result.width}x${result.height}`;
+    const cast = result.renderSize ?? [result.width, result.height];
+    ds.renderSize = `${cast[0]}x${cast[1]}`;
     this.shown = { ...frame, blob: result.blob };
     const ms = result.renderMs ?? result.wallMs;
-    if (quality === "still") {
-      if (scene.sample_distance == null && result.sampleDistance) this.stillDistance = result.sampleDistance;
-    } else {
+    if (quality === "interactive") {
       this.frameTimes = [...this.frameTimes.slice(-29), ms];
-      // Aim interactive frames at the target time. Image area scales the cost, so shrink the frame first
-      // (blur in motion is hardly seen); only at the smallest size coarsen the step, up to 4x the still's.
-      if (ms > INTERACTIVE_TARGET_MS * 1.3) {
-        if (this.interactiveScale > 0.25) this.interactiveScale = Math.max(0.25, this.interactiveScale * 0.85);
-        else this.interactiveStep = Math.min(4, this.interactiveStep * 1.25);
-      } else if (ms < INTERACTIVE_TARGET_MS * 0.6) {
-        if (this.interactiveStep > 2) this.interactiveStep = Math.max(2, this.interactiveStep / 1.25);
-        else this.interactiveScale = Math.min(1, this.interactiveScale * 1.12);
-      }
+      if (scene.resolution_scale === this.resolutionScale) this.resolutionScale = nextScale(this.resolutionScale, ms);
     }
     this.els.renderTime.textContent = result.renderMs === null ? "–" : `${result.renderMs.toFixed(0)} ms`;
-    this.els.frameInfo.textContent = `${result.width}×${result.height} ${result.format} · ${(result.bytes / 1024).toFixed(1)} kB`
+    const rays = cast[0] !== result.width ? ` (${cast[0]}×${cast[1]} rays)` : "";
+    this.els.frameInfo.textContent = `${result.width}×${result.height}${rays} ${result.format} · ${(result.bytes / 1024).toFixed(1)} kB`
       + (result.sampleDistance ? ` · step ${+result.sampleDistance.toPrecision(3)}` : "")
       + ` · ${quality}`;
     this.message("");
