@@ -16,8 +16,7 @@
 // Inside visible bricks every sample goes to the mode: a value-based skip there (a nested loop past
 // TF-transparent samples, shaded composite) was measured 5-20 % SLOWER on llvmpipe once bricks skip the
 // empty space (docs/performance.md), and a transparent sample already skips its gradient per SIMD group.
-// Room to grow: precomputed gradients replace gradient_world(), pre-integration replaces a composite
-// segment, and adaptive quality scales u_step per ray.
+// Room to grow: pre-integration replaces a composite segment, and adaptive quality scales u_step per ray.
 //
 // Defaults below let this file compile alone; the loader sets them per variant.
 #ifndef MODE
@@ -34,9 +33,6 @@
 #endif
 #ifndef SKIP
 #define SKIP 1
-#endif
-#ifndef GRADIENT_TEXTURE
-#define GRADIENT_TEXTURE 0  // 1: precomputed gradients (measured, unused), common/volume.glsl
 #endif
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl

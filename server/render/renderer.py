@@ -32,7 +32,6 @@ TF_TEXTURES_KEPT = 16
 PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
-GRADIENT_UNIT = 6
 CORNERS_UNIT = 3  # the corner texture (shaded composite, GRADIENT_CORNERS)
 
 
@@ -121,13 +120,6 @@ class Renderer:
             "u_brick_margin": bricks.margin,
         }
 
-    def _bind_gradients(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
-        """Precomputed gradients (variants with GRADIENT_TEXTURE: interactive shaded frames), unit 6."""
-        if "u_gradients" not in prog:
-            return {}
-        self.textures.gradients(volume, plan.uniforms["u_value_norm"]).use(location=GRADIENT_UNIT)
-        return {"u_gradients": GRADIENT_UNIT}
-
     def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
         if self._fbo is None or self._fbo[0] != (width, height):
             # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
@@ -166,7 +158,6 @@ class Renderer:
         uniforms = dict(
             plan.uniforms,
             **self._bind_bricks(volume, plan, prog),
-            **self._bind_gradients(volume, plan, prog),
             u_value_affine=vol.value_affine,
             u_volume=0,
             u_tf=1,

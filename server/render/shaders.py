@@ -105,8 +105,7 @@ INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
 
 
 def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
-            preintegration: bool = False, gradient_texture: bool = False,
-            exact_values: bool = False) -> dict[str, str | int]:
+            preintegration: bool = False, exact_values: bool = False) -> dict[str, str | int]:
     """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
     `preintegration` applies to composite's emission_absorption and absorption models only
     (modes/composite.glsl); elsewhere it is dropped. `exact_values` (8-bit data, whose texture filter is
@@ -118,8 +117,6 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
         if preintegration and preintegration_applies(mode, volume_model):
             d["PREINTEGRATION"] = 1
     d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
-    if d["SHADING"] and gradient_texture:  # precomputed gradients (interactive quality), volume.glsl
-        d["GRADIENT_TEXTURE"] = 1
     if exact_values and mode == "isosurface" and interpolation == "linear":
         d["EXACT_VALUES"] = 1
     return d
@@ -133,7 +130,7 @@ def corners_variant(defines: dict[str, str | int], itemsize: int) -> dict[str, s
     ~8-bit weights: 15 % faster at the default step, docs/performance.md; for 16-bit data it measured
     5-14 % slower). None for every other variant (an isosurface takes one gradient per pixel: not worth
     the memory)."""
-    if defines.get("MODE") != MODES["composite"] or defines.get("GRADIENT_TEXTURE"):
+    if defines.get("MODE") != MODES["composite"]:
         return None
     exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and not defines.get("PREINTEGRATION")
     if not defines.get("SHADING") and not (itemsize == 1 and exact_values):
@@ -149,14 +146,12 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
 def all_variants() -> list[dict[str, str | int]]:
     """Every distinct program a scene can ask for (37 of them: 20, 6 pre-integrated composites, 2 linear
     isosurfaces with exact values for 8-bit data, and the corner-texture twins of the 6 shaded and the 3
-    unshaded trapezoidal linear composites).
-    Not among them: the precomputed-gradient variants (gradient_texture), which no scene asks for
-    (measured, docs/performance.md); they compile on use."""
+    unshaded trapezoidal linear composites)."""
     seen: dict[tuple, dict] = {}
     for mode, model, interp, shading, pre, exact in itertools.product(
         MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
     ):
-        d = variant(mode, model, interp, shading, pre, False, exact)
+        d = variant(mode, model, interp, shading, pre, exact)
         for v in (d, corners_variant(d, 1)):
             if v is not None:
                 seen.setdefault(tuple(sorted(v.items())), v)

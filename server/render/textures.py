@@ -68,15 +68,12 @@ class VolumeTexture:
     nbytes: int
     value_affine: tuple[float, float]
     bricks: BrickSet | None = None  # made on the first frame that skips
-    gradients: moderngl.Texture3D | None = None  # RGB16F precomputed gradients, made on first use
     corners: moderngl.Texture3D | None = None  # RGBA corner texels (shaders.corners_variant), on first use
 
     @property
     def total_bytes(self) -> int:
-        g = self.gradients
-        grad = g.width * g.height * g.depth * 6 if g is not None else 0
         corners = 4 * self.nbytes if self.corners is not None else 0
-        return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0) + grad + corners
+        return self.nbytes + (self.bricks.nbytes if self.bricks is not None else 0) + corners
 
     def release(self) -> None:
         self.texture.release()
@@ -86,9 +83,6 @@ class VolumeTexture:
         if self.bricks is not None:
             self.bricks.release()
             self.bricks = None
-        if self.gradients is not None:
-            self.gradients.release()
-            self.gradients = None
 
 
 class TextureCache:
@@ -135,35 +129,6 @@ class TextureCache:
                 log.info("GPU budget: evicting volume %s", old_id)
                 self.release(old_id)
         return tex.bricks
-
-    def gradients(self, volume: Volume, norm: float) -> moderngl.Texture3D:
-        """The volume's precomputed gradients (server/render/gradients.py), made on first use; 6 bytes a
-        voxel, evicting other volumes if the budget needs it. VolumeTooLarge when they cannot fit."""
-        from server.render.gradients import central_differences
-
-        tex = self.get(volume)
-        if tex.gradients is None:
-            need = int(np.prod(volume.dims)) * 6
-            while len(self._textures) > 1 and self.bytes_used + need > self.budget:
-                old_id = next(iter(self._textures))
-                log.info("GPU budget: evicting volume %s (for gradients)", old_id)
-                self.release(old_id)
-            if self.bytes_used + need > self.budget:
-                raise VolumeTooLarge(
-                    f"volume {volume.id}'s precomputed gradients need {need} more bytes of GPU memory, over "
-                    f"the budget of {self.budget} bytes (VOXCAST_GPU_BUDGET_BYTES); use quality \"still\""
-                )
-            g = central_differences(volume.data, norm)
-            nz, ny, nx = volume.data.shape
-            grad = self.ctx.texture3d((nx, ny, nz), 3, dtype="f2", alignment=1)
-            slab = max(1, (64 << 20) // (nx * ny * 6))
-            for z0 in range(0, nz, slab):
-                part = np.ascontiguousarray(g[z0 : z0 + slab])
-                grad.write(part, viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
-            grad.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            grad.repeat_x = grad.repeat_y = grad.repeat_z = False
-            tex.gradients = grad
-        return tex.gradients
 
     def corners(self, volume: Volume) -> moderngl.Texture3D | None:
         """The volume's corner texture (module docstring), made on first use when 4x the volume's bytes

@@ -74,16 +74,7 @@ float sample_value(vec3 p) {
 #endif
 }
 
-#if SHADING && GRADIENT_TEXTURE
-// GRADIENT_TEXTURE (measured, not a service setting): the precomputed central differences (server/render/gradients.py, already in data
-// units times u_value_norm), filtered trilinearly: one fetch instead of eight, an APPROXIMATION of the
-// contract's gradient (softer at sharp edges; measured in tests/gl/test_gradients.py).
-uniform sampler3D u_gradients;
-
-vec3 gradient_world(vec3 p) {
-    return u_gradient_to_world * texture(u_gradients, (p + 0.5) / u_dims).rgb;
-}
-#elif SHADING
+#if SHADING
 // The gradient of the trilinear reconstruction itself: the exact derivative of the interpolant in the
 // cell floor(p) (clamped to the last cell, so it is one-sided on the domain's faces), from the cell's 8
 // samples fetched exactly (no filtering error). The result is the world gradient times u_value_norm (a
