@@ -1,23 +1,18 @@
-"""Domain errors, raised where a fault is found, and the one place that maps them to HTTP statuses.
+"""Domain errors, raised where a fault is found: plain Python, no web framework.
 
-Every message names what was wrong and what is allowed, so that a person can act on it.
+Every message names what was wrong and what is allowed, so that a person can act on it. Each class
+carries the status code a client will see (`status`, a plain int, so a test of a reader can say "this is
+a 422" without a web framework); turning an error into a response (body, headers, handlers) is the API
+layer's job, in server/api/errors.py.
 """
 
 from __future__ import annotations
 
-import logging
-
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-from starlette.exceptions import HTTPException as StarletteHTTPException
-
-log = logging.getLogger("voxcast")
-
 
 class VoxcastError(Exception):
+    """A fault the caller can act on; `message` says what was wrong and what is allowed."""
+
     status = 400
-    headers: dict[str, str] | None = None
 
     def __init__(self, message: str):
         super().__init__(message)
@@ -25,12 +20,15 @@ class VoxcastError(Exception):
 
 
 class BadRequest(VoxcastError):
+    """The request cannot be read: a malformed file, a missing file name, a damaged archive."""
+
     status = 400
 
 
 class Unauthorized(VoxcastError):
+    """The request lacks the service's bearer token."""
+
     status = 401
-    headers = {"WWW-Authenticate": "Bearer"}
 
 
 class VolumeNotFound(VoxcastError):
@@ -38,13 +36,18 @@ class VolumeNotFound(VoxcastError):
 
     def __init__(self, volume_id: str):
         super().__init__(f"no volume with id {volume_id!r}; GET /volumes lists the stored volumes")
+        self.volume_id = volume_id
 
 
 class VolumeTooLarge(VoxcastError):
+    """Over a size limit: the upload, the stored volume, the GPU budget or the GPU's texture size."""
+
     status = 413
 
 
 class UnsupportedFormat(VoxcastError):
+    """A file format (or a variant of one) the readers do not handle."""
+
     status = 415
 
 
@@ -61,62 +64,22 @@ class InvalidRequest(VoxcastError):
 
 
 class RendererBusy(VoxcastError):
+    """The render queue is full; `retry_after_s` says when trying again makes sense."""
+
     status = 503
 
     def __init__(self, message: str, retry_after_s: int = 1):
         super().__init__(message)
-        self.headers = {"Retry-After": str(retry_after_s)}
+        self.retry_after_s = retry_after_s
 
 
 class RendererUnavailable(VoxcastError):
+    """No GL context (start failed, or it is being rebuilt); a client may retry."""
+
     status = 503
 
 
 class InsufficientStorage(VoxcastError):
+    """The data directory's disk is full."""
+
     status = 507
-
-
-def _field_path(loc: tuple) -> str:
-    parts = [str(p) for p in loc if p not in ("body", "query", "path", "form")]
-    out = ""
-    for p in parts:
-        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
-    return out or "body"
-
-
-def describe_validation_error(errors: list[dict]) -> str:
-    """Turn pydantic's error list into one sentence per fault: `field: what is wrong (got value)`."""
-    msgs = []
-    for e in errors[:10]:
-        where = _field_path(tuple(e.get("loc", ())))
-        msg = e.get("msg", "invalid")
-        if e.get("type") == "json_invalid":
-            msgs.append(f"the body is not valid JSON: {e.get('ctx', {}).get('error', msg)}")
-            continue
-        got = e.get("input")
-        shown = "" if e.get("type") == "missing" or isinstance(got, dict) else f" (got {got!r:.60})"
-        msgs.append(f"{where}: {msg}{shown}")
-    if len(errors) > 10:
-        msgs.append(f"... and {len(errors) - 10} more")
-    return "; ".join(msgs)
-
-
-def install_handlers(app: FastAPI) -> None:
-    @app.exception_handler(VoxcastError)
-    async def _domain(_: Request, exc: VoxcastError):
-        return JSONResponse({"detail": exc.message}, status_code=exc.status, headers=exc.headers)
-
-    @app.exception_handler(RequestValidationError)
-    async def _validation(_: Request, exc: RequestValidationError):
-        return JSONResponse({"detail": describe_validation_error(list(exc.errors()))}, status_code=422)
-
-    @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException):
-        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
-
-    @app.exception_handler(Exception)
-    async def _bug(request: Request, exc: Exception):
-        # A 5xx is a bug: log it with its trace, answer without internals.
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return JSONResponse({"detail": "internal error; the service log has the details"}, status_code=500)
