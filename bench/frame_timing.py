@@ -20,7 +20,7 @@ import numpy as np
 
 from server.api.schemas import Scene
 from server.config import Settings
-from server.core.camera import basis_from_schema, image_rays
+from server.core.camera import basis_of, image_rays
 from server.render.gl_thread import GLThread
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
@@ -49,7 +49,7 @@ def demo_volume() -> Volume:
 
 
 def samples_in_frame(vol: Volume, sc: Scene, d: float) -> int:
-    o, u = image_rays(basis_from_schema(sc.camera), sc.width, sc.height)
+    o, u = image_rays(basis_of(sc.camera), sc.width, sc.height)
     g = vol.geometry
     oi, di = g.world_to_index(o), u @ np.linalg.inv(g.index_to_world_matrix()[:3, :3]).T
     hi = np.asarray(vol.dims, dtype=np.float64) - 1

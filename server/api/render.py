@@ -40,7 +40,7 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     gl = state.gl
     if gl.state is None:
         raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")
-    plan = build_plan(scene, volume, state.settings)
+    plan = build_plan(scene.to_core(), volume, state.settings)  # the one conversion to core types
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn
     frame, render_ms = await gl.run(lambda ctx: gl.state.render(volume, plan), gone=request.is_disconnected)

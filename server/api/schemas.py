@@ -1,7 +1,8 @@
-"""Request and response shapes of the HTTP contract (../shared/CONTRACT.md), as pydantic models.
+"""Request and response shapes of the HTTP API (docs/api.md), as pydantic models.
 
 Field names, meanings and defaults are the contract's; limits outside the contract's ranges are 422 with
-the field named. Extensions are marked as such in their descriptions.
+the field named. Extensions are marked as such in their descriptions. A validated Scene becomes the core
+scene (server/core/scene.py) once, with `to_core()`, in the handler; nothing below the API sees these.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from server.core import scene as core
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -63,6 +66,10 @@ class Camera(BaseModel):
             raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
         return self
 
+    def to_core(self) -> core.Camera:
+        return core.Camera(tuple(self.position), tuple(self.target), tuple(self.up), self.projection,
+                           float(self.fov_deg), self.ortho_height)
+
 
 def _check_sorted(points, name: str) -> None:
     for a, b in zip(points, points[1:]):
@@ -83,6 +90,10 @@ class TransferFunction(BaseModel):
         _check_sorted(self.opacity, "opacity")
         return self
 
+    def to_core(self) -> core.TransferFunction:
+        return core.TransferFunction(tuple(tuple(p) for p in self.color), tuple(tuple(p) for p in self.opacity),
+                                     float(self.unit_distance))
+
 
 class Shading(BaseModel):
     ambient: Unit = 0.2
@@ -90,10 +101,11 @@ class Shading(BaseModel):
     specular: Unit = 0.2
     shininess: Annotated[float, Field(ge=1.0, le=256.0, allow_inf_nan=False)] = 20.0
 
+    def to_core(self) -> core.Shading:
+        return core.Shading(self.ambient, self.diffuse, self.specular, self.shininess)
 
-Mode = Literal["composite", "mip", "minip", "average", "isosurface"]
-VolumeModel = Literal["emission_absorption", "emission", "absorption"]
-Interpolation = Literal["linear", "nearest"]
+
+Mode, VolumeModel, Interpolation = core.Mode, core.VolumeModel, core.Interpolation
 ImageFormat = Literal["png", "jpeg", "webp", "npy"]
 
 
@@ -145,3 +157,25 @@ class Scene(BaseModel):
         if self.mode == "isosurface" and self.iso_value is None:
             raise ValueError("iso_value is required when mode is 'isosurface'")
         return self
+
+    def to_core(self) -> core.Scene:
+        """The scene as the layers below the API take it (server/core/scene.py); format and jpeg_quality
+        stay here: encoding is the API's."""
+        return core.Scene(
+            camera=self.camera.to_core(),
+            transfer_function=self.transfer_function.to_core(),
+            width=self.width,
+            height=self.height,
+            mode=self.mode,
+            volume_model=self.volume_model,
+            interpolation=self.interpolation,
+            sample_distance=self.sample_distance,
+            shading=self.shading.to_core() if self.shading is not None else None,
+            iso_value=self.iso_value,
+            samples_per_pixel=self.samples_per_pixel,
+            background=tuple(self.background),
+            preintegration=self.preintegration,
+            jitter=self.jitter,
+            quality=self.quality,
+            resolution_scale=self.resolution_scale,
+        )

@@ -1,4 +1,4 @@
-"""The contract's camera (../shared/CONTRACT.md, "Scene" / Camera) as pure numpy math.
+"""The scene's camera (server/core/scene.py; docs/api.md, "Scene" / Camera) as pure numpy math.
 
 Conventions: world units; `forward = normalize(target - position)`, `right = normalize(forward x up)`,
 `true_up = right x forward`. Pixel (row, col) has `x = (2(col + 0.5)/W - 1) * W/H`, `y = 1 - 2(row + 0.5)/H`:
@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from server.core.scene import Camera
 
 # The contract's degeneracy threshold: |forward x up| < 1e-6 |up| is refused.
 UP_PARALLEL_TOL = 1e-6
@@ -60,8 +62,8 @@ def camera_basis(
     return CameraBasis(pos, fwd, right, true_up, "perspective", math.tan(math.radians(fov_deg) / 2.0), 0.0)
 
 
-def basis_from_schema(camera) -> CameraBasis:
-    """CameraBasis of a `server.api.schemas.Camera` (duck-typed, so this module needs no pydantic)."""
+def basis_of(camera: Camera) -> CameraBasis:
+    """CameraBasis of a scene's camera (server/core/scene.py)."""
     return camera_basis(
         camera.position, camera.target, camera.up, camera.projection, camera.fov_deg, camera.ortho_height
     )

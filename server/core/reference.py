@@ -39,6 +39,7 @@ import math
 import numpy as np
 
 from server.core.reference_tf import FieldRef, TransferFunctionRef, shade
+from server.core.scene import Camera, Scene
 from server.volumes.model import Geometry
 
 BOX_EPS = 1e-9  # voxels of slack for rays parallel to an axis (rounding of world->index), see clip_to_box
@@ -70,7 +71,7 @@ def subpixel_offsets(n: int) -> np.ndarray:
     return np.stack([(k + 0.5) / n, ((k * g) % n + 0.5) / n], axis=1)
 
 
-def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def camera_basis(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(forward, right, true_up) per the contract."""
     pos = np.asarray(camera.position, dtype=np.float64)
     fwd = np.asarray(camera.target, dtype=np.float64) - pos
@@ -80,7 +81,7 @@ def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return fwd, right, np.cross(right, fwd)
 
 
-def camera_rays(scene, rows: np.ndarray, cols: np.ndarray,
+def camera_rays(scene: Scene, rows: np.ndarray, cols: np.ndarray,
                 offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:
     """World ray origins and UNIT directions (N, 3) for pixels (rows, cols) at a sub-pixel offset."""
     cam = scene.camera
@@ -125,7 +126,7 @@ def default_step(geometry: Geometry) -> float:
     return DEFAULT_STEP_VOXELS * float(min(geometry.spacing))
 
 
-def render_reference(data: np.ndarray, geometry: Geometry, scene, step: float | None = None,
+def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: float | None = None,
                      chunk: int = 8192) -> np.ndarray:
     """Render `scene` of the volume (data (nz, ny, nx), geometry) -> float64 (H, W, 4), row 0 at the top.
 

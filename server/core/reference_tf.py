@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from server.core.scene import Shading, TransferFunction
 from server.volumes.model import Geometry
 
 GRADIENT_EPSILON_REL = 1e-6  # restated from the service's documentation, see FieldRef.gradient_threshold
@@ -66,7 +67,7 @@ class PiecewiseLinear:
 class TransferFunctionRef:
     """colour(v) -> (..., 3), alpha(v) -> (...), sigma(v) -> (...) per world unit (inf where alpha = 1)."""
 
-    def __init__(self, tf) -> None:
+    def __init__(self, tf: TransferFunction) -> None:
         self._color = PiecewiseLinear(tf.color)
         self._alpha = PiecewiseLinear(tf.opacity)
         self.unit_distance = float(tf.unit_distance)
@@ -162,7 +163,7 @@ class FieldRef:
         return GRADIENT_EPSILON_REL * max(abs(self.vmin), abs(self.vmax)) / float(self.spacing.max())
 
 
-def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading, threshold: float) -> np.ndarray:
+def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading: Shading, threshold: float) -> np.ndarray:
     """Two-sided headlight Blinn-Phong per the contract: L = V = H = light (= -forward).
 
     `min(c (a + d |N.L|) + s |N.H|^p, 1)` with N = -grad/|grad|;

@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from server.config import Settings
-from server.core.camera import basis_from_schema, subpixel_offsets
+from server.core.camera import basis_of, subpixel_offsets
 from server.core.preintegration import PreintegratedTable, cached_table, table_key, tf_is_sharp
+from server.core.scene import Scene
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
 from server.render.shaders import preintegration_applies, variant
@@ -40,8 +41,8 @@ MAX_SPP = 64  # the shader's u_offsets array
 # rendered at INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the GPU, and the
 # default sample distance is INTERACTIVE_STEP times coarser. `resolution_scale` (another extension) sets
 # the fraction for either quality (0.125 to 1, the schema's bounds). Shading keeps the
-# exact gradient: precomputed gradients (server/render/gradients.py) were measured NOT to lower the error
-# at equal time on the real MRI (docs/performance.md).
+# exact gradient: precomputed gradients were measured NOT to lower the error at equal time on the real MRI
+# (docs/performance.md), and removed.
 INTERACTIVE_SCALE = 0.5
 INTERACTIVE_STEP = 2.0
 
@@ -94,7 +95,7 @@ class RenderPlan:
     output_size: tuple[int, int] | None = None  # (width, height) to upscale to (resolution scale < 1)
 
 
-def check_limits(scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
+def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
     """Refuse (InvalidRequest = 422) a scene over the service's limits; returns samples per ray (max)."""
     pixels = scene.width * scene.height
     if pixels > settings.max_image_pixels:
@@ -124,13 +125,13 @@ def check_limits(scene, volume: Volume, settings: Settings, d: float, given: boo
     return per_ray
 
 
-def covered_pixels(scene, volume: Volume) -> int:
+def covered_pixels(scene: Scene, volume: Volume) -> int:
     """An upper bound on the pixels whose rays can meet the domain: the bounding rectangle of the projected
     corners of the box (a convex box projects inside the hull of its corners), widened by a pixel for the
     sub-pixel offsets; every pixel when the camera is inside or beside the box (a corner behind it)."""
     w, h = scene.width, scene.height
     try:
-        cam = basis_from_schema(scene.camera)
+        cam = basis_of(scene.camera)
     except ValueError:
         return w * h
     n = np.asarray(volume.dims, dtype=np.float64) - 1
@@ -153,13 +154,13 @@ def covered_pixels(scene, volume: Volume) -> int:
     return max(c1 - c0 + 1, 0) * max(r1 - r0 + 1, 0)
 
 
-def tf_key(scene, volume: Volume) -> str:
+def tf_key(scene: Scene, volume: Volume) -> str:
     tf = scene.transfer_function
     blob = json.dumps([tf.color, tf.opacity, volume.value_range, volume.data.dtype.kind], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
+def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
     """Everything the GL thread needs for this scene; raises InvalidRequest on limits."""
     given = scene.sample_distance is not None
     d = (
@@ -168,7 +169,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
         else default_sample_distance(volume, settings.max_samples_per_ray)
     )
     per_ray = check_limits(scene, volume, settings, d, given)
-    interactive = getattr(scene, "quality", "still") == "interactive"
+    interactive = scene.quality == "interactive"
     width, height = render_size(scene)
     if interactive and not given:
         d *= INTERACTIVE_STEP
@@ -177,7 +178,7 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     m = g.index_to_world_matrix()
     inv = np.linalg.inv(m)
     try:
-        cam = basis_from_schema(scene.camera)
+        cam = basis_of(scene.camera)
     except ValueError as exc:
         raise InvalidRequest(str(exc)) from None
     tf = scene.transfer_function
@@ -251,30 +252,30 @@ def build_plan(scene, volume: Volume, settings: Settings) -> RenderPlan:
     )
 
 
-def render_size(scene) -> tuple[int, int]:
+def render_size(scene: Scene) -> tuple[int, int]:
     """The ray-cast frame's (width, height): the scene's, times its resolution scale (null: 1 for a still
     frame, INTERACTIVE_SCALE for an interactive one), rounded up; at least one pixel."""
-    scale = getattr(scene, "resolution_scale", None)
+    scale = scene.resolution_scale
     if scale is None:
-        scale = INTERACTIVE_SCALE if getattr(scene, "quality", "still") == "interactive" else 1.0
+        scale = INTERACTIVE_SCALE if scene.quality == "interactive" else 1.0
     return tuple(max(1, math.ceil(n * scale - 1e-9)) for n in (scene.width, scene.height))
 
 
-def use_jitter(scene) -> bool:
+def use_jitter(scene: Scene) -> bool:
     """The scene's `jitter` (null = DEFAULT_JITTER); composite only (the other modes refine their result
     between samples, so the sample grid leaves no rings there)."""
     if scene.mode != "composite":
         return False
-    asked = getattr(scene, "jitter", None)
+    asked = scene.jitter
     return DEFAULT_JITTER if asked is None else bool(asked)
 
 
-def use_preintegration(scene, volume: Volume) -> bool:
+def use_preintegration(scene: Scene, volume: Volume) -> bool:
     """The scene's `preintegration`, where the mode and model have it; null = DEFAULT_PREINTEGRATION, or
     when that is None, whether the TF is sharp for this volume's data range."""
     if not preintegration_applies(scene.mode, scene.volume_model):
         return False
-    asked = getattr(scene, "preintegration", None)
+    asked = scene.preintegration
     if asked is not None:
         return bool(asked)
     if DEFAULT_PREINTEGRATION is not None:

@@ -6,9 +6,10 @@ import itertools
 
 import numpy as np
 
-from server.api.schemas import Scene
+from server.api.schemas import Scene as SceneBody
 from server.config import Settings
-from server.core.camera import basis_from_schema, pixel_xy, rays
+from server.core.camera import basis_of, pixel_xy, rays
+from server.core.scene import Scene
 from server.render.plan import build_plan
 from server.volumes.model import Geometry, Volume
 
@@ -25,10 +26,11 @@ def volume(data: np.ndarray, spacing=(1, 1, 1), origin=(0, 0, 0), direction=None
 
 
 def scene(**kw) -> Scene:
+    """A scene validated as a request body is, then converted to the core type the renderer takes."""
     kw.setdefault("width", 32)
     kw.setdefault("height", 32)
     kw.setdefault("format", "npy")
-    return Scene.model_validate(kw)
+    return SceneBody.model_validate(kw).to_core()
 
 
 def render(gl, renderer, vol: Volume, sc: Scene, settings: Settings | None = None) -> np.ndarray:
@@ -42,7 +44,7 @@ def render(gl, renderer, vol: Volume, sc: Scene, settings: Settings | None = Non
 def pixel_rays(sc: Scene, offset=(0.5, 0.5)):
     """World origins and unit directions of every pixel's ray (H, W, 3), from the contract's formulas."""
     rows, cols = np.meshgrid(np.arange(sc.height), np.arange(sc.width), indexing="ij")
-    return rays(basis_from_schema(sc.camera), *pixel_xy(rows, cols, sc.width, sc.height, offset))
+    return rays(basis_of(sc.camera), *pixel_xy(rows, cols, sc.width, sc.height, offset))
 
 
 def to_index(vol: Volume, origins, dirs):

@@ -123,7 +123,7 @@ def test_a_render_does_not_hold_the_gil(renderer, gl):
         "width": 256, "height": 256, "sample_distance": 0.02,
         "camera": {"position": [23.5, 150, 23.5], "target": [23.5, 23.5, 23.5], "up": [0, 0, 1]},
         "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.001], [1, 0.002]]},
-    })
+    }).to_core()
     plan = build_plan(scene, vol, renderer.settings)
     ticks, stop = [0], threading.Event()
 

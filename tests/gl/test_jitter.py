@@ -4,6 +4,8 @@ sample grid's wood-grain rings into noise (measured as the low-passed error agai
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -38,7 +40,7 @@ def test_same_request_same_bytes(gl, renderer):
     a = render(gl, renderer, vol, sc)
     b = render(gl, renderer, vol, sc)
     assert np.array_equal(a, b)
-    off = render(gl, renderer, vol, scene(**{**sc.model_dump(), "jitter": False}))
+    off = render(gl, renderer, vol, replace(sc, jitter=False))
     assert np.abs(a - off).max() > 1e-3  # it does move the samples
 
 

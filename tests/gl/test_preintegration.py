@@ -7,6 +7,8 @@ pixels are closed forms integrated in float64 with 1e6 steps, and the float64 re
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -55,7 +57,7 @@ def test_a_thin_spike_shows_as_a_layer_with_the_right_opacity(gl, renderer):
     np.testing.assert_allclose(ref, np.broadcast_to(want, ref.shape), atol=2e-3)
     err = np.abs(img - want).max()
     assert err < 2e-3, f"pre-integrated spike layer off by {err:.3g}"
-    point = render(gl, renderer, vol, scene(**{**sc.model_dump(), "preintegration": False}))
+    point = render(gl, renderer, vol, replace(sc, preintegration=False))
     assert np.abs(point - want).max() > 0.1  # the point-sampled TF loses the layer: the test can fail
 
 

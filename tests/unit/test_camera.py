@@ -108,7 +108,7 @@ def test_covered_pixels_bounds_the_pixels_that_hit_the_volume(seed):
             "camera": cam,
             "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]},
         }
-    )
+    ).to_core()
     o, d = image_rays(
         camera_basis(
             **{k: cam.get(k) for k in ("position", "target", "up")},

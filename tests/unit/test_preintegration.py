@@ -138,7 +138,8 @@ def test_plan_picks_preintegration_and_jitter_per_scene(tmp_path):
     smooth = {"color": [[0, 1, 1, 1]], "opacity": [[0, 0], [240, 0.5]]}
 
     def plan(**kw):
-        return build_plan(Scene.model_validate({"camera": cam, "width": 8, "height": 8, **kw}), vol, settings)
+        return build_plan(Scene.model_validate({"camera": cam, "width": 8, "height": 8, **kw}).to_core(), vol,
+                          settings)
 
     p = plan(transfer_function=sharp)
     assert p.defines.get("PREINTEGRATION") == 1 and p.preint_table is not None

@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from server.api.schemas import Scene
+from server.api.schemas import Scene as SceneBody
+from server.core.scene import Scene
 from server.core.reference import render_reference, subpixel_offsets
 from server.core.reference_tf import PiecewiseLinear
 from server.volumes.model import Geometry
@@ -27,7 +28,7 @@ def scene(**kw) -> Scene:
         "background": BG,
     }
     base.update(kw)
-    return Scene.model_validate(base)
+    return SceneBody.model_validate(base).to_core()
 
 
 def ramp_x(n=11, shape=(11, 11), offset=0.0, dtype=np.float64) -> np.ndarray:

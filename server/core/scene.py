@@ -1,0 +1,103 @@
+"""What to draw, as plain frozen dataclasses: the scene every layer below the API takes.
+
+The API validates a request body with its pydantic models (server/api/schemas.py: ranges, types, 422
+messages naming the field) and converts it ONCE into these (`Scene.to_core()` there); the camera maths,
+the plan and the reference renderer read only these, so nothing below server/api/ needs pydantic, and a
+script or a test can build a scene without the web framework. Field names and meanings are the HTTP
+API's (docs/api.md); units are world units, values data units.
+
+The checks here are the ones a scene must pass whoever built it (an isosurface needs its level, the
+camera its height when orthographic, a transfer function sorted points); the API's models check the
+same first, with the field named, so a request never reaches these with a bad value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+Vec3 = tuple[float, float, float]
+Mode = Literal["composite", "mip", "minip", "average", "isosurface"]
+VolumeModel = Literal["emission_absorption", "emission", "absorption"]
+Interpolation = Literal["linear", "nearest"]
+Quality = Literal["still", "interactive"]
+
+MODES: tuple[str, ...] = ("composite", "mip", "minip", "average", "isosurface")
+VOLUME_MODELS: tuple[str, ...] = ("emission_absorption", "emission", "absorption")
+INTERPOLATIONS: tuple[str, ...] = ("linear", "nearest")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The contract's camera (server/core/camera.py turns it into a frame)."""
+
+    position: Vec3
+    target: Vec3
+    up: Vec3 = (0.0, 0.0, 1.0)
+    projection: Literal["perspective", "orthographic"] = "perspective"
+    fov_deg: float = 30.0
+    ortho_height: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.projection == "orthographic" and self.ortho_height is None:
+            raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
+
+
+@dataclass(frozen=True)
+class TransferFunction:
+    """Piecewise-linear colour [value, r, g, b] and opacity [value, alpha] points, in value order."""
+
+    color: tuple[tuple[float, float, float, float], ...]
+    opacity: tuple[tuple[float, float], ...]
+    unit_distance: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, points in (("color", self.color), ("opacity", self.opacity)):
+            if not points:
+                raise ValueError(f"transfer_function.{name} needs at least one point")
+            if any(b[0] < a[0] for a, b in zip(points, points[1:])):
+                raise ValueError(f"transfer_function.{name} points must be in non-decreasing value order")
+
+
+@dataclass(frozen=True)
+class Shading:
+    """Blinn-Phong with the headlight (reference_tf.shade has the formula)."""
+
+    ambient: float = 0.2
+    diffuse: float = 0.7
+    specular: float = 0.2
+    shininess: float = 20.0
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One frame to render. `None` fields mean "the service's default" (chosen in server/render/plan.py)."""
+
+    camera: Camera
+    transfer_function: TransferFunction
+    width: int = 512
+    height: int = 512
+    mode: Mode = "composite"
+    volume_model: VolumeModel = "emission_absorption"
+    interpolation: Interpolation = "linear"
+    sample_distance: float | None = None
+    shading: Shading | None = None
+    iso_value: float | None = None
+    samples_per_pixel: int = 1
+    background: Vec3 = (0.0, 0.0, 0.0)
+    preintegration: bool | None = None
+    jitter: bool | None = None
+    quality: Quality = "still"
+    resolution_scale: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}; got {self.mode!r}")
+        if self.volume_model not in VOLUME_MODELS:
+            raise ValueError(f"volume_model must be one of {', '.join(VOLUME_MODELS)}; got {self.volume_model!r}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}")
+        if self.mode == "isosurface" and self.iso_value is None:
+            raise ValueError("iso_value is required when mode is 'isosurface'")
+        if self.width < 1 or self.height < 1 or self.samples_per_pixel < 1:
+            raise ValueError("width, height and samples_per_pixel must be >= 1")
