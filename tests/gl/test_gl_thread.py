@@ -38,7 +38,7 @@ def test_full_queue_is_busy_not_a_backlog(thread):
     thread.submit(lambda ctx: 2)
     with pytest.raises(RendererBusy) as exc:
         thread.submit(lambda ctx: 3)
-    assert exc.value.headers["Retry-After"] == "1"
+    assert exc.value.retry_after_s == 1  # the API answers it as Retry-After: 1
     gate.set()
     assert first.result(10) is True
 
