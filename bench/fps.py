@@ -15,7 +15,7 @@ import json
 import statistics
 import time
 
-from server.api.schemas import Scene
+from bench.scenes import scene_of
 
 
 def run_fps(args) -> int:
@@ -36,7 +36,7 @@ def run_fps(args) -> int:
         for bs in scenes:
             vol = volumes[bs.volume]
             for quality in ("still", "interactive"):
-                scene = Scene.model_validate({**bs.scene, "width": size, "height": size, "format": "png",
+                scene = scene_of({**bs.scene, "width": size, "height": size, "format": "png",
                                               "quality": quality})
                 plan = build_plan(scene, vol, gl.settings)
                 _, first, warm = gl.frames(vol, plan, args.repeats)

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from server.api.schemas import Scene
+from bench.scenes import scene_of
 from server.config import Settings
 from server.core.camera import basis_of, image_rays
+from server.core.scene import Scene
 from server.render.gl_thread import GLThread
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
@@ -78,7 +79,7 @@ def main(argv: list[str]) -> None:
             f"all shader variants compiled in {renderer.compile_seconds:.2f} s"
         )
         for name in modes:
-            sc = Scene.model_validate(
+            sc = scene_of(
                 {"width": size, "height": size, "camera": cam, "transfer_function": TF, **MODES[name]}
             )
             plan = build_plan(sc, vol, renderer.settings)

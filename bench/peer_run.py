@@ -13,38 +13,31 @@ import time
 
 import numpy as np
 
-from server.api.schemas import Scene
 from bench.peer import VTKPeer, pareto, quantise, rgb_rmse, time_at_error, vtk_version, warm_min
+from bench.scenes import scene_of
 from server.core.reference import render_reference
+from server.core.scene import Scene
 
 PEER_SCENES = ("ct_composite", "ct_composite_shaded", "ct_mip", "mri_composite", "mri_composite_shaded")
-# voxcast's curves: (label, Scene.quality, Scene.resolution_scale, precomputed gradients at full
-# resolution). The last one is not a service setting: it measures the precomputed gradients alone
-# (shaded scenes), to decide on them. The scales match VTK's image sample distances (VTK_IMAGE_SAMPLE).
-VOXCAST_CURVES = (("voxcast_still", "still", None, False),
-                  ("voxcast_interactive", "interactive", None, False),  # resolution scale 0.5
-                  ("voxcast_interactive_s4", "interactive", 0.25, False),
-                  ("voxcast_interactive_s8", "interactive", 0.125, False),
-                  ("voxcast_still_pregrad", "still", None, True))
-SERVICE_CURVES = tuple(label for label, _, _, pregrad in VOXCAST_CURVES if not pregrad)  # a client can ask
+# voxcast's curves: (label, Scene.quality, Scene.resolution_scale), every one a setting a client can ask
+# for. The scales match VTK's image sample distances (VTK_IMAGE_SAMPLE). (A precomputed-gradient curve
+# was measured here and its path removed from the service: docs/performance.md.)
+VOXCAST_CURVES = (("voxcast_still", "still", None),
+                  ("voxcast_interactive", "interactive", None),  # resolution scale 0.5
+                  ("voxcast_interactive_s4", "interactive", 0.25),
+                  ("voxcast_interactive_s8", "interactive", 0.125))
+SERVICE_CURVES = tuple(label for label, _, _ in VOXCAST_CURVES)
 VTK_IMAGE_SAMPLE = (1.0, 2.0, 4.0, 8.0)  # VTK's ImageSampleDistance: 1 / voxcast's resolution_scale
 # The common level sits this much above the larger of the two error floors: at the floor itself the
 # time would be that of whichever noisy point happens to be lowest.
 LEVEL_ABOVE_FLOOR = 1.1
 
 
-def sc_shading(body: dict):
-    return body.get("shading")
-
-
-def voxcast_frame(gl, vol, scene: Scene, repeats: int, pregrad: bool) -> tuple[np.ndarray, float, float]:
-    """voxcast's frame, fastest warm wall ms and least CPU ms, optionally with GRADIENT_TEXTURE forced
-    (at full resolution)."""
+def voxcast_frame(gl, vol, scene: Scene, repeats: int) -> tuple[np.ndarray, float, float]:
+    """voxcast's frame, fastest warm wall ms and least CPU ms."""
     from server.render.plan import build_plan
 
     plan = build_plan(scene, vol, gl.settings)
-    if pregrad:
-        plan.defines = {**plan.defines, "GRADIENT_TEXTURE": 1}
 
     def frame():
         c = time.process_time()
@@ -93,19 +86,17 @@ def run_peer(args) -> int:
             h = min(vol.geometry.spacing)
             base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": 1, "format": "npy"}
             t = time.perf_counter()
-            ref = render_reference(vol.data, vol.geometry, Scene.model_validate(base),
+            ref = render_reference(vol.data, vol.geometry, scene_of(base),
                                    step=h / args.ref_voxel_fraction)
             entry = {"scene": bs.name, "reference_seconds": time.perf_counter() - t, "points": {}}
             print(f"{bs.name}: reference in {entry['reference_seconds']:.0f} s", flush=True)
             pts = entry["points"]
-            for label, quality, scale, pregrad in VOXCAST_CURVES:
-                if pregrad and sc_shading(base) is None:
-                    continue
+            for label, quality, scale in VOXCAST_CURVES:
                 pts[label] = []
                 for dv in distances:
-                    sc = Scene.model_validate({**base, "sample_distance": dv * h, "quality": quality,
+                    sc = scene_of({**base, "sample_distance": dv * h, "quality": quality,
                                                "resolution_scale": scale})
-                    img, ms, cpu = voxcast_frame(gl, vol, sc, args.repeats, pregrad)
+                    img, ms, cpu = voxcast_frame(gl, vol, sc, args.repeats)
                     err = rgb_rmse(quantise(img[..., :3]), ref)
                     pts[label].append({"d_voxels": dv, "ms": ms, "cpu_ms": cpu, "rmse": err})
                     print(f"  {label:21} d={dv:<5g} {ms:8.1f} ms {cpu:8.1f} cpu-ms  rmse {err:.2e}",
@@ -113,7 +104,7 @@ def run_peer(args) -> int:
             for kind, peer in peers.items():
                 pts[f"vtk_{kind}"] = []
                 for isd, dv in ((isd, dv) for isd in VTK_IMAGE_SAMPLE for dv in distances):
-                    sc = Scene.model_validate({**base, "sample_distance": dv * h})
+                    sc = scene_of({**base, "sample_distance": dv * h})
                     try:
                         peer.setup(bs.volume, bvol.data, bvol.geometry, sc, dv * h, isd)
                     except ValueError as exc:

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from server.api.schemas import Scene
-from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head
+from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head, scene_of
 from server.core.reference import render_reference
+from server.core.scene import Scene
 from server.render.plan import use_preintegration
 
 DISTANCES_VOXELS = (2.0, 1.0, 0.5, 0.25, 0.125)  # sample_distance as fractions of the smallest spacing
@@ -206,18 +206,18 @@ def main(argv: list[str] | None = None) -> int:
             for spp in SPP:
                 base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": spp, "format": "npy"}
                 t = time.perf_counter()
-                ref = render_reference(vol.data, vol.geometry, Scene.model_validate(base), step=ref_step)
+                ref = render_reference(vol.data, vol.geometry, scene_of(base), step=ref_step)
                 ref_seconds = time.perf_counter() - t
                 ref_self = None
                 if spp == 1:
-                    coarse = render_reference(vol.data, vol.geometry, Scene.model_validate(base),
+                    coarse = render_reference(vol.data, vol.geometry, scene_of(base),
                                               step=2 * ref_step)
                     ref_self = errors(coarse, ref)
                 mode = base.get("mode", "composite")
-                auto_pre = use_preintegration(Scene.model_validate(base), vol)
+                auto_pre = use_preintegration(scene_of(base), vol)
                 for st in settings_for(mode, distances, spp, auto_pre):
                     dv = st["sample_distance_voxels"]
-                    scene = Scene.model_validate({**base, "sample_distance": dv * h,
+                    scene = scene_of({**base, "sample_distance": dv * h,
                                                   "preintegration": st["preintegration"],
                                                   "jitter": st["jitter"]})
                     img, times, plan_ms = gl.render(vol, scene, args.repeats)

@@ -12,9 +12,17 @@ from pathlib import Path
 import numpy as np
 
 import server
+from server.api.schemas import Scene as SceneBody
+from server.core.scene import Scene
 from server.volumes.model import Geometry
 
 MRI_PATH = Path(server.__file__).resolve().parent / "demo" / "ch2.nii.gz"  # package data: a plain file
+
+
+def scene_of(body: dict) -> Scene:
+    """A Scene body as the service reads it: validated by the API's model (the same 422 checks), then
+    converted to the core scene the plan and the reference renderer take."""
+    return SceneBody.model_validate(body).to_core()
 
 
 @dataclass(frozen=True)
