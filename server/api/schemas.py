@@ -19,6 +19,12 @@ Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
+class SegmentInfo(BaseModel):
+    label: int
+    name: str | None = None
+    color: tuple[float, float, float] | None = None
+
+
 class VolumeInfo(BaseModel):
     id: str
     name: str
@@ -29,6 +35,10 @@ class VolumeInfo(BaseModel):
     direction: list[list[float]]
     range: list[float]
     bytes: int
+    is_labels: bool = Field(False, description="a label volume (segmentation): integer labels per sample")
+    segments: list[SegmentInfo] | None = Field(
+        None, description="a label volume's segments: those its file names (.seg.nrrd), else one per "
+        "distinct non-zero label (no name or colour); null for other volumes")
 
 
 class Histogram(BaseModel):

@@ -13,9 +13,10 @@ from fastapi.responses import Response
 from server.api.deps import SettingsDep, StoreDep
 from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo
 from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
-from server.volumes import queries, reslice
+from server.volumes import gradient, labels, queries, reslice
 from server.volumes.model import normalize_array, validate_geometry
 from server.volumes.readers import read_volume, suffix_of, supported_suffixes
+from server.volumes.readers.fields import bool_field
 
 router = APIRouter(prefix="/volumes", tags=["volumes"])
 
@@ -51,7 +52,12 @@ def _ingest(store, settings, upload: UploadFile, fields: dict[str, str]):
         geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
         data = normalize_array(loaded.data, settings.max_volume_bytes)
         name = fields.get("name") or loaded.name or filename
-        return store.add(name, data, geometry)
+        is_labels = loaded.is_labels or bool_field(fields, "is_labels")
+        segments = None
+        if is_labels:
+            labels.check_label_data(data)
+            segments = labels.segments_of(data, loaded.segments)
+        return store.add(name, data, geometry, is_labels, segments)
     finally:
         tmp.unlink(missing_ok=True)
 
@@ -73,10 +79,12 @@ async def upload_volume(
     dtype: Annotated[str | None, Form(description="raw: uint8, int8, uint16, int16, float32, ...")] = None,
     byte_order: Annotated[str | None, Form(description="raw: little or big")] = None,
     component: Annotated[str | None, Form(description="colour images: which channel to keep")] = None,
+    is_labels: Annotated[str | None, Form(description="true: a label volume (integer labels; "
+                                          "a .seg.nrrd always is one)")] = None,
 ):
     given = dict(name=name, spacing=spacing, origin=origin, direction=direction, index=index,
                  pixel_spacing=pixel_spacing, ppi=ppi, slice_spacing=slice_spacing, dims=dims, dtype=dtype,
-                 byte_order=byte_order, component=component)
+                 byte_order=byte_order, component=component, is_labels=is_labels)
     fields = {k: v for k, v in given.items() if v is not None}
     volume = await run_in_threadpool(_ingest, store, settings, file, fields)
     return volume.info()
@@ -98,9 +106,19 @@ async def delete_volume(volume_id: str, store: StoreDep):
     return Response(status_code=204)
 
 
-@router.get("/{volume_id}/histogram", response_model=Histogram, summary="Histogram over the value range")
-async def get_histogram(volume_id: str, store: StoreDep, bins: Annotated[int, Query(ge=1, le=65536)] = 256):
+@router.get("/{volume_id}/histogram", response_model=Histogram,
+            summary="Histogram over the value range, or of the gradient magnitude (of=gradient)")
+async def get_histogram(
+    volume_id: str,
+    store: StoreDep,
+    bins: Annotated[int, Query(ge=1, le=65536)] = 256,
+    of: Annotated[Literal["value", "gradient"], Query(
+        description="extension: 'gradient' histograms |grad v| (data units per world unit, the gradient of "
+        "the trilinear reconstruction at every cell's centre) over [0, its maximum]")] = "value",
+):
     volume = store.get(volume_id)
+    if of == "gradient":
+        return await run_in_threadpool(gradient.gradient_histogram, volume, bins)
     return await run_in_threadpool(queries.histogram, volume, bins)
 
 

@@ -129,6 +129,8 @@ class Volume:
     geometry: Geometry
     value_range: tuple[float, float] = field(default=(0.0, 0.0))
     checksum: str = ""
+    is_labels: bool = False  # uploaded as a segmentation (server/volumes/labels.py)
+    segments: list[dict] | None = None  # a label volume's segments: {"label", "name", "color"}
 
     def __post_init__(self):
         if self.value_range == (0.0, 0.0) and self.data.size:
@@ -155,6 +157,8 @@ class Volume:
             "direction": [list(r) for r in g.direction],
             "range": [self.value_range[0], self.value_range[1]],
             "bytes": self.nbytes,
+            "is_labels": self.is_labels,
+            "segments": self.segments,
         }
 
     def world_bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -88,7 +88,8 @@ class VolumeStore:
             origin=tuple(meta["origin"]),
             direction=tuple(tuple(r) for r in meta["direction"]),
         )
-        return created, Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""))
+        return created, Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""),
+                               bool(meta.get("is_labels", False)), meta.get("segments"))
 
     # -- queries ------------------------------------------------------------------------------------
     def list(self) -> list[Volume]:
@@ -110,7 +111,8 @@ class VolumeStore:
         return self.tmp_dir / f"upload-{secrets.token_hex(8)}{suffix}"
 
     # -- changes ------------------------------------------------------------------------------------
-    def add(self, name: str, data: np.ndarray, geometry: Geometry) -> Volume:
+    def add(self, name: str, data: np.ndarray, geometry: Geometry, is_labels: bool = False,
+            segments: list[dict] | None = None) -> Volume:
         volume_id = secrets.token_hex(8)
         work = self.tmp_dir / volume_id
         try:
@@ -131,6 +133,8 @@ class VolumeStore:
                 "range": list(rng),
                 "sha256": _sha256(data_path),
                 "created": time.time(),
+                "is_labels": is_labels,
+                "segments": segments,
             }
             with open(work / "meta.json", "w") as f:
                 json.dump(meta, f)
@@ -147,7 +151,8 @@ class VolumeStore:
                     "the server's disk is full; the volume was not stored (free space or delete volumes)"
                 ) from None
             raise
-        vol = Volume(volume_id, name, np.load(final / "data.npy", mmap_mode="r"), geometry, rng, meta["sha256"])
+        data = np.load(final / "data.npy", mmap_mode="r")
+        vol = Volume(volume_id, name, data, geometry, rng, meta["sha256"], is_labels, segments)
         with self._lock:
             self._volumes[volume_id] = vol
         return vol

@@ -27,6 +27,8 @@ class Loaded:
     origin: object
     direction: object
     name: str | None = None
+    is_labels: bool = False  # the format says it is a segmentation (a Slicer .seg.nrrd)
+    segments: list[dict] | None = None  # the segments the file names: {"label", "name", "color"}
 
 
 Reader = Callable[[Path, dict[str, str], int | None], Loaded]
@@ -79,4 +81,6 @@ def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: in
 
 
 # Importing the modules registers their readers.
-from server.volumes.readers import dicom, images, metaimage, nifti, npy, nrrd, raw, zipped  # noqa: E402,F401
+from server.volumes.readers import (  # noqa: E402,F401
+    dicom, images, metaimage, nifti, npy, nrrd, raw, segmentation, zipped,
+)

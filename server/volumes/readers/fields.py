@@ -48,6 +48,16 @@ def int_field(fields: dict[str, str], name: str) -> int | None:
         raise InvalidRequest(f"{name} must be an integer; got {raw[:60]!r}") from None
 
 
+def bool_field(fields: dict[str, str], name: str) -> bool:
+    """A true/false form field (absent: false)."""
+    raw = (fields.get(name) or "").strip().lower()
+    if raw in ("", "false", "0", "no"):
+        return False
+    if raw in ("true", "1", "yes"):
+        return True
+    raise InvalidRequest(f"{name} must be true or false; got {raw[:60]!r}")
+
+
 def affine_to_geometry(m: np.ndarray, what: str) -> tuple[list, list]:
     """Split a 3x3 index->world matrix M = D diag(spacing) into spacing and D; refuse shear."""
     spacing = np.linalg.norm(m, axis=0)
