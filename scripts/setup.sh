@@ -2,7 +2,7 @@
 # Set up a fresh Debian machine for voxcast: system packages (when missing), a virtual environment, the
 # package and its extras. Idempotent and quick when everything is already there.
 #   scripts/setup.sh            runtime only (what `make run` needs)
-#   scripts/setup.sh test       runtime + test tools (Chromium, pytest, Playwright)
+#   scripts/setup.sh test       runtime + test tools (Chromium, pytest, Playwright, JupyterLab) + the client
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-run}
@@ -27,10 +27,11 @@ if [ ! -x .venv/bin/python ]; then
   .venv/bin/pip install -q --upgrade pip
 fi
 extras=""
-[ "$what" = test ] && extras="[test]"
+client=()  # the Python client is its own distribution (client/); the tests drive it against the service
+[ "$what" = test ] && extras="[test]" && client=(-e "./client[all]")
 stamp=".venv/.installed-$what"
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ client/pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing voxcast$extras into .venv"
-  .venv/bin/pip install -q -e ".$extras"
+  .venv/bin/pip install -q -e ".$extras" "${client[@]}"
   touch "$stamp"
 fi

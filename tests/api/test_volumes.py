@@ -190,6 +190,7 @@ def test_healthz_names_the_renderer(client):
     h = client.get("/healthz").json()
     assert h["status"] == "ok"
     assert h["gl_renderer"] and h["gl_version"]
+    assert h["render_queue_size"] == client.app.state.settings.render_queue_size  # clients size their batches
 
 
 def test_unknown_volume_is_404(client):
