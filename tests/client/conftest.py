@@ -10,7 +10,7 @@ import httpx
 import numpy as np
 import pytest
 
-from server.tools.service import Service
+from bench.service import Service
 
 TOKEN = "client-test-token"
 MAX_VOLUME_BYTES = 1 << 20
