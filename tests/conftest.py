@@ -13,9 +13,8 @@ from fastapi.testclient import TestClient
 from server.config import Settings
 from server.main import create_app
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-CH2 = SHARED_DATA / "colin27_ch2_mricron" / "ch2.nii.gz"
-MNI = SHARED_DATA / "mni152_2009a_nilearn" / "mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz"
+# the real MRI every test may use: the embedded demo head (Colin27 T1 'ch2', 181 x 217 x 181 uint8, 1 mm)
+CH2 = Path(__file__).resolve().parents[1] / "server" / "demo" / "ch2.nii.gz"
 
 
 @pytest.fixture

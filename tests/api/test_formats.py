@@ -16,7 +16,7 @@ from fastapi.testclient import TestClient
 
 from server.config import Settings
 from server.main import create_app
-from tests.conftest import CH2, MNI, npy_bytes, upload_file
+from tests.conftest import CH2, npy_bytes, upload_file
 from tests.unit.test_readers_fixtures import LPS_TO_RAS, asymmetric_volume, dicom_series, png_bytes, zip_bytes
 
 _a, _b = np.radians(35), np.radians(15)
@@ -139,8 +139,31 @@ def test_one_object_in_every_format_probes_the_same(client, tmp_path, filename, 
         assert np.allclose(got, want, atol=1e-2), filename
 
 
-@pytest.mark.parametrize("path", [CH2, MNI], ids=["ch2", "mni152"])
-def test_real_volumes_match_nibabel(client, path):
+def aligned_sform_nifti(path):
+    """A second NIfTI header style beside ch2's (sform code 4, "MNI"): the MNI152 2009a template's traits,
+    uint8, unscaled (scl_slope NaN), an sform with code 2 ("aligned") and no qform, unequal odd dims; here
+    also oblique and anisotropic. Its voxels are a sub-sampled crop of the real head."""
+    import nibabel as nib
+
+    data = np.ascontiguousarray(np.asanyarray(nib.load(str(CH2)).dataobj)[4:173:2, 9:202:3, 3:180:2])
+    zooms = np.array([2.0, 1.5, 2.5])
+    affine = np.eye(4)
+    affine[:3, :3] = D @ np.diag(zooms)
+    affine[:3, 3] = [-83.0, -112.5, -60.25]
+    img = nib.Nifti1Image(data, affine)
+    img.set_sform(affine, code="aligned")
+    img.set_qform(None, code="unknown")
+    img.header.set_zooms(zooms)
+    nib.save(img, str(path))
+    hdr = nib.load(str(path)).header  # the traits that matter, as written
+    assert (int(hdr["sform_code"]), int(hdr["qform_code"]), hdr.get_data_dtype()) == (2, 0, np.uint8)
+    assert np.isnan(hdr["scl_slope"]) and len(set(data.shape)) == 3 and all(n % 2 for n in data.shape)
+    return path
+
+
+@pytest.mark.parametrize("which", ["ch2", "aligned-sform"])
+def test_real_volumes_match_nibabel(client, tmp_path, which):
+    path = CH2 if which == "ch2" else aligned_sform_nifti(tmp_path / "aligned.nii.gz")
     import nibabel as nib
 
     img = nib.load(str(path))
