@@ -58,8 +58,9 @@ DEFAULT_PREINTEGRATION: bool | None = None
 DEFAULT_JITTER = True
 
 # Isosurface: samples whose FILTERED value is within this bound of the level are checked with the exact
-# trilinear value (modes/isosurface.glsl). llvmpipe's R8 filter is off by up to 6.4e-3 of a cell's step
-# (../shared/PLATFORM.md): 8e-3 of the data range for 8-bit data; R16 and R32F filter exactly.
+# trilinear value (modes/isosurface.glsl). llvmpipe's R8 filter is off by up to 7.6e-3 of a cell's step
+# (bench/texture_filter.py; tests/gl/test_texture_filter.py keeps it inside this margin): 8e-3 of the data
+# range for 8-bit data; R16 and R32F filter exactly.
 ISO_FILTER_MARGIN_8BIT = 8e-3
 
 

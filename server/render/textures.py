@@ -10,9 +10,9 @@ value = texel * scale + offset):
 Signed data is stored offset-binary in an UNSIGNED normalised format rather than as R8/R16_SNORM: SNORM
 maps both -32768 and -32767 to -1.0 (GL's rule max(c / 32767, -1)), so the most negative value, the
 padding value of much CT data, would not survive; offset binary is exact for every value, filters exactly
-like R16 (../shared/PLATFORM.md), and costs no float copy (a bit flip on an integer array of the same
-size, done per slab). Known limit, kept to honour native precision: llvmpipe filters R8 with ~8-bit
-weights (up to 1.6 data units off across a 0 -> 255 cell, ../shared/PLATFORM.md), as discrete GPUs do for
+like R16 (docs/accuracy.md, "8-bit textures"), and costs no float copy (a bit flip on an integer array of
+the same size, done per slab). Known limit, kept to honour native precision: llvmpipe filters R8 with ~8-bit
+weights (up to 1.9 data units off across a 0 -> 255 cell, bench/texture_filter.py), as discrete GPUs do for
 every format; the gradient (8 exact texelFetch) and nearest sampling are not affected. An accuracy-first
 path would reconstruct linearly from texelFetch too, at ~2x the cost.
 The texture filter is always GL_LINEAR (the shader fetches nearest samples with texelFetch), and wraps

@@ -1,7 +1,7 @@
 """The isosurface decides with the EXACT trilinear value on 8-bit data (modes/isosurface.glsl).
 
-llvmpipe filters R8 textures with ~8-bit weights (up to 1.6 data units off across a 0 -> 255 cell,
-../shared/PLATFORM.md); before the exact checks the 8-bit skin isosurface of the MRI never converged
+llvmpipe filters R8 textures with ~8-bit weights (up to 1.9 data units off across a 0 -> 255 cell,
+bench/texture_filter.py); before the exact checks the 8-bit skin isosurface of the MRI never converged
 (RMSE ~1e-2 at every sample distance). Here a uint8 ball with steep edges, shaded, against the float64
 reference: the hit masks agree and where both hit the colour agrees to 1e-3 (with the
 filtered values deciding, as before, it is 0.11).

@@ -1,7 +1,7 @@
 """The GL renderer against the float64 reference renderer (server/core/reference.py), every mode.
 
 Scenes are small (about 24 x 20 pixels, 20^3 float32 voxels: R32F filters exactly on llvmpipe, see
-../shared/PLATFORM.md) and the data vanish towards the box faces, so the silhouette of the box (where a
+tests/gl/test_texture_filter.py) and the data vanish towards the box faces, so the silhouette of the box (where a
 float32 ray set-up may legitimately differ from float64) carries no signal. The reference integrates with a
 quarter of the GL sample distance d, so its own error (second order) is ~1/16 of the GL's.
 
