@@ -1,8 +1,8 @@
 """`voxcast-bench --fps`: warm frames per second of every benchmark scene, still and interactive.
 
 The GPU-host check of issue #8 (1024x1024 frames of a 512^3-class volume; on a CPU host it runs the same,
-slowly): the CT-like phantom at `--ct-size` (default 512: 512 x 512 x 384 int16) and the real MRI when
-../shared/data has it, each benchmark scene at its service defaults (`sample_distance` null) in `quality`
+slowly): the CT-like phantom at `--ct-size` (default 512: 512 x 512 x 384 int16) and the real MRI (the
+embedded Colin27 head), each benchmark scene at its service defaults (`sample_distance` null) in `quality`
 "still" and "interactive", `--size` x `--size` pixels (default 1024). Per point: the first frame (texture
 upload, brick grids, corner texture, TF tables) and the median of `--repeats` warm frames of the renderer
 (draw + read-back, as the service runs it; no encoding). Prints a table and writes fps.json with the GL

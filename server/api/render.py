@@ -1,4 +1,4 @@
-"""POST /volumes/{id}/render: a Scene in, an image out (../shared/CONTRACT.md, "Scene").
+"""POST /volumes/{id}/render: a Scene in, an image out (docs/api.md, "Render").
 
 The flow keeps the GL thread busy only with GL: the plan (limits, camera, TF table) is made here, the
 frame is drawn on the GL thread (`await gl.run`), and encoding runs on a worker thread. The same request

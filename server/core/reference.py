@@ -3,7 +3,7 @@
 About this technique
 --------------------
 It is the truth that golden tests and the speed-vs-error benchmark compare the GL renderer with, so it
-follows ../shared/CONTRACT.md ("Scene") sentence by sentence and trades speed for accuracy:
+follows the render semantics of docs/api.md ("Render") sentence by sentence and trades speed for accuracy:
 
 * Rays: the contract's camera formulae in float64. The ray at position (dx, dy) inside pixel (row, col)
   (see `subpixel_offsets`; (0.5, 0.5) is the centre) has `x = (2(col + dx)/W - 1) W/H`,

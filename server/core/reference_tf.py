@@ -1,6 +1,6 @@
 """Transfer function and reconstruction for the float64 reference renderer (no GL).
 
-An independent reading of ../shared/CONTRACT.md ("Scene"), kept apart from the GL path on purpose:
+An independent reading of docs/api.md ("Render"), kept apart from the GL path on purpose:
 
 * Transfer function: piecewise-linear colour and opacity over data values, constant beyond the end points.
   Points are in non-decreasing value order; at a repeated value the first point is the limit from below,

@@ -1,6 +1,6 @@
 """The voxel model: a grid of samples with spacing, origin and orientation.
 
-Conventions (../shared/CONTRACT.md): the array is C-ordered with shape (nz, ny, nx), so i varies fastest.
+Conventions (docs/api.md): the array is C-ordered with shape (nz, ny, nx), so i varies fastest.
 Sample (i, j, k) lies at the world point `origin + D @ (spacing * [i, j, k])`, where the COLUMNS of the
 orthonormal matrix D are the world directions of the i, j, k axes. The world frame is RAS. Samples sit at
 grid vertices: the domain is the closed box [0, n-1] on each index axis; nothing outside is extrapolated.

@@ -1,6 +1,6 @@
 """The reference renderer against scenes whose pixels are known in closed form (no GL).
 
-Expected values are derived here by hand from ../shared/CONTRACT.md (chord lengths from the ray's
+Expected values are derived here by hand from docs/api.md (chord lengths from the ray's
 parameters, integrals in closed form), not by calling the code under test another way.
 """
 

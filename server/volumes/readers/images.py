@@ -1,6 +1,6 @@
 """2-D images as volumes: a .zip of PNG/TIFF/JPEG slices, or one multi-page TIFF (.tif, .tiff).
 
-Layout (../shared/CONTRACT.md, Upload): image columns run along i, rows along j (row 0 is j = 0), slices
+Layout (docs/api.md, Upload): image columns run along i, rows along j (row 0 is j = 0), slices
 along k — slices of a .zip in natural order of their file names (`slice2` before `slice10`), pages of a
 TIFF in file order. Geometry comes from the form: `pixel_spacing` (mm, one number or [dx, dy]) or `ppi`
 (25.4 / ppi mm), `slice_spacing` (mm), else `spacing`; `origin` and `direction` as for any format.
