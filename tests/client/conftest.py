@@ -1,7 +1,7 @@
 """Client-test fixtures: one real `voxcast serve` process for the package, as a user would run it.
 
 The service asks for a token (so every client call sends one), keeps a render queue of 1 (so a few
-concurrent renders are enough to meet 503s) and caps stored volumes at 1 MiB (so a 413 is cheap).
+concurrent renders are enough to meet 503s) and caps stored volumes at 4 MiB (so a 413 is cheap).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 from bench.service import Service
 
 TOKEN = "client-test-token"
-MAX_VOLUME_BYTES = 1 << 20
+MAX_VOLUME_BYTES = 4 << 20
 
 
 @pytest.fixture(scope="package")
