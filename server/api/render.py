@@ -36,7 +36,7 @@ router = APIRouter(tags=["render"])
 )
 async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:
     state = request.app.state
-    volume = state.store.get(volume_id)
+    volume = state.store.get(volume_id).at_frame(scene.frame)
     gl = state.gl
     if gl.state is None:
         raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")

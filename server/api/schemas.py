@@ -25,16 +25,25 @@ class SegmentInfo(BaseModel):
     color: tuple[float, float, float] | None = None
 
 
+FrameField = Annotated[int, Field(ge=0, description="which frame of a 4-D volume (0 for 3-D volumes); 422 "
+                                  "outside [0, frames - 1]")]
+
+
 class VolumeInfo(BaseModel):
-    id: str
-    name: str
-    dims: list[int]
-    dtype: str
-    spacing: list[float]
-    origin: list[float]
-    direction: list[list[float]]
-    range: list[float]
-    bytes: int
+    id: str = Field(description="the volume's id: 16 hex digits made by the server")
+    name: str = Field(description="the upload's `name` field, else a name from the file (DICOM series "
+                      "description) or the file name")
+    dims: list[int] = Field(description="[nx, ny, nz]: samples along the i, j and k index axes (each >= 2)")
+    dtype: str = Field(description="the stored sample type: uint8, int8, uint16, int16 or float32")
+    spacing: list[float] = Field(description="[dx, dy, dz]: world distance (mm) between samples along i, j, k")
+    origin: list[float] = Field(description="[x, y, z]: the world (RAS) position of sample (0, 0, 0)")
+    direction: list[list[float]] = Field(description="3 rows of D: direction[r][c] is world component r of "
+                                         "index axis c (the columns are the world directions of i, j, k)")
+    range: list[float] = Field(description="[min, max] of the stored values, over every frame")
+    bytes: int = Field(description="stored size: nx * ny * nz * itemsize * frames")
+    frames: int = Field(1, description="frames of a 4-D volume (1 for a 3-D volume); `frame` picks one")
+    frame_interval_s: float | None = Field(None, description="seconds between frames, null when the file "
+                                           "does not say (and for 3-D volumes)")
     is_labels: bool = Field(False, description="a label volume (segmentation): integer labels per sample")
     segments: list[SegmentInfo] | None = Field(
         None, description="a label volume's segments: those its file names (.seg.nrrd), else one per "
@@ -42,17 +51,23 @@ class VolumeInfo(BaseModel):
 
 
 class Histogram(BaseModel):
-    edges: list[float]
-    counts: list[int]
+    edges: list[float] = Field(description="bins + 1 increasing edges over the volume's value range (every "
+                               "frame's); a constant volume v gets [v, v + 1]")
+    counts: list[int] = Field(description="samples of the asked frame per bin (numpy.histogram: the last bin "
+                              "is closed)")
 
 
 class ProbeRequest(BaseModel):
-    points: list[Vec3] = Field(..., max_length=1_000_000)
-    interpolation: Literal["linear", "nearest"] = "linear"
+    points: list[Vec3] = Field(..., max_length=1_000_000, description="world points [x, y, z] (mm, RAS), "
+                               "up to 1,000,000")
+    interpolation: Literal["linear", "nearest"] = Field("linear", description="trilinear, or the nearest "
+                                                        "sample (index floor(x + 0.5) per axis)")
+    frame: FrameField = 0
 
 
 class ProbeResult(BaseModel):
-    values: list[float | None]
+    values: list[float | None] = Field(description="one per point: the reconstructed value, or null outside "
+                                       "the volume's domain")
 
 
 class Camera(BaseModel):
@@ -149,6 +164,8 @@ class Scene(BaseModel):
         "default (docs/accuracy.md)",
     )
 
+    frame: FrameField = 0
+
     quality: Literal["still", "interactive"] = Field(
         default="still",
         description="extension: 'still' is the exact frame; 'interactive' renders at half the resolution "
@@ -188,4 +205,5 @@ class Scene(BaseModel):
             jitter=self.jitter,
             quality=self.quality,
             resolution_scale=self.resolution_scale,
+            frame=self.frame,
         )

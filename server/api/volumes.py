@@ -21,6 +21,8 @@ from server.volumes.readers.fields import bool_field
 router = APIRouter(prefix="/volumes", tags=["volumes"])
 
 FormStr = Annotated[str | None, Form()]
+FrameQuery = Annotated[int, Query(ge=0, description="which frame of a 4-D volume (default 0); 422 outside "
+                                  "[0, frames - 1]")]
 
 
 def _receive(upload: UploadFile, dest, limit: int) -> int:
@@ -57,7 +59,8 @@ def _ingest(store, settings, upload: UploadFile, fields: dict[str, str]):
         if is_labels:
             labels.check_label_data(data)
             segments = labels.segments_of(data, loaded.segments)
-        return store.add(name, data, geometry, is_labels, segments)
+        interval = loaded.frame_interval_s if data.ndim == 4 else None
+        return store.add(name, data, geometry, is_labels, segments, frame_interval_s=interval)
     finally:
         tmp.unlink(missing_ok=True)
 
@@ -71,7 +74,8 @@ async def upload_volume(
     spacing: Annotated[str | None, Form(description="JSON [dx, dy, dz] (formats without geometry)")] = None,
     origin: Annotated[str | None, Form(description="JSON [x, y, z]")] = None,
     direction: Annotated[str | None, Form(description="JSON 3x3, rows; columns are the i, j, k axes")] = None,
-    index: Annotated[str | None, Form(description="which volume of a 4-D file")] = None,
+    index: Annotated[str | None, Form(description="4-D files: store only this volume (0-based); without it "
+                                      "every frame is stored (metadata frames, frame_interval_s)")] = None,
     pixel_spacing: Annotated[str | None, Form(description="image stacks: mm, one number or [dx, dy]")] = None,
     ppi: Annotated[str | None, Form(description="image stacks: pixels per inch")] = None,
     slice_spacing: Annotated[str | None, Form(description="image stacks: mm between slices")] = None,
@@ -115,8 +119,9 @@ async def get_histogram(
     of: Annotated[Literal["value", "gradient"], Query(
         description="extension: 'gradient' histograms |grad v| (data units per world unit, the gradient of "
         "the trilinear reconstruction at every cell's centre) over [0, its maximum]")] = "value",
+    frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id)
+    volume = store.get(volume_id).at_frame(frame)
     if of == "gradient":
         return await run_in_threadpool(gradient.gradient_histogram, volume, bins)
     return await run_in_threadpool(queries.histogram, volume, bins)
@@ -124,7 +129,7 @@ async def get_histogram(
 
 @router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points")
 async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
-    volume = store.get(volume_id)
+    volume = store.get(volume_id).at_frame(body.frame)
     values = await run_in_threadpool(queries.probe, volume, body.points, body.interpolation)
     return {"values": values}
 
@@ -143,8 +148,9 @@ async def get_slice(
     window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
     level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
     threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
+    frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id)
+    volume = store.get(volume_id).at_frame(frame)
     if index is None:
         index = volume.dims["ijk".index(axis)] // 2
     png = await run_in_threadpool(queries.slice_png, volume, axis, index, window, level, threshold)
@@ -200,8 +206,9 @@ async def get_reslice(
     window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
     level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
     threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
+    frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id)
+    volume = store.get(volume_id).at_frame(frame)
     grid = reslice.reslice_grid(volume, plane, position, pixel_size, convention, settings.max_image_pixels)
     png = await run_in_threadpool(reslice.reslice_png, volume, grid, interpolation, window, level, threshold)
     headers = {

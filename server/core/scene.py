@@ -89,6 +89,7 @@ class Scene:
     jitter: bool | None = None
     quality: Quality = "still"
     resolution_scale: float | None = None
+    frame: int = 0  # which frame of a 4-D volume is drawn (Volume.at_frame picks its data)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -31,6 +31,9 @@ value comes from the same 2: 24-37 % less time a shaded frame for 8-bit data and
 is made only when it fits the budget beside what is already resident (it never evicts another volume;
 without it the 8-fetch gradient and the filtered value run).
 
+Textures are keyed by (volume id, frame): each frame of a 4-D volume is its own texture (with its own brick
+grids), evicted like any other; releasing a volume id releases every frame of it.
+
 Runs on the GL thread only.
 """
 
@@ -92,7 +95,8 @@ class TextureCache:
         self.ctx = ctx
         self.budget = int(budget_bytes)
         self.max_dim = int(ctx.info["GL_MAX_3D_TEXTURE_SIZE"])
-        self._textures: OrderedDict[str, VolumeTexture] = OrderedDict()  # least recently used first
+        # (volume id, frame) -> texture, least recently used first
+        self._textures: OrderedDict[tuple[str, int], VolumeTexture] = OrderedDict()
         self._pending: set[str] = set()
         self._lock = threading.Lock()  # only _pending is touched from other threads
 
@@ -101,22 +105,27 @@ class TextureCache:
         return sum(t.total_bytes for t in self._textures.values())
 
     def __contains__(self, volume_id: str) -> bool:
-        return volume_id in self._textures
+        """Whether any frame of the volume is resident."""
+        return any(vid == volume_id for vid, _ in list(self._textures))
 
     def get(self, volume: Volume) -> VolumeTexture:
         self.drain_releases()
-        tex = self._textures.get(volume.id)
+        key = (volume.id, volume.frame)
+        tex = self._textures.get(key)
         if tex is not None:
-            self._textures.move_to_end(volume.id)
+            self._textures.move_to_end(key)
             return tex
         self._check_fits(volume)
         while self._textures and self.bytes_used + volume.nbytes > self.budget:
-            old_id, _ = next(iter(self._textures.items()))
-            log.info("GPU budget: evicting volume %s", old_id)
-            self.release(old_id)
+            self._evict_oldest("")
         tex = self._upload(volume)
-        self._textures[volume.id] = tex
+        self._textures[key] = tex
         return tex
+
+    def _evict_oldest(self, why: str) -> None:
+        key = next(iter(self._textures))
+        log.info("GPU budget: evicting volume %s frame %d%s", key[0], key[1], why)
+        self._textures.pop(key).release()
 
     def bricks(self, volume: Volume) -> BrickSet:
         """The volume's brick grids (computed and uploaded once, on first use)."""
@@ -125,9 +134,7 @@ class TextureCache:
             tex.bricks = BrickSet(self.ctx, volume.data, volume.value_range)
             # the grids (1/64 of an R8 volume's size, at most) may push the total over: evict others
             while len(self._textures) > 1 and self.bytes_used > self.budget:
-                old_id = next(iter(self._textures))
-                log.info("GPU budget: evicting volume %s", old_id)
-                self.release(old_id)
+                self._evict_oldest(" (for brick grids)")
         return tex.bricks
 
     def corners(self, volume: Volume) -> moderngl.Texture3D | None:
@@ -179,9 +186,9 @@ class TextureCache:
         return tex
 
     def release(self, volume_id: str) -> None:
-        tex = self._textures.pop(volume_id, None)
-        if tex is not None:
-            tex.release()
+        """Release every frame's texture of the volume."""
+        for key in [k for k in self._textures if k[0] == volume_id]:
+            self._textures.pop(key).release()
 
     def schedule_release(self, volume_id: str) -> None:
         """Thread-safe: mark a volume's texture for release at the GL thread's next chance."""
@@ -195,8 +202,8 @@ class TextureCache:
             self.release(vid)
 
     def release_all(self) -> None:
-        for vid in list(self._textures):
-            self.release(vid)
+        while self._textures:
+            self._textures.popitem()[1].release()
 
 
 def corner_texels(slab: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The voxel model: a grid of samples with spacing, origin and orientation.
 
-Conventions (docs/api.md): the array is C-ordered with shape (nz, ny, nx), so i varies fastest.
+Conventions (docs/api.md): the array is C-ordered with shape (nz, ny, nx), so i varies fastest; a 4-D
+volume (contract v2) is a series of such frames, (frames, nz, ny, nx), sharing one geometry.
 Sample (i, j, k) lies at the world point `origin + D @ (spacing * [i, j, k])`, where the COLUMNS of the
 orthonormal matrix D are the world directions of the i, j, k axes. The world frame is RAS. Samples sit at
 grid vertices: the domain is the closed box [0, n-1] on each index axis; nothing outside is extrapolated.
@@ -9,7 +10,7 @@ grid vertices: the domain is the closed box [0, n-1] on each index axis; nothing
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -82,17 +83,25 @@ def validate_geometry(spacing, origin, direction) -> Geometry:
 
 
 def normalize_array(data: np.ndarray, max_bytes: int | None = None) -> np.ndarray:
-    """Return the array as stored: C-ordered, native byte order, one of STORED_DTYPES.
+    """Return the array as stored: C-ordered, native byte order, one of STORED_DTYPES; (nz, ny, nx), or
+    (frames, nz, ny, nx) for several frames (a single frame is stored 3-D).
 
-    Raises InvalidVolume (not 3-D, an axis < 2 samples, a dtype we do not store, non-finite values) and
-    VolumeTooLarge (over max_bytes).
+    Raises InvalidVolume (not 3-D or 4-D, an axis < 2 samples, a dtype we do not store, non-finite values) and
+    VolumeTooLarge (over max_bytes: all frames together).
     """
     from server.errors import VolumeTooLarge
 
-    if data.ndim != 3:
-        raise InvalidVolume(f"the array must be 3-D with shape (nz, ny, nx); got {data.ndim}-D shape {data.shape}")
-    if min(data.shape) < 2:
-        nz, ny, nx = data.shape
+    if data.ndim == 4 and data.shape[0] == 1:
+        data = data[0]
+    if data.ndim not in (3, 4):
+        raise InvalidVolume(
+            f"the array must be 3-D with shape (nz, ny, nx), or 4-D (frames, nz, ny, nx); got {data.ndim}-D "
+            f"shape {data.shape}"
+        )
+    if data.ndim == 4 and data.shape[0] < 1:
+        raise InvalidVolume(f"a 4-D array (frames, nz, ny, nx) needs at least one frame; got shape {data.shape}")
+    if min(data.shape[-3:]) < 2:
+        nz, ny, nx = data.shape[-3:]
         raise InvalidVolume(
             f"every axis needs at least 2 samples; got dims [nx, ny, nz] = [{nx}, {ny}, {nz}]"
         )
@@ -121,7 +130,12 @@ def normalize_array(data: np.ndarray, max_bytes: int | None = None) -> np.ndarra
 
 @dataclass
 class Volume:
-    """A stored volume: data (nz, ny, nx) plus geometry and a name."""
+    """A stored volume: data (nz, ny, nx) plus geometry and a name.
+
+    A 4-D volume is made from a (frames, nz, ny, nx) array: `series` holds every frame and `data` is the one
+    frame `frame` (0 unless `at_frame` chose another), so every query and the renderer read `data` alone.
+    `value_range` always covers every frame.
+    """
 
     id: str
     name: str
@@ -131,10 +145,33 @@ class Volume:
     checksum: str = ""
     is_labels: bool = False  # uploaded as a segmentation (server/volumes/labels.py)
     segments: list[dict] | None = None  # a label volume's segments: {"label", "name", "color"}
+    frame_interval_s: float | None = None  # seconds between frames, when the file said
+    frame: int = 0  # which frame `data` is
+    series: np.ndarray | None = None  # (frames, nz, ny, nx) when there are several frames, else None
 
     def __post_init__(self):
+        if self.data.ndim == 4:
+            self.series, self.data = self.data, self.data[self.frame]
         if self.value_range == (0.0, 0.0) and self.data.size:
-            self.value_range = (float(self.data.min()), float(self.data.max()))
+            whole = self.series if self.series is not None else self.data
+            self.value_range = (float(whole.min()), float(whole.max()))
+
+    @property
+    def frames(self) -> int:
+        return 1 if self.series is None else int(self.series.shape[0])
+
+    def at_frame(self, frame: int) -> Volume:
+        """The same volume with `data` = that frame; InvalidRequest (422) outside [0, frames - 1]."""
+        from server.errors import InvalidRequest
+
+        if not 0 <= frame < self.frames:
+            raise InvalidRequest(
+                f"frame must be in [0, {self.frames - 1}] (volume {self.id} has {self.frames} "
+                f"frame{'s' if self.frames > 1 else ''}); got {frame}"
+            )
+        if frame == self.frame:
+            return self
+        return replace(self, data=self.series[frame], frame=frame)
 
     @property
     def dims(self) -> tuple[int, int, int]:
@@ -143,7 +180,13 @@ class Volume:
 
     @property
     def nbytes(self) -> int:
+        """Bytes of one frame (what one GPU texture holds)."""
         return int(math.prod(self.data.shape)) * self.data.dtype.itemsize
+
+    @property
+    def stored_bytes(self) -> int:
+        """Bytes of every frame (the metadata's `bytes`)."""
+        return self.nbytes * self.frames
 
     def info(self) -> dict:
         g = self.geometry
@@ -156,9 +199,11 @@ class Volume:
             "origin": list(g.origin),
             "direction": [list(r) for r in g.direction],
             "range": [self.value_range[0], self.value_range[1]],
-            "bytes": self.nbytes,
             "is_labels": self.is_labels,
             "segments": self.segments,
+            "bytes": self.stored_bytes,
+            "frames": self.frames,
+            "frame_interval_s": self.frame_interval_s,
         }
 
     def world_bounds(self) -> tuple[np.ndarray, np.ndarray]:

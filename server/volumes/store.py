@@ -1,8 +1,8 @@
 """The on-disk volume store: every acknowledged volume survives a restart, nothing half-written is seen.
 
 Layout under the data directory:
-    volumes/<id>/data.npy    the array as stored (C order, shape (nz, ny, nx))
-    volumes/<id>/meta.json   name, geometry, range, sha256 of data.npy
+    volumes/<id>/data.npy    the array as stored (C order, shape (nz, ny, nx); (frames, nz, ny, nx) for 4-D)
+    volumes/<id>/meta.json   name, geometry, range, frames, frame interval, sha256 of data.npy
     tmp/                     uploads and volumes being written; emptied at start-up
 
 A volume is written into tmp/<id>/ (each file fsynced), then renamed to volumes/<id>/ and the parent
@@ -89,7 +89,8 @@ class VolumeStore:
             direction=tuple(tuple(r) for r in meta["direction"]),
         )
         return created, Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""),
-                               bool(meta.get("is_labels", False)), meta.get("segments"))
+                               bool(meta.get("is_labels", False)), meta.get("segments"),
+                               frame_interval_s=meta.get("frame_interval_s"))
 
     # -- queries ------------------------------------------------------------------------------------
     def list(self) -> list[Volume]:
@@ -112,7 +113,8 @@ class VolumeStore:
 
     # -- changes ------------------------------------------------------------------------------------
     def add(self, name: str, data: np.ndarray, geometry: Geometry, is_labels: bool = False,
-            segments: list[dict] | None = None) -> Volume:
+            segments: list[dict] | None = None, frame_interval_s: float | None = None) -> Volume:
+        """Store a volume: `data` is (nz, ny, nx), or (frames, nz, ny, nx) for a 4-D series."""
         volume_id = secrets.token_hex(8)
         work = self.tmp_dir / volume_id
         try:
@@ -125,7 +127,9 @@ class VolumeStore:
             rng = (float(data.min()), float(data.max()))
             meta = {
                 "name": name,
-                "dims": [int(data.shape[2]), int(data.shape[1]), int(data.shape[0])],
+                "dims": [int(data.shape[-1]), int(data.shape[-2]), int(data.shape[-3])],
+                "frames": int(data.shape[0]) if data.ndim == 4 else 1,
+                "frame_interval_s": frame_interval_s,
                 "dtype": data.dtype.name,
                 "spacing": list(geometry.spacing),
                 "origin": list(geometry.origin),
@@ -152,7 +156,8 @@ class VolumeStore:
                 ) from None
             raise
         data = np.load(final / "data.npy", mmap_mode="r")
-        vol = Volume(volume_id, name, data, geometry, rng, meta["sha256"], is_labels, segments)
+        vol = Volume(volume_id, name, data, geometry, rng, meta["sha256"], is_labels, segments,
+                     frame_interval_s=frame_interval_s)
         with self._lock:
             self._volumes[volume_id] = vol
         return vol

@@ -15,7 +15,8 @@ from tests.conftest import npy_bytes, upload_array
     "arr, fields, words",
     [
         (np.zeros((4, 4), np.uint8), {}, ["3-D"]),
-        (np.zeros((2, 2, 2, 2), np.uint8), {}, ["3-D"]),
+        (np.zeros((2, 2, 2, 2, 2), np.uint8), {}, ["3-D", "4-D"]),
+        (np.zeros((3, 1, 4, 4), np.uint8), {}, ["at least 2 samples", "[4, 4, 1]"]),
         (np.zeros((1, 4, 4), np.uint8), {}, ["at least 2 samples", "[4, 4, 1]"]),
         (np.zeros((4, 4, 1), np.uint8), {}, ["at least 2 samples"]),
         (np.zeros((2, 2, 2), np.uint8), {"spacing": [1, 0, 1]}, ["spacing", "> 0"]),

@@ -45,7 +45,7 @@ def frames(gl, renderer, vol, sc):
     twin = corners_variant(plan.defines, vol.data.dtype.itemsize)
     assert twin is not None
     with_corners, _ = gl.call(lambda ctx: renderer.render(vol, plan))
-    assert gl.call(lambda ctx: renderer.textures._textures[vol.id].corners) is not None
+    assert gl.call(lambda ctx: renderer.textures._textures[(vol.id, 0)].corners) is not None
     plan_8 = build_plan(sc, vol, renderer.settings)
     eight = gl.call(lambda ctx: _render_8(renderer, vol, plan_8))
     return eight, with_corners
@@ -53,7 +53,7 @@ def frames(gl, renderer, vol, sc):
 
 def _render_8(renderer, vol, plan):
     """The 8-fetch variant: hide the corner texture for one frame."""
-    tex = renderer.textures._textures[vol.id]
+    tex = renderer.textures._textures[(vol.id, 0)]
     saved, tex.corners = tex.corners, None
     budget, renderer.textures.budget = renderer.textures.budget, renderer.textures.bytes_used  # no room
     try:
@@ -131,7 +131,7 @@ def test_unshaded_composite_reads_exact_values_from_the_corners_for_8_bit_data_o
     sc = scene(width=32, height=30, camera=CAM, transfer_function=tf_for(data), sample_distance=0.4)
     plan = build_plan(sc, vol, renderer.settings)
     frame, _ = gl.call(lambda ctx: renderer.render(vol, plan))
-    made = gl.call(lambda ctx: renderer.textures._textures[vol.id].corners) is not None
+    made = gl.call(lambda ctx: renderer.textures._textures[(vol.id, 0)].corners) is not None
     assert made == (data.dtype.itemsize == 1)
     assert (frame[..., 3] > 0.2).sum() > 100
     if made:
@@ -153,7 +153,7 @@ def test_corner_texture_is_counted_released_and_skipped_when_over_budget(gl, tmp
     try:
         plan = build_plan(sc, vol, settings)
         with_corners, _ = gl.call(lambda ctx: r.render(vol, plan))
-        tex = r.textures._textures[vol.id]
+        tex = r.textures._textures[(vol.id, 0)]
         assert tex.corners is not None
         assert tex.total_bytes == 5 * data.nbytes + tex.bricks.nbytes  # the volume, 4x it, the bricks
         r.schedule_release(vol.id)
@@ -164,7 +164,7 @@ def test_corner_texture_is_counted_released_and_skipped_when_over_budget(gl, tmp
         # frame (16-bit data: llvmpipe's filter is exact there)
         r.textures.budget = 2 * data.nbytes
         without, _ = gl.call(lambda ctx: r.render(vol, plan))
-        assert r.textures._textures[vol.id].corners is None
+        assert r.textures._textures[(vol.id, 0)].corners is None
         np.testing.assert_allclose(without, with_corners, atol=2e-5)
     finally:
         gl.call(lambda ctx: r.release())

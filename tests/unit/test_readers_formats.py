@@ -87,7 +87,7 @@ def test_nrrd_detached_header_alone_never_opens_server_paths(tmp_path):
     assert err.value.status == 400 and ".zip" in err.value.message
 
 
-def test_nrrd_4d_needs_index(tmp_path):
+def test_nrrd_4d_frames_and_index(tmp_path):
     import nrrd
 
     vol4 = np.stack([asymmetric_volume((3, 4, 5), np.int16, seed=s) for s in range(3)])  # (t, z, y, x)
@@ -96,10 +96,28 @@ def test_nrrd_4d_needs_index(tmp_path):
     header["kinds"] = ["domain", "domain", "domain", "list"]
     path = tmp_path / "v.nrrd"
     nrrd.write(str(path), vol4, header, index_order="C")
+    loaded = read(path)  # without index: every frame, (frames, nz, ny, nx)
+    assert np.array_equal(loaded.data, vol4) and loaded.frame_interval_s is None
+    assert np.array_equal(read(path, {"index": "2"}).data, vol4[2])
+    # a time axis with its step in ms says the frame interval
+    header["kinds"], header["spacings"] = ["domain", "domain", "domain", "time"], [np.nan] * 3 + [1500.0]
+    header["units"] = ["", "", "", "ms"]
+    nrrd.write(str(path), vol4, header, index_order="C")
+    loaded = read(path)
+    assert np.array_equal(loaded.data, vol4) and loaded.frame_interval_s == pytest.approx(1.5)
+    # the time axis first (NRRD's fastest axis): frames still come first in the array
+    header["kinds"] = ["time", "domain", "domain", "domain"]
+    header["space directions"] = [[np.nan] * 3, *nrrd_header()["space directions"]]
+    header.pop("spacings"), header.pop("units")
+    nrrd.write(str(path), np.ascontiguousarray(np.moveaxis(vol4, 0, -1)), header, index_order="C")
+    assert np.array_equal(read(path).data, vol4)
+    # other non-spatial kinds are not frames
+    header["kinds"] = ["vector", "domain", "domain", "domain"]
+    nrrd.write(str(path), np.ascontiguousarray(np.moveaxis(vol4, 0, -1)), header, index_order="C")
     with pytest.raises(Exception) as err:
         read(path)
-    assert err.value.status == 422 and "index" in err.value.message
-    assert np.array_equal(read(path, {"index": "2"}).data, vol4[2])
+    assert err.value.status == 422 and "index" in err.value.message and "vector" in err.value.message
+    assert np.array_equal(read(path, {"index": "1"}).data, vol4[1])
 
 
 def test_nrrd_truncated_gzip_is_400(tmp_path):
@@ -170,8 +188,7 @@ def test_metaimage_by_hand_big_endian_4d(tmp_path):
             "TransformMatrix = 0 1 0 0 -1 0 0 0 0 0 1 0 0 0 0 1\nElementDataFile = LOCAL\n")  # fmt: skip
     path = tmp_path / "v.mha"
     path.write_bytes(head.encode() + vol4.astype(">i2").tobytes())
-    with pytest.raises(Exception, match="index"):
-        read(path)
+    assert np.array_equal(read(path).data, vol4)  # every frame without index
     loaded = read(path, {"index": "1"})
     assert np.array_equal(loaded.data, vol4[1])
     # axis i runs along LPS +y, j along LPS -x: RAS columns (0,-1,0) and (1,0,0)
@@ -242,9 +259,7 @@ def test_nifti_4d_index_and_truncation(tmp_path):
         [asymmetric_volume((3, 4, 5), np.uint8, seed=s).transpose(2, 1, 0) for s in range(3)], axis=-1
     )
     path = nifti(tmp_path, data)
-    with pytest.raises(Exception) as err:
-        read(path)
-    assert err.value.status == 422 and "index" in err.value.message
+    assert np.array_equal(read(path).data, data.transpose(3, 2, 1, 0))  # every frame without index
     assert np.array_equal(read(path, {"index": "2"}).data, data[..., 2].transpose(2, 1, 0))
     with pytest.raises(Exception, match=r"index must be in \[0, 2\]"):
         read(path, {"index": "3"})
@@ -288,8 +303,7 @@ def test_tiff_hyperstack_index_and_rgb(tmp_path):
 
     vol4 = np.stack([asymmetric_volume((3, 4, 5), np.uint8, seed=s) for s in range(2)])
     tifffile.imwrite(tmp_path / "h.tif", vol4, imagej=True, metadata={"axes": "TZYX"})
-    with pytest.raises(Exception, match="index"):
-        read(tmp_path / "h.tif")
+    assert np.array_equal(read(tmp_path / "h.tif").data, vol4)  # every frame without index
     assert np.array_equal(read(tmp_path / "h.tif", {"index": "1"}).data, vol4[1])
     rgb = np.stack([asymmetric_volume((3, 4, 5), np.uint16, seed=s) for s in range(3)], axis=-1)
     tifffile.imwrite(tmp_path / "c.tif", rgb, photometric="rgb")

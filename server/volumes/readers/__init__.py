@@ -1,8 +1,9 @@
 """Format readers: an uploaded file (already on disk) -> (array, geometry).
 
 Each reader takes the file's path, its original name and the upload's text fields, and returns a `Loaded`
-in the contract's conventions: an array of shape (nz, ny, nx) (any dtype; the model normalises it) and the
-geometry in the RAS world frame. Readers of LPS formats convert (x and y change sign). The format follows
+in the contract's conventions: an array of shape (nz, ny, nx), or (frames, nz, ny, nx) for every frame of a
+4-D file uploaded without `index` (any dtype; the model normalises it), and the geometry in the RAS world
+frame. Readers of LPS formats convert (x and y change sign). The format follows
 from the file name's extension; the table below is the one place that says which reader handles which.
 """
 
@@ -29,6 +30,7 @@ class Loaded:
     name: str | None = None
     is_labels: bool = False  # the format says it is a segmentation (a Slicer .seg.nrrd)
     segments: list[dict] | None = None  # the segments the file names: {"label", "name", "color"}
+    frame_interval_s: float | None = None  # seconds between frames of a 4-D file, when the file says
 
 
 Reader = Callable[[Path, dict[str, str], int | None], Loaded]

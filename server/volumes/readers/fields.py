@@ -38,6 +38,22 @@ def geometry_fields(fields: dict[str, str]) -> tuple:
     )
 
 
+TIME_UNIT_S = {"s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "ms": 1e-3, "msec": 1e-3, "us": 1e-6,
+               "usec": 1e-6}
+
+
+def interval_seconds(value, unit: str | None) -> float | None:
+    """Seconds between frames from a file's step and its time unit; None unless both are known and sane."""
+    scale = TIME_UNIT_S.get(str(unit or "").strip().lower())
+    try:
+        step = float(value)
+    except (TypeError, ValueError):
+        return None
+    if scale is None or not np.isfinite(step) or step <= 0:
+        return None
+    return step * scale
+
+
 def int_field(fields: dict[str, str], name: str) -> int | None:
     raw = fields.get(name)
     if raw is None or raw == "":
@@ -145,15 +161,12 @@ def lps_to_ras(origin, direction) -> tuple[list, list]:
     ).tolist()
 
 
-def pick_index(fields: dict[str, str], count: int, what: str) -> int:
-    """The `index` field for a file holding `count` volumes (a single volume needs none)."""
+def pick_index(fields: dict[str, str], count: int, what: str) -> int | None:
+    """The `index` field for a file holding `count` volumes: that one volume; None (without the field) when
+    there are several: every frame is kept (contract v2). A single volume needs no index."""
     index = int_field(fields, "index")
     if index is None:
-        if count == 1:
-            return 0
-        raise InvalidRequest(
-            f"the {what} is 4-D with {count} volumes; give the field index in [0, {count - 1}]"
-        )
+        return 0 if count == 1 else None
     if not 0 <= index < count:
         raise InvalidRequest(
             f"index must be in [0, {count - 1}] (the {what} holds {count} volumes); got {index}"

@@ -185,7 +185,8 @@ def read_image_stack(members, names: list[str], fields: dict[str, str], max_byte
 
 @register(".tif", ".tiff")
 def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loaded:
-    """A multi-page TIFF: pages along k; a 4-D stack (ImageJ T or several page axes) needs `index`."""
+    """A multi-page TIFF: pages along k; a 4-D stack (ImageJ T or several page axes) keeps the volume
+    `index` names, or every frame without it."""
     import tifffile
 
     try:
@@ -225,7 +226,8 @@ def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Load
         volumes = shape[axes.index(page_axes[0])] if len(page_axes) == 2 else 1
         index = pick_index(fields, volumes, "TIFF stack")
         ny, nx = shape[axes.index("Y")], shape[axes.index("X")]
-        check_claim(nx * ny * nz, stored_itemsize(dtype), max_bytes, f"TIFF stack ({axes} {shape})")
+        kept = volumes if index is None else 1
+        check_claim(nx * ny * nz * kept, stored_itemsize(dtype), max_bytes, f"TIFF stack ({axes} {shape})")
         if max_bytes is not None:  # a 4-D file is decoded whole: bound that too
             check_claim(
                 int(np.prod(shape)), np.dtype(dtype).itemsize, 4 * max_bytes, f"TIFF file ({axes} {shape})"
@@ -238,7 +240,7 @@ def read_tiff(path: Path, fields: dict[str, str], max_bytes: int | None) -> Load
     if comp:
         order.append(axes.index(comp))
     arr = np.transpose(arr, order)
-    if volumes > 1 or len(page_axes) == 2:
+    if (volumes > 1 or len(page_axes) == 2) and index is not None:
         arr = arr[index]
     if comp:
         arr = pick_component(arr, fields, "TIFF")

@@ -10,7 +10,8 @@ Conventions of the format, as ITK/MetaIO write it:
   names a file beside the header (looked up inside the uploaded .zip only). `LIST` and file patterns are not
   supported. `HeaderSize` skips bytes in the data file (-1: the data is the file's last bytes).
 - `CompressedData = True` is a zlib (or gzip) stream; `BinaryDataByteOrderMSB` / `ElementByteOrderMSB`
-  say big-endian. `NDims = 4` needs the `index` field (the 4th axis is the slowest). Multi-channel data
+  say big-endian. `NDims = 4`: the 4th axis (the slowest) holds frames; `index` keeps one, else every
+  frame is kept (MetaImage names no time unit, so the frame interval is unknown). Multi-channel data
   (`ElementNumberOfChannels` > 1) needs `component`.
 - `AnatomicalOrientation` is informative only (ITK ignores it too): geometry comes from the matrix.
 """
@@ -121,7 +122,8 @@ def read_metaimage(
     count = int(np.prod(sizes, dtype=np.int64)) * channels
     volumes = sizes[3] if ndims == 4 else 1
     index = pick_index(fields, volumes, "MetaImage")
-    check_claim(count // volumes // channels, stored_itemsize(dtype), max_bytes, "MetaImage header")
+    kept = volumes if index is None else 1
+    check_claim(count // volumes // channels * kept, stored_itemsize(dtype), max_bytes, "MetaImage header")
 
     name = keys["elementdatafile"]
     if name.upper() == "LOCAL":
@@ -147,12 +149,13 @@ def read_metaimage(
     flat = read_block(
         data_fh,
         dtype,
-        per_volume,
+        per_volume * kept,
         "zlib" if compressed else "raw",
         "MetaImage data",
-        skip=index * per_volume * dtype.itemsize,
+        skip=(index or 0) * per_volume * dtype.itemsize,
     )
-    arr = flat.reshape([*sizes[:3][::-1], channels])  # C order: slowest axis first, channels fastest
+    # C order: slowest axis first (frames, when all are kept), channels fastest
+    arr = flat.reshape([*([kept] if index is None else []), *sizes[:3][::-1], channels])
     if channels > 1:
         from server.volumes.readers.images import pick_component
 

@@ -9,7 +9,10 @@ path the header names. Here a `data file` is looked up only among the uploaded .
 Geometry comes from `space directions` (one vector per axis) and `space origin`; without them from
 `spacings` (identity axes, origin 0). Spaces: right-anterior-superior (RAS, as is), left-posterior-superior
 and scanner-xyz (LPS: x and y change sign), left-anterior-superior (x changes sign), 3D-right-handed (taken
-as RAS). A 4-D file (one axis without a space direction: time, list, vector, ...) needs `index`.
+as RAS). A 4-D file (one axis without a space direction) keeps the volume `index` names along that axis;
+without `index` it keeps every frame, which needs that axis's kind to be `time` or `list` (or none given);
+other kinds (vector, RGB-color, ...) are not frames and are 422. The time axis's `spacings` in its
+`units` (s, ms) is the frame interval.
 """
 
 from __future__ import annotations
@@ -22,7 +25,15 @@ import numpy as np
 from server.errors import BadRequest, InvalidRequest
 from server.volumes.readers import Loaded, register
 from server.volumes.readers.blocks import read_block
-from server.volumes.readers.fields import affine_to_geometry, check_claim, pick_index, stored_itemsize
+from server.volumes.readers.fields import (
+    affine_to_geometry,
+    check_claim,
+    interval_seconds,
+    pick_index,
+    stored_itemsize,
+)
+
+FRAME_KINDS = ("time", "list", "none", "???", "")  # a 4th axis of these kinds holds frames
 
 SPACE_FLIPS = {
     "right-anterior-superior": (1, 1), "ras": (1, 1), "3d-right-handed": (1, 1),
@@ -94,18 +105,30 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
         spatial = [a for a in range(len(sizes)) if np.all(np.isfinite(dirs[a]))]
     else:
         spatial = list(range(len(sizes)))[:3] if len(sizes) == 3 else []
+    interval = None
     if len(sizes) == 4 and len(spatial) == 3:
         extra = next(a for a in range(4) if a not in spatial)
         index = pick_index(fields, sizes[extra], "NRRD file")
+        kinds = [str(k).strip().lower() for k in header.get("kinds", [])]
+        kind = kinds[extra] if len(kinds) == 4 else ""
+        if index is None and kind not in FRAME_KINDS:
+            raise InvalidRequest(
+                f"the NRRD file's 4th axis (axis {extra}) is of kind {kind!r}, not time or list: its {sizes[extra]} "
+                f"entries are not frames; give the field index in [0, {sizes[extra] - 1}] to keep one of them"
+            )
+        if index is None and kind == "time":
+            spacings, units = header.get("spacings"), header.get("units")
+            interval = interval_seconds(spacings[extra] if spacings is not None and len(spacings) == 4 else None,
+                                        units[extra] if units is not None and len(units) == 4 else None)  # fmt: skip
     elif len(sizes) == 3:
         extra, index = None, 0
     else:
         raise InvalidRequest(
-            f"the NRRD file must be 3-D (or 4-D with index over a non-spatial axis); it has sizes {sizes}"
+            f"the NRRD file must be 3-D (or 4-D, frames along a non-spatial axis); it has sizes {sizes}"
         )
     count = int(np.prod(sizes, dtype=np.int64))
-    check_claim(int(np.prod([sizes[a] for a in spatial[:3]] if extra is not None else sizes)),
-                stored_itemsize(dtype), max_bytes, f"NRRD header (sizes {sizes})")  # fmt: skip
+    kept = sizes if extra is None or index is None else [sizes[a] for a in spatial[:3]]
+    check_claim(int(np.prod(kept)), stored_itemsize(dtype), max_bytes, f"NRRD header (sizes {sizes})")
     if extra is not None:
         check_claim(
             count,
@@ -145,8 +168,10 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     else:
         flat = read_block(fh, dtype, count, encoding, what, skip=skip)
     data = flat.reshape(sizes[::-1])  # NRRD's first axis is the fastest: C order reverses
-    if extra is not None:
+    if extra is not None and index is not None:
         data = np.take(data, index, axis=len(sizes) - 1 - extra)
+    elif extra is not None:  # every frame: the frame axis first, (frames, nz, ny, nx)
+        data = np.moveaxis(data, len(sizes) - 1 - extra, 0)
 
     space = str(header.get("space", "")).lower()
     if dirs is not None:
@@ -166,7 +191,8 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     flip = np.diag([*SPACE_FLIPS.get(space, (1, 1)), 1.0])
     if not np.all(np.isfinite(origin)):
         origin = np.zeros(3)
-    return Loaded(data, spacing, (flip @ origin).tolist(), (flip @ np.asarray(direction)).tolist())
+    return Loaded(data, spacing, (flip @ origin).tolist(), (flip @ np.asarray(direction)).tolist(),
+                  frame_interval_s=interval)
 
 
 @register(".nrrd", ".nhdr")
