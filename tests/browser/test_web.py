@@ -7,93 +7,20 @@ difference is a real change of the picture.
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 import math
 import re
-import time
 
 import httpx
 import numpy as np
 import pytest
 from PIL import Image
 
+from tests.browser.helpers import RenderLog, drag, frame_bytes, frame_image, wait_still
 from tests.conftest import npy_bytes, sphere_grid
 
 pytestmark = pytest.mark.browser
-
-FRAME = "[data-testid=frame]"
-STILL_TIMEOUT_MS = 90_000
-
-
-def wait_still(page, after: int = -1) -> int:
-    """Wait for a still (full-quality) frame newer than version `after`; returns its version."""
-    page.wait_for_function(
-        """(after) => { const f = document.querySelector('[data-testid=frame]');
-             return f.dataset.quality === 'still' && Number(f.dataset.version) > after && f.complete && f.naturalWidth > 0; }""",
-        arg=after,
-        timeout=STILL_TIMEOUT_MS,
-    )
-    return int(page.get_attribute(FRAME, "data-version"))
-
-
-def frame_bytes(page) -> bytes:
-    b64 = page.evaluate(
-        """async () => { const f = document.querySelector('[data-testid=frame]');
-             const buf = new Uint8Array(await (await fetch(f.src)).arrayBuffer());
-             let s = ''; for (const c of buf) s += String.fromCharCode(c); return btoa(s); }"""
-    )
-    return base64.b64decode(b64)
-
-
-def frame_image(page) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(frame_bytes(page))).convert("RGB"), dtype=np.float64)
-
-
-class RenderLog:
-    """Render requests the page makes: bodies in order, and the most that were ever in flight at once."""
-
-    def __init__(self, page):
-        self.bodies: list[dict] = []
-        self.answered: list[tuple[dict, str | None]] = []  # (body, X-Render-Size) as answers come
-        self.failed: list[dict] = []
-        self.in_flight = 0
-        self.max_in_flight = 0
-        page.on("request", self._start)
-        page.on("requestfinished", self._end)
-        page.on("requestfailed", self._end)
-        page.on("response", self._answer)
-
-    @staticmethod
-    def _is_render(req) -> bool:
-        return req.method == "POST" and req.url.endswith("/render")
-
-    def _start(self, req):
-        if self._is_render(req):
-            self.bodies.append(req.post_data_json)
-            self.in_flight += 1
-            self.max_in_flight = max(self.max_in_flight, self.in_flight)
-
-    def _answer(self, resp):
-        if self._is_render(resp.request):
-            self.answered.append((resp.request.post_data_json, resp.headers.get("x-render-size")))
-
-    def _end(self, req):
-        if self._is_render(req):
-            self.in_flight -= 1
-            if req.failure:
-                self.failed.append(req.post_data_json)
-
-
-
-def drag(page, x0: float, y0: float, dx: float, dy: float, steps: int = 25, pause: float = 0.03, **down):
-    page.mouse.move(x0, y0)
-    page.mouse.down(**down)
-    for n in range(1, steps + 1):
-        page.mouse.move(x0 + dx * n / steps, y0 + dy * n / steps)
-        time.sleep(pause)
-    page.mouse.up(**down)
 
 
 def test_page_shows_a_frame_of_the_demo_volume(page):
@@ -220,12 +147,12 @@ def test_tf_editor_add_delete_colour_and_presets(page):
                       const p = document.getElementById('tf-picker'); p.value = '#00ff00'; p.dispatchEvent(new Event('input')); }""")
     assert page.evaluate("window.voxcast.tf.getTF().color[1]")[1:] == [0, 1, 0]
     wait_still(page, v0)
-    page.select_option("#preset", "mip-greyscale.json")
+    page.select_option("#preset", "mip.json")
     assert page.input_value("[data-testid=mode]") == "mip"
     tf = page.evaluate("window.voxcast.tf.getTF()")
     assert tf["color"][0][0] == 0 and tf["color"][-1][0] == 254  # built for the demo's range 0..254
     urls: list[str] = []
-    page.on("request", lambda r: "/slice?" in r.url and urls.append(r.url))
+    page.on("request", lambda r: "/reslice?" in r.url and urls.append(r.url))
     page.check("#threshold-on")
     page.wait_for_function("() => document.querySelector('#threshold-out').textContent !== ''")
     page.wait_for_timeout(300)
@@ -273,21 +200,42 @@ def test_copied_scene_reproduces_the_frame(page, service):
 def test_moving_a_slice_and_window_level(page):
     wait_still(page)
     slider = page.locator("[data-testid=slice-axial-index]")
-    assert slider.get_attribute("max") == "180"
+    assert slider.get_attribute("max") == "180"  # z spans 180 mm at the demo's 1 mm pixel size
     urls: list[str] = []
-    page.on("request", lambda r: "/slice?" in r.url and urls.append(r.url))
+    page.on("request", lambda r: "/reslice?" in r.url and urls.append(r.url))
     slider.focus()
     for _ in range(3):
         page.keyboard.press("ArrowRight")
     page.wait_for_function(
         "() => document.querySelector('[data-testid=slice-axial] .slice-pos').textContent.startsWith('93 /')"
     )
-    assert any("axis=k" in u and "index=93" in u for u in urls)
+    # grid position 93 along z: 93 pixel sizes (1 mm, the smallest spacing) above the box's lowest z
+    meta = page.evaluate("window.voxcast.volume")
+    n = np.array(meta["dims"]) - 1
+    corners = [
+        np.array(meta["origin"]) + np.array(meta["direction"]) @ (np.array(meta["spacing"]) * [a, b, c])
+        for a in (0, n[0])
+        for b in (0, n[1])
+        for c in (0, n[2])
+    ]
+    z = min(p[2] for p in corners) + 93
+    assert any("plane=axial" in u and f"position={z:g}&" in u for u in urls), (z, urls)
     canvas = page.locator("[data-testid=slice-coronal] canvas")
     b = canvas.bounding_box()
     drag(page, b["x"] + b["width"] * 0.3, b["y"] + b["height"] / 2, 60, -20, steps=6)
-    page.wait_for_function("() => !document.querySelector('#wl-readout').textContent.startsWith('W 254 ')")
-    assert any("axis=j" in u and "window=254" not in u for u in urls[-6:])
+    page.wait_for_function("() => document.querySelector('[data-testid=wl-window]').value !== '254'")
+    assert any("plane=coronal" in u and "window=254" not in u for u in urls[-6:])
+    # typed window/level and the CT window presets (mapped onto the demo's 0..254 range: not CT)
+    page.fill("[data-testid=wl-window]", "100")
+    page.fill("[data-testid=wl-level]", "60")
+    page.press("[data-testid=wl-level]", "Enter")
+    page.wait_for_timeout(100)
+    assert page.evaluate("window.voxcast.slices.wl") == {"window": 100, "level": 60}
+    page.select_option("[data-testid=window-preset]", "brain")
+    wl = page.evaluate("window.voxcast.slices.wl")
+    k = 254 / 4095
+    assert wl["window"] == pytest.approx(80 * k) and wl["level"] == pytest.approx((40 + 1024) * k)
+    assert page.input_value("[data-testid=wl-window]") == str(float(f"{80 * k:.5g}"))
 
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
@@ -375,7 +323,10 @@ def test_refused_upload_shows_the_service_detail(page, service):
 # value there. Each: (colour list, opacity list).
 STEP_TFS = [
     ([[0, 1, 0, 0], [100, 1, 0, 0], [100, 0, 1, 0], [254, 0, 0, 1]], [[0, 1]]),  # colour step: green
-    ([[0, 1, 0, 0], [100, 1, 0, 0], [100, 0.5, 0.5, 0.5], [100, 0, 0, 1], [200, 1, 1, 1]], [[0, 1]]),  # run of 3
+    (
+        [[0, 1, 0, 0], [100, 1, 0, 0], [100, 0.5, 0.5, 0.5], [100, 0, 0, 1], [200, 1, 1, 1]],
+        [[0, 1]],
+    ),  # run of 3
     ([[0, 0, 0, 0], [100, 1, 0, 0], [100, 0, 0, 1]], [[0, 1]]),  # a step as the last points
     ([[0, 1, 1, 1]], [[0, 0.2], [100, 0.2], [100, 0.9]]),  # opacity step up
     ([[0, 1, 0.6, 0.2]], [[0, 1], [100, 1], [100, 0.3], [254, 0.3]]),  # opacity step down
@@ -394,12 +345,23 @@ def test_page_tf_evaluation_matches_the_renderer_at_steps(page, service):
         service.url + "/volumes", files={"file": ("const.npy", npy_bytes(np.full((4, 4, 4), 100, np.uint8)))}
     ).json()
     try:
-        cam = {"position": [1.5, -50, 1.5], "target": [1.5, 1.5, 1.5], "up": [0, 0, 1],
-               "projection": "orthographic", "ortho_height": 4}
+        cam = {
+            "position": [1.5, -50, 1.5],
+            "target": [1.5, 1.5, 1.5],
+            "up": [0, 0, 1],
+            "projection": "orthographic",
+            "ortho_height": 4,
+        }
         for color, opacity in STEP_TFS:
             tf = {"color": color, "opacity": opacity}
-            scene = {"width": 16, "height": 16, "camera": cam, "mode": "mip", "interpolation": "nearest",
-                     "transfer_function": tf}
+            scene = {
+                "width": 16,
+                "height": 16,
+                "camera": cam,
+                "mode": "mip",
+                "interpolation": "nearest",
+                "transfer_function": tf,
+            }
             resp = httpx.post(service.url + f"/volumes/{meta['id']}/render", json=scene, timeout=60.0)
             assert resp.status_code == 200, resp.text
             served = np.asarray(Image.open(io.BytesIO(resp.content)).convert("RGB"))[8, 8].astype(int)

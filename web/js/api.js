@@ -80,11 +80,21 @@ export async function histogram(id, bins = 256) {
   return (await request(`/volumes/${encodeURIComponent(id)}/histogram?bins=${bins}`)).json();
 }
 
-/** One slice as a PNG blob. params: {axis, index, window, level, threshold} (nulls left out). */
-export async function slice(id, params, signal) {
+function query(params) {
   const q = new URLSearchParams();
   for (const [k, v] of Object.entries(params)) if (v !== null && v !== undefined) q.set(k, String(v));
-  return (await request(`/volumes/${encodeURIComponent(id)}/slice?${q}`, { signal })).blob();
+  return q;
+}
+
+/** One index-aligned slice as a PNG blob. params: {axis, index, window, level, threshold, frame} (nulls left out). */
+export async function slice(id, params, signal) {
+  return (await request(`/volumes/${encodeURIComponent(id)}/slice?${query(params)}`, { signal })).blob();
+}
+
+/** One anatomical (world-frame) slice as a PNG blob. params: {plane, position, pixel_size, convention,
+ * interpolation, window, level, threshold, frame} (nulls left out). */
+export async function reslice(id, params, signal) {
+  return (await request(`/volumes/${encodeURIComponent(id)}/reslice?${query(params)}`, { signal })).blob();
 }
 
 /** Server-Timing "render;dur=12.3" -> 12.3 (ms), or null. */
@@ -123,14 +133,15 @@ export async function render(id, scene, signal) {
 }
 
 /**
- * Upload a volume file with progress (XMLHttpRequest: fetch cannot report upload progress).
- * fields: extra text fields (name, spacing, ...); onProgress(fraction in [0, 1]).
+ * Upload a volume with progress (XMLHttpRequest: fetch cannot report upload progress). `files`: one File,
+ * or several (a DICOM series, a folder): each goes as its own `file` part of ONE request, named by its
+ * file name. fields: extra text fields (name, spacing, ...); onProgress(fraction in [0, 1]).
  * Resolves to the new volume's metadata; rejects with ApiError carrying the server's detail.
  */
-export function uploadVolume(file, fields = {}, onProgress = () => {}) {
+export function uploadVolume(files, fields = {}, onProgress = () => {}) {
   return new Promise((resolve, reject) => {
     const form = new FormData();
-    form.append("file", file, file.name);
+    for (const file of Array.isArray(files) ? files : [files]) form.append("file", file, file.name);
     for (const [k, v] of Object.entries(fields)) if (v !== "" && v != null) form.append(k, v);
     const xhr = new XMLHttpRequest();
     xhr.open("POST", "/volumes");

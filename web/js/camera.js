@@ -9,7 +9,7 @@
 // Gestures (pointer events, so mouse, pen and touch alike): one pointer orbits; shift-drag, right-drag or
 // middle-drag pans; the wheel or a two-finger pinch zooms; two fingers also pan.
 
-import { add, cross, normalize, rad, scale, worldBounds } from "./geometry.js";
+import { add, cross, deg, norm, normalize, rad, scale, sub, worldBounds } from "./geometry.js";
 
 const ORBIT_DEG_PER_PX = 0.4;
 const MAX_ELEVATION = 89;
@@ -76,6 +76,20 @@ export class OrbitCamera {
   /** factor < 1 moves closer. */
   zoom(factor) {
     this.distance = Math.max(0.02 * this.radius, Math.min(50 * this.radius, this.distance * factor));
+  }
+
+  /** Take a contract camera (a saved scene): eye, target, projection. The turntable's up is +z, so a
+   * camera with another up is seen from the same eye with +z up. */
+  setContract(cam) {
+    const d = sub(cam.position, cam.target);
+    const r = norm(d);
+    if (!(r > 0)) return;
+    this.target = [...cam.target];
+    this.distance = r;
+    this.azimuth = deg(Math.atan2(d[1], d[0]));
+    this.elevation = Math.max(-MAX_ELEVATION, Math.min(MAX_ELEVATION, deg(Math.asin(d[2] / r))));
+    this.projection = cam.projection === "orthographic" ? "orthographic" : "perspective";
+    if (cam.fov_deg > 0 && cam.fov_deg < 180) this.fov_deg = cam.fov_deg;
   }
 
   /** The contract's camera object. */

@@ -2,7 +2,7 @@
 // background, projection) read into the Scene fields of the contract. Only the fields a control sets are
 // produced; the viewer adds camera, size and format.
 
-import { rgbOf } from "./tf.js";
+import { hexOf, rgbOf } from "./tf.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -67,6 +67,29 @@ export class Controls {
     for (const input of $("shading-params").querySelectorAll("input")) {
       input.previousElementSibling.textContent = input.value;
     }
+  }
+
+  /** Set the controls from Scene fields (a saved scene); fields left out keep their control. */
+  apply(f) {
+    const set = (id, v) => v !== undefined && v !== null && ($(id).value = String(v));
+    set("mode", f.mode);
+    set("volume-model", f.volume_model);
+    set("interpolation", f.interpolation);
+    if ("sample_distance" in f) {
+      const q = f.sample_distance == null ? "auto" : String(+(f.sample_distance / this.minSpacing).toPrecision(6));
+      $("quality").value = [...$("quality").options].some((o) => o.value === q) ? q : "auto";
+    }
+    if ("shading" in f) {
+      $("shading").checked = !!f.shading;
+      if (f.shading) {
+        for (const k of ["ambient", "diffuse", "specular", "shininess"]) set(`sh-${k}`, f.shading[k]);
+      }
+    }
+    if (Array.isArray(f.background)) $("background").value = hexOf(...f.background);
+    set("iso", f.iso_value);
+    if (f.projection) $("projection").value = f.projection;
+    if (f.fov_deg) $("fov").value = String(Math.round(f.fov_deg));
+    this.showOutputs();
   }
 
   /** The Scene fields these controls define (contract names and defaults). */

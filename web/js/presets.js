@@ -1,5 +1,5 @@
 // presets.js: transfer-function presets (web/presets/*.json, listed in web/presets/index.json) and the
-// step that builds one for the loaded volume's value range.
+// step that builds one for the loaded volume's value range; the slice window presets of CT reading.
 //
 // Preset file: {name, description, units, color, opacity, unit_distance_voxels, mode?, shading?,
 // reference_range?}. `units` says what the values of `color` / `opacity` mean:
@@ -9,6 +9,28 @@
 //   CT preset still gives something sensible on, say, CT stored as unsigned 8-bit.
 // `unit_distance_voxels` is the TF's unit distance in voxels of the smallest spacing, which keeps the
 // look of a preset independent of the volume's millimetre size.
+
+export const looksLikeCT = (meta) => meta.range[0] <= -500 && meta.range[1] >= 500;
+const HU_REFERENCE = [-1024, 3071];
+
+/** The common CT windows (width, level in HU), as radiology reads them. */
+export const WINDOW_PRESETS = [
+  { name: "brain", label: "Brain (W 80, L 40)", window: 80, level: 40 },
+  { name: "bone", label: "Bone (W 1800, L 400)", window: 1800, level: 400 },
+  { name: "lung", label: "Lung (W 1500, L -600)", window: 1500, level: -600 },
+  { name: "abdomen", label: "Abdomen (W 400, L 50)", window: 400, level: 50 },
+];
+
+/** A window preset for a volume: as it is for CT; mapped from HU_REFERENCE onto the range otherwise
+ * (as the HU presets are), so it still picks the same part of, say, CT stored as unsigned 8-bit. */
+export function windowFor(preset, meta) {
+  if (looksLikeCT(meta)) return { window: preset.window, level: preset.level };
+  const [lo, hi0] = meta.range;
+  const hi = hi0 > lo ? hi0 : lo + 1;
+  const [r0, r1] = HU_REFERENCE;
+  const k = (hi - lo) / (r1 - r0);
+  return { window: preset.window * k, level: lo + (preset.level - r0) * k };
+}
 
 export async function loadPresets() {
   const names = await (await fetch("presets/index.json")).json();
@@ -23,9 +45,8 @@ export function buildPreset(preset, meta) {
   if (preset.units === "relative") {
     map = (t) => lo + t * (hi - lo);
   } else if (preset.units === "hu") {
-    const looksLikeCT = lo <= -500 && hi >= 500;
-    const [r0, r1] = preset.reference_range || [-1024, 3071];
-    map = looksLikeCT ? (v) => v : (v) => lo + ((v - r0) / (r1 - r0)) * (hi - lo);
+    const [r0, r1] = preset.reference_range || HU_REFERENCE;
+    map = looksLikeCT(meta) ? (v) => v : (v) => lo + ((v - r0) / (r1 - r0)) * (hi - lo);
   } else {
     throw new Error(`preset ${preset.name}: units must be "relative" or "hu", not ${preset.units}`);
   }

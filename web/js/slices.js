@@ -1,37 +1,59 @@
-// slices.js: the axial, coronal and sagittal views (GET /volumes/{id}/slice), each with an index slider.
+// slices.js: the axial, coronal and sagittal views, planes of the RAS world (GET /volumes/{id}/reslice),
+// whatever the volume's index order or orientation, each with a position slider.
 //
 // Interaction, as in clinical viewers: drag horizontally for window, vertically for level (up = higher
 // level); double-click resets both; a click without dragging moves the other two planes to that point;
 // the wheel steps through slices. Window/level is shared by the three views; the threshold overlay tints
 // samples at or above the threshold red (the service draws it).
 //
-// Orientation: the slice PNG's row 0 is index 0 of the row axis (axis k: rows j, cols i; axis j: rows k,
-// cols i; axis i: rows k, cols j). We draw it flipped vertically, so the highest row index is at the top:
-// anterior up in the axial view and superior up in the coronal and sagittal views (for RAS-aligned data;
-// the edge letters, taken from the direction matrix, say what is where for any orientation). Each view
-// keeps the physical aspect from the spacing. Each view schedules its requests with scheduler.js: one in
-// flight, the newest state next.
+// Geometry (the contract's reslice grid): one pixel size `ps` for all three planes; on each world axis a,
+// where the volume's world bounding box spans [lo, hi], count[a] = floor((hi - lo) / ps + 1e-6) + 1 pixel
+// centres lie at lo + n ps. The crosshair is a grid point n = [nx, ny, nz]; each view's slider is n along its normal.
+// Display (radiological): axial - image left = patient right (+x), top = anterior (+y); coronal - left =
+// right, top = superior (+z); sagittal - left = anterior, top = superior; neurological mirrors axial and
+// coronal left-right. The image's row 0 is its top, so it is drawn as it comes, square pixels.
+// Each view schedules its requests with scheduler.js: one in flight, the newest state next.
 
 import * as api from "./api.js";
-import { axisDirection, directionLetter, dominantAxis, indexToWorld, scale } from "./geometry.js";
+import { worldBounds } from "./geometry.js";
 import { LatestScheduler } from "./scheduler.js";
 
+// normal, column and row world axes (0 x, 1 y, 2 z); in the radiological convention both in-plane
+// coordinates fall from left to right and from top to bottom.
 const VIEWS = [
-  { name: "axial", axis: "k", rows: 1, cols: 0, colour: "#e0554f" },
-  { name: "coronal", axis: "j", rows: 2, cols: 0, colour: "#5fbf6a" },
-  { name: "sagittal", axis: "i", rows: 2, cols: 1, colour: "#e8c547" },
+  { name: "axial", normal: 2, col: 0, row: 1, colour: "#e0554f" },
+  { name: "coronal", normal: 1, col: 0, row: 2, colour: "#5fbf6a" },
+  { name: "sagittal", normal: 0, col: 1, row: 2, colour: "#e8c547" },
 ];
-const AXIS_NUM = { i: 0, j: 1, k: 2 };
+export const CONVENTIONS = ["radiological", "neurological"];
+const SIDES = ["RL", "AP", "SI"]; // per world axis: the patient side at + (high coordinate), at -
+const MAX_PIXELS_PER_SIDE = 512; // the panels are ~250 px wide: a coarser pixel size for big volumes
+
+/** +1 when the in-plane coordinate of world axis `axis` grows from left to right (top to bottom), -1 when it falls. */
+export function axisSign(view, axis, convention) {
+  if (axis === view.col && convention === "neurological" && view.name !== "sagittal") return 1;
+  return -1;
+}
+
+/** The patient side at each edge of a view: {left, right, top, bottom}, letters R L A P S I. */
+export function edgeLetters(view, convention) {
+  const side = (axis, sign) => (sign < 0 ? [SIDES[axis][0], SIDES[axis][1]] : [SIDES[axis][1], SIDES[axis][0]]);
+  const [left, right] = side(view.col, axisSign(view, view.col, convention));
+  const [top, bottom] = side(view.row, axisSign(view, view.row, convention));
+  return { left, right, top, bottom };
+}
 
 export class SliceViews {
-  /** root: the element to fill; onPlanes({i, j, k}) after an index changes. */
+  /** root: the element to fill; onPlanes({x, y, z}) (world mm) after the crosshair moves; onError(text). */
   constructor(root, { onPlanes, onError }) {
     this.onPlanes = onPlanes;
     this.onError = onError;
     this.volume = null;
-    this.index = { i: 0, j: 0, k: 0 };
+    this.n = [0, 0, 0]; // the crosshair's grid point
     this.wl = { window: 1, level: 0 };
     this.threshold = null;
+    this.convention = "radiological";
+    this.frame = 0;
     this.views = VIEWS.map((spec) => this.build(root, spec));
   }
 
@@ -44,7 +66,7 @@ export class SliceViews {
         <span class="slice-pos"></span></header>
       <div class="slice-canvas-wrap"><canvas></canvas>
         <span class="ori top"></span><span class="ori bottom"></span><span class="ori left"></span><span class="ori right"></span></div>
-      <input type="range" min="0" max="0" value="0" data-testid="slice-${spec.name}-index" aria-label="${spec.name} slice index">`;
+      <input type="range" min="0" max="0" value="0" data-testid="slice-${spec.name}-index" aria-label="${spec.name} slice position">`;
     root.append(el);
     const view = { ...spec, el, canvas: el.querySelector("canvas"), slider: el.querySelector("input"),
       pos: el.querySelector(".slice-pos"), bitmap: null, shownKey: null, failedKey: null };
@@ -53,7 +75,6 @@ export class SliceViews {
       done: (job, bitmap) => {
         view.bitmap = bitmap;
         view.shownKey = job.key;
-        view.shownIndex = job.params.index;
         this.paint(view);
       },
       failed: (job, err) => {
@@ -61,7 +82,7 @@ export class SliceViews {
         this.onError(`slice ${view.name}: ${err.detail || err.message}`);
       },
     });
-    view.slider.addEventListener("input", () => this.setIndex(view.axis, Number(view.slider.value)));
+    view.slider.addEventListener("input", () => this.setPosition(view.normal, Number(view.slider.value)));
     this.bindPointer(view);
     new ResizeObserver(() => this.paint(view)).observe(el.querySelector(".slice-canvas-wrap"));
     return view;
@@ -72,29 +93,54 @@ export class SliceViews {
     const [lo, hi] = meta.range;
     this.defaultWL = { window: hi > lo ? hi - lo : 1, level: (lo + hi) / 2 };
     this.wl = { ...this.defaultWL };
-    this.index = { i: Math.floor(meta.dims[0] / 2), j: Math.floor(meta.dims[1] / 2), k: Math.floor(meta.dims[2] / 2) };
+    this.frame = 0;
+    const { lo: blo, hi: bhi } = worldBounds(meta);
+    const extent = [0, 1, 2].map((a) => bhi[a] - blo[a]);
+    const ps = Math.max(Math.min(...meta.spacing), Math.max(...extent) / MAX_PIXELS_PER_SIDE);
+    this.grid = { lo: blo, hi: bhi, ps, count: extent.map((e) => Math.floor(e / ps + 1e-6) + 1) };
+    // The contract's default position: the centre of the bounding box, on the grid.
+    this.n = this.grid.count.map((c) => Math.round((c - 1) / 2));
     for (const v of this.views) {
       v.scheduler.abort();
       v.bitmap = null;
-      v.slider.max = String(meta.dims[AXIS_NUM[v.axis]] - 1);
-      v.slider.value = String(this.index[v.axis]);
+      v.shownKey = v.failedKey = null;
+      v.slider.max = String(this.grid.count[v.normal] - 1);
+      v.slider.value = String(this.n[v.normal]);
       this.paintLetters(v);
     }
     this.refreshAll();
-    this.onPlanes({ ...this.index });
+    this.onPlanes(this.world());
   }
 
-  setIndex(axis, n) {
+  /** The world coordinate (mm) of grid point n on axis a, kept inside the box (float rounding). */
+  coord(a, n) {
+    const { lo, hi, ps } = this.grid;
+    return Math.max(lo[a], Math.min(hi[a], lo[a] + n * ps));
+  }
+
+  /** The crosshair as a world point {x, y, z}. */
+  world() {
+    const [x, y, z] = [0, 1, 2].map((a) => this.coord(a, this.n[a]));
+    return { x, y, z };
+  }
+
+  /** Move the crosshair along world axis a to grid position n. */
+  setPosition(a, n) {
     if (!this.volume) return;
-    const max = this.volume.dims[AXIS_NUM[axis]] - 1;
-    n = Math.max(0, Math.min(max, Math.round(n)));
-    if (n === this.index[axis]) return;
-    this.index[axis] = n;
-    const view = this.views.find((v) => v.axis === axis);
+    n = Math.max(0, Math.min(this.grid.count[a] - 1, Math.round(n)));
+    if (n === this.n[a]) return;
+    this.n[a] = n;
+    const view = this.views.find((v) => v.normal === a);
     view.slider.value = String(n);
     this.fetch(view);
     for (const v of this.views) if (v !== view) this.paint(v); // their crosshairs moved
-    this.onPlanes({ ...this.index });
+    this.onPlanes(this.world());
+  }
+
+  /** Put the crosshair on the grid point nearest the world point p ([x, y, z], mm). */
+  setWorld(p) {
+    if (!this.volume) return;
+    for (const a of [0, 1, 2]) this.setPosition(a, (p[a] - this.grid.lo[a]) / this.grid.ps);
   }
 
   setWindowLevel(window, level) {
@@ -107,6 +153,21 @@ export class SliceViews {
     this.refreshAll();
   }
 
+  setConvention(convention) {
+    if (!CONVENTIONS.includes(convention)) return;
+    this.convention = convention;
+    for (const v of this.views) {
+      if (this.volume) this.paintLetters(v);
+      this.paint(v); // the crosshair mirrors with the image
+    }
+    this.refreshAll();
+  }
+
+  setFrame(frame) {
+    this.frame = frame;
+    this.refreshAll();
+  }
+
   refreshAll() {
     for (const v of this.views) this.fetch(v);
   }
@@ -115,29 +176,45 @@ export class SliceViews {
     view.scheduler.pump();
   }
 
-  /** The slice request that brings `view` up to date, or null when its image is current. */
+  /** The reslice request that brings `view` up to date, or null when its image is current. */
   nextJob(view) {
     if (!this.volume) return null;
     const id = this.volume.id;
-    const params = { axis: view.axis, index: this.index[view.axis], window: +this.wl.window.toPrecision(6),
-      level: +this.wl.level.toPrecision(6), threshold: this.threshold };
+    const params = {
+      plane: view.name,
+      position: this.coord(view.normal, this.n[view.normal]),
+      pixel_size: this.grid.ps,
+      convention: this.convention,
+      window: +this.wl.window.toPrecision(6),
+      level: +this.wl.level.toPrecision(6),
+      threshold: this.threshold,
+      frame: this.volume.frames > 1 ? this.frame : null,
+    };
     const key = JSON.stringify([id, params]);
     if (key === view.shownKey || key === view.failedKey) return null;
-    return { key, params, run: async (signal) => createImageBitmap(await api.slice(id, params, signal)) };
+    return { key, params, run: async (signal) => createImageBitmap(await api.reslice(id, params, signal)) };
   }
 
-  /** Fit rectangle of the slice in the canvas (CSS px), keeping the physical aspect. */
+  /** The image size (pixels) of a view: the grid's counts along its in-plane axes. */
+  imageSize(view) {
+    return { W: this.grid.count[view.col], H: this.grid.count[view.row] };
+  }
+
+  /** Fit rectangle of the slice in the canvas (CSS px), square pixels. */
   layout(view) {
     const wrap = view.canvas.parentElement;
-    const W = wrap.clientWidth;
-    const H = wrap.clientHeight;
-    const { dims, spacing } = this.volume;
-    const mmW = (dims[view.cols] - 1 || 1) * spacing[view.cols];
-    const mmH = (dims[view.rows] - 1 || 1) * spacing[view.rows];
-    const s = Math.min(W / mmW, H / mmH);
-    const w = mmW * s;
-    const h = mmH * s;
-    return { W, H, x: (W - w) / 2, y: (H - h) / 2, w, h };
+    const cw = wrap.clientWidth;
+    const ch = wrap.clientHeight;
+    const { W, H } = this.imageSize(view);
+    const s = Math.min(cw / W, ch / H);
+    const w = W * s;
+    const h = H * s;
+    return { x: (cw - w) / 2, y: (ch - h) / 2, w, h, W, H };
+  }
+
+  /** Image column (row) of grid position n along in-plane axis a: count - 1 - n where the coordinate falls. */
+  pixelOf(view, a, n) {
+    return axisSign(view, a, this.convention) < 0 ? this.grid.count[a] - 1 - n : n;
   }
 
   paint(view) {
@@ -152,58 +229,36 @@ export class SliceViews {
     if (!this.volume) return;
     const L = this.layout(view);
     if (view.bitmap) {
-      g.save();
-      // Flip vertically: PNG row 0 (row index 0) goes to the BOTTOM, so anterior / superior is up.
-      g.translate(L.x, L.y + L.h);
-      g.scale(1, -1);
       g.imageSmoothingEnabled = true;
-      g.drawImage(view.bitmap, 0, 0, L.w, L.h);
-      g.restore();
+      g.drawImage(view.bitmap, L.x, L.y, L.w, L.h);
     }
-    // Crosshair: where the other two planes cut this one.
-    const { dims } = this.volume;
+    // Crosshair: where the other two planes cut this one, through pixel centres.
     for (const other of this.views) {
       if (other === view) continue;
-      const n = this.index[other.axis];
-      const a = AXIS_NUM[other.axis];
+      const a = other.normal;
       g.strokeStyle = other.colour;
       g.globalAlpha = 0.6;
       g.lineWidth = 1;
       g.beginPath();
-      if (a === view.cols) {
-        const x = L.x + (n / Math.max(1, dims[a] - 1)) * L.w;
+      if (a === view.col) {
+        const x = L.x + ((this.pixelOf(view, a, this.n[a]) + 0.5) / L.W) * L.w;
         g.moveTo(x, L.y);
         g.lineTo(x, L.y + L.h);
-      } else if (a === view.rows) {
-        const y = L.y + L.h - (n / Math.max(1, dims[a] - 1)) * L.h;
+      } else {
+        const y = L.y + ((this.pixelOf(view, a, this.n[a]) + 0.5) / L.H) * L.h;
         g.moveTo(L.x, y);
         g.lineTo(L.x + L.w, y);
       }
       g.stroke();
       g.globalAlpha = 1;
     }
-    const n = this.index[view.axis];
-    const world = indexToWorld(this.volume, this.centreIndex(view.axis, n));
-    const a = dominantAxis(axisDirection(this.volume, AXIS_NUM[view.axis]));
-    view.pos.textContent = `${n} / ${dims[AXIS_NUM[view.axis]] - 1} · ${"xyz"[a]} ${world[a].toFixed(1)} mm`;
-  }
-
-  /** The index point of the crosshair with `axis` set to n. */
-  centreIndex(axis, n) {
-    const p = [this.index.i, this.index.j, this.index.k];
-    p[AXIS_NUM[axis]] = n;
-    return p;
+    const a = view.normal;
+    view.pos.textContent = `${this.n[a]} / ${this.grid.count[a] - 1} · ${"xyz"[a]} ${this.coord(a, this.n[a]).toFixed(1)} mm`;
   }
 
   paintLetters(view) {
-    const m = this.volume;
-    const up = axisDirection(m, view.rows); // highest row index is drawn at the top
-    const right = axisDirection(m, view.cols);
-    const set = (cls, v) => (view.el.querySelector(`.ori.${cls}`).textContent = directionLetter(v));
-    set("top", up);
-    set("bottom", scale(up, -1));
-    set("right", right);
-    set("left", scale(right, -1));
+    const letters = edgeLetters(view, this.convention);
+    for (const [cls, letter] of Object.entries(letters)) view.el.querySelector(`.ori.${cls}`).textContent = letter;
   }
 
   bindPointer(view) {
@@ -238,7 +293,7 @@ export class SliceViews {
     c.addEventListener("wheel", (e) => {
       if (!this.volume) return;
       e.preventDefault();
-      this.setIndex(view.axis, this.index[view.axis] + (e.deltaY > 0 ? -1 : 1));
+      this.setPosition(view.normal, this.n[view.normal] + (e.deltaY > 0 ? -1 : 1));
     }, { passive: false });
   }
 
@@ -246,12 +301,11 @@ export class SliceViews {
   jumpTo(view, e) {
     const L = this.layout(view);
     const r = view.canvas.getBoundingClientRect();
-    const fx = (e.clientX - r.left - L.x) / L.w;
-    const fy = 1 - (e.clientY - r.top - L.y) / L.h; // flipped: the top is the highest row index
-    if (fx < 0 || fx > 1 || fy < 0 || fy > 1) return;
-    const { dims } = this.volume;
-    const byNum = ["i", "j", "k"];
-    this.setIndex(byNum[view.cols], fx * (dims[view.cols] - 1));
-    this.setIndex(byNum[view.rows], fy * (dims[view.rows] - 1));
+    const col = Math.floor(((e.clientX - r.left - L.x) / L.w) * L.W);
+    const row = Math.floor(((e.clientY - r.top - L.y) / L.h) * L.H);
+    if (col < 0 || col >= L.W || row < 0 || row >= L.H) return;
+    // pixelOf is its own inverse: the grid position of a pixel is pixelOf of that pixel
+    this.setPosition(view.col, this.pixelOf(view, view.col, col));
+    this.setPosition(view.row, this.pixelOf(view, view.row, row));
   }
 }

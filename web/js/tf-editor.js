@@ -1,7 +1,7 @@
 // tf-editor.js: the transfer-function editor. The volume's histogram (linear or log) sits behind an
 // opacity curve (SVG points: click empty space to add, drag to move, double-click or Delete to remove),
 // and a colour bar below carries colour stops (click to add, drag to move, click a stop to pick its colour,
-// double-click or Delete to remove).
+// double-click or Delete to remove). The selected point can also be typed: its value and opacity (or colour).
 //
 // The TF is the contract's: {color: [[value, r, g, b]], opacity: [[value, alpha]], unit_distance}, values in
 // the volume's data units, lists kept in non-decreasing value order (the editor never lets a point pass
@@ -17,7 +17,8 @@ const DOUBLE_MS = 400;
 
 export class TFEditor {
   /**
-   * els: {root (data-testid=tf-editor), canvas, svg, bar, stops, picker (input type=color), readout}
+   * els: {root (data-testid=tf-editor), canvas, svg, bar, stops, picker (input type=color), readout,
+   *   edit: {box, value, opacity, colour} (the typed-entry fields of the selected point, optional)}
    * hooks: {begin(), change(), end()}: a drag started / the TF changed / the drag ended.
    */
   constructor(els, hooks) {
@@ -31,6 +32,7 @@ export class TFEditor {
     this.drag = null;
     this.bindCurve();
     this.bindBar();
+    this.bindEntry();
     new ResizeObserver(() => this.draw()).observe(els.root);
   }
 
@@ -194,6 +196,48 @@ export class TFEditor {
     });
   }
 
+  /** Typed entry: the selected point's value (kept between its neighbours) and opacity or colour. */
+  bindEntry() {
+    const e = this.els.edit;
+    if (!e) return;
+    const point = () => this.selected && (this.selected.kind === "opacity" ? this.tf.opacity : this.tf.color)[this.selected.index];
+    const commit = () => {
+      this.draw();
+      this.hooks.change();
+      this.hooks.end();
+    };
+    e.value.addEventListener("change", () => {
+      const p = point();
+      const v = Number(e.value.value);
+      if (!p || e.value.value === "" || !Number.isFinite(v)) return this.showSelected();
+      // typed: anywhere between the neighbours (an end point may leave the data range)
+      const list = this.selected.kind === "opacity" ? this.tf.opacity : this.tf.color;
+      const n = this.selected.index;
+      p[0] = Math.max(n > 0 ? list[n - 1][0] : -Infinity, Math.min(n < list.length - 1 ? list[n + 1][0] : Infinity, v));
+      commit();
+    });
+    e.opacity.addEventListener("change", () => {
+      const p = point();
+      const a = Number(e.opacity.value);
+      if (!p || this.selected.kind !== "opacity" || e.opacity.value === "" || !Number.isFinite(a)) return this.showSelected();
+      p[1] = Math.max(0, Math.min(1, a));
+      commit();
+    });
+    e.colour.addEventListener("input", () => {
+      const p = point();
+      if (!p || this.selected.kind !== "color") return;
+      p.splice(1, 3, ...rgbOf(e.colour.value));
+      commit();
+    });
+  }
+
+  /** Select a point for typed entry: kind "opacity" or "color", its index. */
+  select(kind, index) {
+    const list = kind === "opacity" ? this.tf.opacity : this.tf.color;
+    this.selected = list[index] ? { kind, index } : null;
+    this.draw();
+  }
+
   /** A second press on the same point within DOUBLE_MS. Detected by hand rather than with `dblclick`,
    * because every draw replaces the SVG nodes (the browser then sees two different targets), and so
    * that a double tap works on touch screens too. */
@@ -239,6 +283,17 @@ export class TFEditor {
     const v = p ? +p[0].toPrecision(5) : null;
     this.els.readout.textContent = !p ? ""
       : sel.kind === "opacity" ? `value ${v} · opacity ${p[1].toFixed(3)}` : `value ${v} · colour ${hexOf(p[1], p[2], p[3])}`;
+    const e = this.els.edit;
+    if (!e) return;
+    // hidden but still taking its room: the layout must not move under a double click
+    e.box.classList.toggle("empty", !p);
+    if (!p) return;
+    e.box.classList.toggle("opacity", sel.kind === "opacity");
+    e.box.classList.toggle("colour", sel.kind === "color");
+    // never overwrite the field being typed in
+    if (document.activeElement !== e.value) e.value.value = String(v);
+    if (sel.kind === "opacity" && document.activeElement !== e.opacity) e.opacity.value = String(+p[1].toFixed(4));
+    if (sel.kind === "color") e.colour.value = hexOf(p[1], p[2], p[3]);
   }
 
   drawHistogram() {

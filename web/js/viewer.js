@@ -16,16 +16,20 @@
 
 import * as api from "./api.js";
 import { attachGestures, OrbitCamera } from "./camera.js";
-import { cameraBasis, directionLetter, indexToWorld, projectToFrame, scale } from "./geometry.js";
+import { cameraBasis, directionLetter, projectToFrame, scale, worldBounds } from "./geometry.js";
 import { LatestScheduler } from "./scheduler.js";
 
 const SETTLE_MS = 220;
+// A new volume's first frame also uploads its texture (seconds for a large volume on a CPU renderer):
+// after this long without it, the view says what is going on instead of staying black.
+const FIRST_FRAME_NOTE_MS = 700;
 const INTERACTIVE_TARGET_MS = 100;
 // The Scene's bounds for resolution_scale (server/api/schemas.py) and the service's own interactive default.
 export const MIN_SCALE = 0.125;
 export const MAX_SCALE = 1;
 const START_SCALE = 0.5;
-const PLANE_COLOURS = { k: "#e0554f", j: "#5fbf6a", i: "#e8c547" }; // axial red, coronal green, sagittal yellow (as 3D Slicer)
+// by the plane's normal: axial (z) red, coronal (y) green, sagittal (x) yellow, as 3D Slicer
+const PLANE_COLOURS = { z: "#e0554f", y: "#5fbf6a", x: "#e8c547" };
 
 /** The next interactive resolution scale after a frame that took `ms` at `scale`: the ray count (scale
  * squared) goes with the time, so scale by sqrt(target / ms), at most 25 % per frame (one slow frame, say
@@ -54,7 +58,7 @@ export class Viewer {
     this.pointerDown = false;
     this.settleTimer = null;
     this.resolutionScale = START_SCALE; // of interactive frames, adapted to INTERACTIVE_TARGET_MS
-    this.planes = {}; // axis -> index, drawn on the overlay
+    this.planes = {}; // {x, y, z}: the slice planes' world coordinates (mm), drawn on the overlay
     this.showPlanes = true;
     this.frameTimes = []; // recent interactive render times (ms), for the status line and tests
     this.scheduler = new LatestScheduler({
@@ -85,6 +89,13 @@ export class Viewer {
     this.scheduler.abort();
     this.volume = meta;
     this.shown = null;
+    this.message("");
+    clearTimeout(this.firstFrameTimer);
+    this.firstFrameTimer = setTimeout(() => {
+      if (this.volume !== meta || this.shown) return;
+      const mib = (meta.bytes / 2 ** 20).toFixed(meta.bytes < 10 * 2 ** 20 ? 1 : 0);
+      this.message(`preparing ${meta.name}: the first frame uploads its ${mib} MiB to the renderer…`, "info");
+    }, FIRST_FRAME_NOTE_MS);
     this.camera.frame(meta);
     this.changed();
   }
@@ -190,9 +201,13 @@ export class Viewer {
     this.onFrame(result, quality);
   }
 
-  message(text) {
-    this.els.message.textContent = text;
-    this.els.message.hidden = !text;
+  /** A line over the view: kind "error" (a refusal) or "info" (a wait); empty text hides it. */
+  message(text, kind = "error") {
+    const m = this.els.message;
+    m.textContent = text;
+    m.hidden = !text;
+    m.dataset.kind = kind;
+    m.classList.toggle("info", kind === "info");
   }
 
   setPlanes(planes) {
@@ -213,17 +228,21 @@ export class Viewer {
     if (!s || !this.volume) return;
     const { camera, width, height } = s.scene;
     const k = canvas.width / width;
-    const [nx, ny, nz] = this.volume.dims;
-    const quad = {
-      k: (n) => [[0, 0, n], [nx - 1, 0, n], [nx - 1, ny - 1, n], [0, ny - 1, n]],
-      j: (n) => [[0, n, 0], [nx - 1, n, 0], [nx - 1, n, nz - 1], [0, n, nz - 1]],
-      i: (n) => [[n, 0, 0], [n, ny - 1, 0], [n, ny - 1, nz - 1], [n, 0, nz - 1]],
+    // Each slice plane's cut through the world bounding box (the planes are world-axis-aligned).
+    const { lo, hi } = worldBounds(this.volume);
+    const quad = (a, c) => {
+      const [u, v] = [0, 1, 2].filter((b) => b !== a);
+      return [[lo[u], lo[v]], [hi[u], lo[v]], [hi[u], hi[v]], [lo[u], hi[v]]].map(([pu, pv]) => {
+        const p = [0, 0, 0];
+        [p[a], p[u], p[v]] = [c, pu, pv];
+        return p;
+      });
     };
     this.drawLetters(g, camera, canvas.width, canvas.height, dpr);
     if (!this.showPlanes) return;
     g.lineWidth = 1.5 * dpr;
-    for (const [axis, index] of Object.entries(this.planes)) {
-      const pts = quad[axis](index).map((ijk) => projectToFrame(camera, indexToWorld(this.volume, ijk), width, height));
+    for (const [axis, c] of Object.entries(this.planes)) {
+      const pts = quad("xyz".indexOf(axis), c).map((p) => projectToFrame(camera, p, width, height));
       if (pts.some((p) => p === null)) continue;
       g.strokeStyle = PLANE_COLOURS[axis];
       g.globalAlpha = 0.85;
