@@ -16,8 +16,8 @@ from fastapi import FastAPI
 
 from server import __version__
 from server.api import health, metrics, render, volumes, web
-from server.config import Settings
 from server.api.errors import install_handlers
+from server.config import Settings
 from server.middleware import AccessLog, BearerToken, BodyLimit
 from server.render.gl_thread import GLThread
 from server.render.renderer import delete_hook, renderer_hooks
