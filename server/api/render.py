@@ -29,7 +29,7 @@ router = APIRouter(tags=["render"])
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
             "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, "
-            "X-Render-Size (the ray-cast width x height), ETag",
+            "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), ETag",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
     },
@@ -43,7 +43,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     plan = build_plan(scene.to_core(), volume, state.settings)  # the one conversion to core types
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn
-    frame, render_ms = await gl.run(lambda ctx: gl.state.render(volume, plan), gone=request.is_disconnected)
+    frame = await gl.run(lambda ctx: gl.state.draw(volume, plan), gone=request.is_disconnected)
+    render_ms = frame.ms
     state.metrics.renders.labels(scene.mode, scene.format).inc()
     state.metrics.render_seconds.labels(scene.mode).observe(render_ms / 1e3)
     try:  # deleted while it rendered: do not keep its texture until eviction
@@ -52,13 +53,14 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
         gl.state.schedule_release(volume_id)
 
     t = time.perf_counter()
-    body, media_type = await asyncio.to_thread(encode, frame, scene.format, scene.jpeg_quality)
+    body, media_type = await asyncio.to_thread(encode, frame.image, scene.format, scene.jpeg_quality)
     encode_ms = (time.perf_counter() - t) * 1e3
     etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
     headers = {
         "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
         "X-Sample-Distance": repr(float(plan.sample_distance)),
         "X-Render-Size": f"{plan.width}x{plan.height}",  # the rays cast (resolution_scale < 1: fewer)
+        "X-Render-Variant": frame.variant,  # the shader variant that drew it (server/render/binding.py)
         "ETag": etag,
         "Cache-Control": "no-cache",
     }

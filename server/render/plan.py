@@ -1,7 +1,11 @@
-"""A render request turned into what the GL thread needs: program #defines, uniforms, the TF table, limits.
+"""A scene and a volume turned into a plan: what to draw, in physical terms, GL-free.
 
-Pure numpy (no GL), so it runs in the request handler and the GL thread only draws. Also the ONE place of
-the default sample distance and of the limits a scene is checked against (422 naming field and limit).
+The plan says which domain (the volume's box and value range), which camera frame, which step and
+integrator, which transfer-function tables, which shading and which frame size; it knows nothing of
+programs, uniforms or texture units: server/render/binding.py turns a plan and the GPU resources into
+those, in one place. Pure numpy, so it is built off the GL thread. Also the ONE place of the service's
+defaults (sample distance, pre-integration, jitter, interactive quality) and of the limits a scene is
+checked against (InvalidRequest, answered 422, naming the field and the limit).
 """
 
 from __future__ import annotations
@@ -9,18 +13,17 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from server.config import Settings
-from server.core.camera import basis_of, subpixel_offsets
+from server.core.camera import CameraBasis, basis_of, subpixel_offsets
 from server.core.preintegration import PreintegratedTable, cached_table, table_key, tf_is_sharp
-from server.core.scene import Scene
+from server.core.scene import Interpolation, Mode, Scene, Shading, VolumeModel
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
-from server.render.shaders import preintegration_applies, variant
 from server.volumes.model import Volume
 
 # Default sample distance (scene.sample_distance = null): the smallest spacing / this, i.e. two samples
@@ -34,8 +37,6 @@ DEFAULT_SAMPLES_PER_VOXEL = 2.0
 # data's magnitude per voxel. The gradient comes from exactly fetched samples, so a constant region has
 # exactly 0; the threshold sits ~10x above float32 rounding of differences of values near max|v|.
 GRADIENT_EPSILON_REL = 1e-6
-
-MAX_SPP = 64  # the shader's u_offsets array
 
 # `quality: "interactive"` (a Scene extension; "still", the default, is the exact frame): the frame is
 # rendered at INTERACTIVE_SCALE of the resolution per axis and upscaled bilinearly on the GPU, and the
@@ -57,13 +58,6 @@ DEFAULT_PREINTEGRATION: bool | None = None
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
 
-# Isosurface: samples whose FILTERED value is within this bound of the level are checked with the exact
-# trilinear value (modes/isosurface.glsl). llvmpipe's R8 filter is off by up to 7.6e-3 of a cell's step
-# (bench/texture_filter.py; tests/gl/test_texture_filter.py keeps it inside this margin): 8e-3 of the data
-# range for 8-bit data; R16 and R32F filter exactly.
-ISO_FILTER_MARGIN_8BIT = 8e-3
-
-
 def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
     """min(spacing) / DEFAULT_SAMPLES_PER_VOXEL, coarsened only as far as the per-ray limit needs."""
     d = min(volume.geometry.spacing) / DEFAULT_SAMPLES_PER_VOXEL
@@ -78,22 +72,52 @@ def domain_diagonal(volume: Volume) -> float:
     return float(np.linalg.norm(m @ (np.asarray(volume.dims, dtype=np.float64) - 1.0)))
 
 
-@dataclass
+@dataclass(frozen=True)
+class Domain:
+    """The volume's box and values: samples on the vertices of the closed index box [0, n-1]."""
+
+    dims: tuple[int, int, int]  # (nx, ny, nz) samples
+    index_to_world: np.ndarray  # 4x4, float64
+    spacing: tuple[float, float, float]
+    value_range: tuple[float, float]  # (min, max) of the stored values
+    dtype: str  # the stored dtype's name (uint8, int16, float32, ...)
+
+
+@dataclass(frozen=True, eq=False)
 class RenderPlan:
+    """One frame, decided: everything below is in world units, data values and pixels."""
+
     volume_id: str
-    width: int
+    domain: Domain
+    mode: Mode
+    volume_model: VolumeModel  # composite's optical model
+    interpolation: Interpolation
+    integrator: Literal["trapezoid", "preintegrated"]  # how composite integrates a segment
+    shading: Shading | None  # None where it does not apply (MIP, average, composite's absorption model)
+    camera: CameraBasis  # world frame of the contract's camera; the headlight is -camera.forward
+    width: int  # rays cast per row / column (the scene's size times its resolution scale)
     height: int
-    sample_distance: float
-    defines: dict[str, str | int]
-    uniforms: dict[str, Any]
-    tf_key: str
+    output_size: tuple[int, int] | None  # (width, height) to upscale to, when fewer rays are cast
+    sample_distance: float  # world
+    max_steps: int  # segments per ray at most (the service's limit)
+    max_samples_per_ray: int  # what this scene's longest ray needs
+    subpixel_offsets: np.ndarray  # (samples_per_pixel, 2) ray offsets inside a pixel
+    background: tuple[float, float, float]
+    jitter: bool  # composite: a per-pixel fraction of a step before the first sample
+    unit_distance: float  # the TF's, world
+    iso_value: float
+    iso_color: tuple[float, float, float]  # c(iso_value), exact
+    gradient_epsilon: float  # |grad v| (data units per world unit) at or below which it vanishes
+    tf_key: str  # names the TF over this data range (texture and occupancy caches)
     tf_table: TransferTable
-    max_samples_per_ray: int
-    notes: dict[str, Any] = field(default_factory=dict)
-    preint_key: str | None = None  # the pre-integrated table (composite with PREINTEGRATION), if any
+    tf_opacity: tuple[tuple[float, float], ...]  # the exact TF's opacity points (brick occupancy)
+    preint_key: str | None = None  # the pre-integrated table, when integrator == "preintegrated"
     preint_table: PreintegratedTable | None = None
-    tf_opacity: Any = None  # the TF's opacity points: the brick occupancy grid judges the exact TF too
-    output_size: tuple[int, int] | None = None  # (width, height) to upscale to (resolution scale < 1)
+    skip_empty_space: bool = True  # bricks; False only for tests that compare with the full march
+
+    @property
+    def samples_per_pixel(self) -> int:
+        return len(self.subpixel_offsets)
 
 
 def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
@@ -162,7 +186,8 @@ def tf_key(scene: Scene, volume: Volume) -> str:
 
 
 def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
-    """Everything the GL thread needs for this scene; raises InvalidRequest on limits."""
+    """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. May build a
+    pre-integrated table (~0.1 s, cached): call it off the event loop."""
     given = scene.sample_distance is not None
     d = (
         float(scene.sample_distance)
@@ -170,14 +195,11 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
         else default_sample_distance(volume, settings.max_samples_per_ray)
     )
     per_ray = check_limits(scene, volume, settings, d, given)
-    interactive = scene.quality == "interactive"
     width, height = render_size(scene)
-    if interactive and not given:
+    if scene.quality == "interactive" and not given:
         d *= INTERACTIVE_STEP
 
     g = volume.geometry
-    m = g.index_to_world_matrix()
-    inv = np.linalg.inv(m)
     try:
         cam = basis_of(scene.camera)
     except ValueError as exc:
@@ -185,71 +207,45 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
     tf = scene.transfer_function
     integer_data = volume.data.dtype.kind in "iu"
     table = build_table(tf.color, tf.opacity, volume.value_range, integer_data=integer_data)
-    offsets = np.zeros((MAX_SPP, 2))
-    offsets[: scene.samples_per_pixel] = subpixel_offsets(scene.samples_per_pixel)
     vmin, vmax = volume.value_range
-    shading = scene.shading
     iso = scene.iso_value if scene.iso_value is not None else 0.0
-
-    uniforms: dict[str, Any] = {
-        "u_dims": tuple(float(n) for n in volume.dims),
-        "u_inv_dims": tuple(1.0 / float(n) for n in volume.dims),
-        "u_value_bounds": (float(vmin), float(vmax)),
-        "u_tf_affine": _split_affine(*table.coord_affine()),
-        "u_value_norm": value_norm(vmin, vmax),
-        "u_unit_distance": float(tf.unit_distance),
-        "u_resolution": (float(width), float(height)),
-        "u_orthographic": cam.projection == "orthographic",
-        "u_eye": tuple((inv @ np.append(cam.position, 1.0))[:3]),
-        "u_forward": tuple(cam.forward),
-        "u_right": tuple(cam.right),
-        "u_up": tuple(cam.up),
-        "u_tan_half_fov": cam.tan_half_fov,
-        "u_half_height": cam.half_height,
-        "u_world_to_index": _mat3(inv[:3, :3]),
-        "u_step": d,
-        "u_max_steps": settings.max_samples_per_ray,
-        "u_spp": scene.samples_per_pixel,
-        "u_offsets": offsets,
-        "u_background": tuple(float(c) for c in scene.background),
-        "u_jitter": 1.0 if use_jitter(scene) else 0.0,
-        "u_gradient_to_world": _mat3(np.linalg.inv(m[:3, :3]).T),
-        # in units of u_value_norm; the renderer adds u_gradient_scale (it knows the texel format)
-        "u_gradient_epsilon": GRADIENT_EPSILON_REL
-        * max(abs(vmin), abs(vmax))
-        * value_norm(vmin, vmax)
-        / max(g.spacing),
-        "u_light": tuple(-cam.forward),
-        "u_ambient": shading.ambient if shading else 0.0,
-        "u_diffuse": shading.diffuse if shading else 0.0,
-        "u_specular": shading.specular if shading else 0.0,
-        "u_shininess": shading.shininess if shading else 1.0,
-        "u_iso_value": float(iso),
-        "u_iso_margin": ISO_FILTER_MARGIN_8BIT * float(vmax - vmin) if volume.data.dtype.itemsize == 1 else 0.0,
-        "u_iso_color": tuple(evaluate(tf.color, tf.opacity, [iso])[0, :3]),
-    }
     key = tf_key(scene, volume)
     pre = use_preintegration(scene, volume)
     pre_table = None
     if pre:
         pre_table = cached_table(key, tf.color, tf.opacity, float(tf.unit_distance), d, volume.value_range,
                                  integer_data)
-        uniforms["u_pi_affine"] = _split_affine(*pre_table.coord_affine())
+    shaded = scene.shading is not None and (
+        scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
+    )  # absorption shows no colour; MIP, MinIP and average have no surface
     return RenderPlan(
         volume_id=volume.id,
+        domain=Domain(tuple(int(n) for n in volume.dims), g.index_to_world_matrix(), tuple(g.spacing),
+                      (float(vmin), float(vmax)), volume.data.dtype.name),
+        mode=scene.mode,
+        volume_model=scene.volume_model,
+        interpolation=scene.interpolation,
+        integrator="preintegrated" if pre else "trapezoid",
+        shading=scene.shading if shaded else None,
+        camera=cam,
         width=width,
         height=height,
+        output_size=(scene.width, scene.height) if (width, height) != (scene.width, scene.height) else None,
         sample_distance=d,
-        defines=variant(scene.mode, scene.volume_model, scene.interpolation, shading is not None, pre,
-                        exact_values=volume.data.dtype.itemsize == 1),
-        uniforms=uniforms,
+        max_steps=settings.max_samples_per_ray,
+        max_samples_per_ray=per_ray,
+        subpixel_offsets=subpixel_offsets(scene.samples_per_pixel),
+        background=tuple(float(c) for c in scene.background),
+        jitter=use_jitter(scene),
+        unit_distance=float(tf.unit_distance),
+        iso_value=float(iso),
+        iso_color=tuple(float(c) for c in evaluate(tf.color, tf.opacity, [iso])[0, :3]),
+        gradient_epsilon=GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) / max(g.spacing),
         tf_key=key,
         tf_table=table,
-        max_samples_per_ray=per_ray,
+        tf_opacity=tuple(tuple(p) for p in tf.opacity),
         preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
         preint_table=pre_table,
-        tf_opacity=tf.opacity,
-        output_size=(scene.width, scene.height) if (width, height) != (scene.width, scene.height) else None,
     )
 
 
@@ -271,6 +267,11 @@ def use_jitter(scene: Scene) -> bool:
     return DEFAULT_JITTER if asked is None else bool(asked)
 
 
+def preintegration_applies(mode: str, volume_model: str) -> bool:
+    """Pre-integrated segments exist for these (the emission model keeps the trapezoid)."""
+    return mode == "composite" and volume_model in ("emission_absorption", "absorption")
+
+
 def use_preintegration(scene: Scene, volume: Volume) -> bool:
     """The scene's `preintegration`, where the mode and model have it; null = DEFAULT_PREINTEGRATION, or
     when that is None, whether the TF is sharp for this volume's data range."""
@@ -282,23 +283,3 @@ def use_preintegration(scene: Scene, volume: Volume) -> bool:
     if DEFAULT_PREINTEGRATION is not None:
         return DEFAULT_PREINTEGRATION
     return tf_is_sharp(scene.transfer_function.opacity, volume.value_range)
-
-
-def value_norm(vmin: float, vmax: float) -> float:
-    """A power of two close to 1 / max|v| that stays a normal float32 (values up to 2^128 map to <= 4)."""
-    top = max(abs(vmin), abs(vmax))
-    if top == 0.0:
-        return 1.0
-    return float(2.0 ** max(-math.ceil(math.log2(top)), -126))
-
-
-def _split_affine(a: float, b: float) -> tuple[float, float, float]:
-    """x * a + b as (x * a1) * a2 + b with a1 a power of two ~ sqrt(a): both factors are normal float32
-    numbers even when a is not (a TF over values near 3e38 has a ~ 1e-39)."""
-    a1 = 2.0 ** round(math.log2(a) / 2)
-    return (a1, a / a1, b)
-
-
-def _mat3(a: np.ndarray) -> tuple[float, ...]:
-    """A 3x3 matrix as GLSL's column-major mat3 uniform expects it."""
-    return tuple(float(v) for v in np.asarray(a, dtype=np.float64).T.reshape(-1))

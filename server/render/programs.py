@@ -10,7 +10,8 @@ import time
 
 import moderngl
 
-from server.render.shaders import ShaderError, ShaderSource, all_variants, load
+from server.render.binding import all_variants
+from server.render.shaders import ShaderError, ShaderSource, load
 
 log = logging.getLogger("voxcast.gl")
 

@@ -4,7 +4,7 @@ Created ON the GL thread as its per-context state (`GLThread(**renderer_hooks(se
 is `gl.state`) and only ever used there. A frame
 renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
 rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
-thread. Everything about the scene was decided in plan.py; this module only binds and draws.
+thread. What to draw was decided in plan.py, how in binding.py; this module owns the objects and draws.
 """
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
 
 from server.config import Settings
-from server.render.bricks import BRICK, skip_every
+from server.render.binding import bind
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
-from server.render.shaders import corners_variant
 from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
 from server.render.upscale import Upscaler
@@ -29,10 +29,13 @@ from server.volumes.model import Volume
 log = logging.getLogger("voxcast.gl")
 
 TF_TEXTURES_KEPT = 16
-PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
-BRICK_OCCUPANCY_UNIT = 4
-BRICK_RANGE_UNIT = 5
-CORNERS_UNIT = 3  # the corner texture (shaded composite, GRADIENT_CORNERS)
+
+
+@dataclass(frozen=True)
+class Frame:
+    image: np.ndarray  # float32 (H, W, 4) linear RGB + alpha, row 0 at the top
+    ms: float  # draw + read-back on the GL thread
+    variant: str  # the program that ran (binding.variant_name)
 
 
 class Renderer:
@@ -93,33 +96,6 @@ class Renderer:
             self._tf.move_to_end(key)
         return tex
 
-    def _bind_bricks(self, volume: Volume, plan: RenderPlan, prog: moderngl.Program) -> dict:
-        """Bind the brick grids the variant samples (empty-space skipping) and return their uniforms; none
-        when the variant has no skipping (average, or compiled with SKIP 0). Units 4 and 5 (0-3 are the
-        volume, TF and pre-integration tables and the corner texture)."""
-        if "u_brick_size" not in prog:
-            return {}
-        bricks = self.textures.bricks(volume)
-        box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
-        if "u_brick_occupancy" in prog:
-            grid = bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity)
-            grid.use(location=BRICK_OCCUPANCY_UNIT)
-            box = bricks.occupancy_box(plan.tf_key)
-        if "u_brick_range" in prog:
-            bricks.range_texture.use(location=BRICK_RANGE_UNIT)
-        if plan.defines.get("MODE") == "MODE_ISOSURFACE":
-            box = bricks.iso_box(plan.uniforms["u_iso_value"])
-        return {
-            "u_visible_lo": box[0],
-            "u_visible_hi": box[1],
-            "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,
-            "u_brick_range": BRICK_RANGE_UNIT,
-            "u_brick_dims": tuple(float(b) for b in bricks.dims),
-            "u_brick_size": float(BRICK),
-            "u_skip_every": skip_every(volume, plan.sample_distance, str(plan.defines.get("MODE"))),
-            "u_brick_margin": bricks.margin,
-        }
-
     def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
         if self._fbo is None or self._fbo[0] != (width, height):
             # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
@@ -134,38 +110,19 @@ class Renderer:
         return self._fbo[2]
 
     # -- a frame ------------------------------------------------------------------------------------
-    def render(self, volume: Volume, plan: RenderPlan) -> tuple[np.ndarray, float]:
-        """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
+    def draw(self, volume: Volume, plan: RenderPlan) -> Frame:
+        """Draw one frame: the binding (server/render/binding.py) picks the program and its inputs."""
         t0 = time.perf_counter()
-        vol = self.textures.get(volume)
-        defines, corners = plan.defines, None
-        twin = corners_variant(defines, volume.data.dtype.itemsize)
-        if twin is not None and (corners := self.textures.corners(volume)) is not None:
-            defines = twin  # a cell's 8 samples in 2 fetches (shaders.corners_variant)
-        prog, vao = self.programs.get(defines)
-        tf = self._table_texture(plan.tf_key, plan.tf_table.rgba)
+        bound = bind(plan, volume, self.textures, self._table_texture)
+        prog, vao = self.programs.get(bound.defines)
         out_w, out_h = plan.output_size or (plan.width, plan.height)
         upscaled = (out_w, out_h) != (plan.width, plan.height)
         out = self._framebuffer(out_w, out_h)
         fbo = self.upscaler.low_res_target(plan.width, plan.height) if upscaled else out
 
-        vol.texture.use(location=0)
-        tf.use(location=1)
-        if plan.preint_key is not None:
-            self._table_texture(plan.preint_key, plan.preint_table.rgba).use(location=PREINT_UNIT)
-        if corners is not None:
-            corners.use(location=CORNERS_UNIT)
-        uniforms = dict(
-            plan.uniforms,
-            **self._bind_bricks(volume, plan, prog),
-            u_value_affine=vol.value_affine,
-            u_volume=0,
-            u_tf=1,
-            u_preint=PREINT_UNIT,
-            u_corners=CORNERS_UNIT,
-            u_gradient_scale=vol.value_affine[0] * plan.uniforms["u_value_norm"],
-        )
-        for name, value in uniforms.items():
+        for unit, texture in bound.textures.items():
+            texture.use(location=unit)
+        for name, value in bound.uniforms.items():
             if name not in prog:  # compiled out of this variant
                 continue
             if name == "u_offsets":
@@ -181,7 +138,12 @@ class Renderer:
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = out.read(components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
-        return image, (time.perf_counter() - t0) * 1e3
+        return Frame(image, (time.perf_counter() - t0) * 1e3, bound.name)
+
+    def render(self, volume: Volume, plan: RenderPlan) -> tuple[np.ndarray, float]:
+        """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
+        frame = self.draw(volume, plan)
+        return frame.image, frame.ms
 
 
 def renderer_hooks(settings: Settings) -> dict:

@@ -76,6 +76,15 @@ def test_headers_name_render_time_and_the_sample_distance_used(client):
     assert float(r.headers["x-sample-distance"]) == 0.25  # never changed
 
 
+def test_the_variant_that_ran_is_named_in_a_header(client, constant_id):
+    assert post(client, constant_id).headers["x-render-variant"] == "composite/emission_absorption/linear/corners"
+    shaded = post(client, constant_id, shading={}, interpolation="nearest")
+    assert shaded.headers["x-render-variant"] == "composite/emission_absorption/nearest/shaded/corners"
+    assert post(client, constant_id, mode="mip").headers["x-render-variant"] == "mip/linear"
+    iso = post(client, constant_id, mode="isosurface", iso_value=3, shading={})
+    assert iso.headers["x-render-variant"] == "isosurface/linear/shaded/exact-values"  # 8-bit data
+
+
 def test_resolution_scale_casts_fewer_rays_and_upscales_to_the_asked_size(client):
     i = np.arange(N, dtype=np.float32)[None, None, :] * np.ones((N, N, N), np.float32)  # v = i (world x)
     vid = upload_array(client, i).json()["id"]

@@ -13,7 +13,7 @@ import pytest
 from server.config import Settings
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
-from server.render.shaders import corners_variant
+from server.render.binding import corners_variant, plan_variant
 from server.render.textures import corner_texels
 from tests.gl.helpers import scene, volume
 
@@ -42,7 +42,7 @@ def tf_for(data: np.ndarray) -> dict:
 def frames(gl, renderer, vol, sc):
     """(8-fetch frame, corner-texture frame) of one plan; the renderer picks corners by itself."""
     plan = build_plan(sc, vol, renderer.settings)
-    twin = corners_variant(plan.defines, vol.data.dtype.itemsize)
+    twin = corners_variant(plan_variant(plan), vol.data.dtype.itemsize)
     assert twin is not None
     with_corners, _ = gl.call(lambda ctx: renderer.render(vol, plan))
     assert gl.call(lambda ctx: renderer.textures._textures[(vol.id, 0)].corners) is not None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from server.render.binding import plan_variant
 from server.render.plan import build_plan
 from tests.gl.helpers import scene, volume
 
@@ -19,10 +20,11 @@ def test_interactive_frame_full_size_close_to_still_and_no_extra_memory(gl, rend
     base = dict(width=51, height=40, camera=CAM, transfer_function=TF, shading={})
     still_plan = build_plan(scene(**base), vol, renderer.settings)
     same = build_plan(scene(**base, quality="still"), vol, renderer.settings)
-    assert (same.width, same.height, same.defines, same.output_size) == (51, 40, still_plan.defines, None)
+    assert (same.width, same.height, same.output_size) == (51, 40, None)
+    assert plan_variant(same) == plan_variant(still_plan)
     inter = build_plan(scene(**base, quality="interactive"), vol, renderer.settings)
     assert (inter.width, inter.height, inter.output_size) == (26, 20, (51, 40))
-    assert inter.defines == still_plan.defines and inter.sample_distance == 2 * still_plan.sample_distance
+    assert plan_variant(inter) == plan_variant(still_plan) and inter.sample_distance == 2 * still_plan.sample_distance
 
     before = gl.call(lambda ctx: renderer.textures.bytes_used)
     still, _ = gl.call(lambda ctx: renderer.render(vol, still_plan))

@@ -8,7 +8,8 @@ import pytest
 from server.errors import VolumeTooLarge
 from server.render.programs import ProgramCache
 from server.render.renderer import Renderer
-from server.render.shaders import ShaderError, all_variants, load, variant
+from server.render.binding import all_variants, variant
+from server.render.shaders import ShaderError, load
 from tests.gl.helpers import volume
 
 

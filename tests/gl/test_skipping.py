@@ -12,13 +12,14 @@ narrow band that lies between the samples of a brick (its range, not its samples
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from server.render.bricks import BRICK, brick_dims, brick_ranges, grid_box, occupancy, range_margin, widen
-from server.render.plan import build_plan
 from server.core.transfer import build_table
+from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
 
 NZ, NY, NX = 26, 35, 43  # 25, 34, 42 cells: partial bricks on every far face
@@ -45,7 +46,7 @@ def render_both(gl, renderer, vol, sc):
     """(skipping, full march) images of the same plan."""
     plan = build_plan(sc, vol, renderer.settings)
     skipping, _ = gl.call(lambda ctx: renderer.render(vol, plan))
-    plan.defines = {**plan.defines, "SKIP": 0}
+    plan = replace(plan, skip_empty_space=False)
     full, _ = gl.call(lambda ctx: renderer.render(vol, plan))
     return skipping.astype(np.float64), full.astype(np.float64)
 

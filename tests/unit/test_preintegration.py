@@ -128,6 +128,7 @@ def test_plan_picks_preintegration_and_jitter_per_scene(tmp_path):
     composite only."""
     from server.api.schemas import Scene
     from server.config import Settings
+    from server.render.binding import plan_variant
     from server.render.plan import build_plan
     from server.volumes.model import Geometry, Volume
 
@@ -142,13 +143,13 @@ def test_plan_picks_preintegration_and_jitter_per_scene(tmp_path):
                           settings)
 
     p = plan(transfer_function=sharp)
-    assert p.defines.get("PREINTEGRATION") == 1 and p.preint_table is not None
-    assert p.uniforms["u_jitter"] == 1.0
-    assert "PREINTEGRATION" not in plan(transfer_function=smooth).defines
-    assert plan(transfer_function=smooth, preintegration=True).defines.get("PREINTEGRATION") == 1
-    assert "PREINTEGRATION" not in plan(transfer_function=sharp, preintegration=False).defines
-    assert "PREINTEGRATION" not in plan(transfer_function=sharp, volume_model="emission").defines
+    assert p.integrator == "preintegrated" and p.preint_table is not None
+    assert p.jitter is True
+    assert plan(transfer_function=smooth).integrator == "trapezoid"
+    assert plan(transfer_function=smooth, preintegration=True).integrator == "preintegrated"
+    assert plan(transfer_function=sharp, preintegration=False).integrator == "trapezoid"
+    assert plan(transfer_function=sharp, volume_model="emission").integrator == "trapezoid"
     iso = plan(transfer_function=sharp, mode="isosurface", iso_value=50.0)
-    assert "PREINTEGRATION" not in iso.defines and iso.uniforms["u_jitter"] == 0.0
-    assert iso.defines.get("EXACT_VALUES") == 1  # 8-bit data
-    assert plan(transfer_function=sharp, jitter=False).uniforms["u_jitter"] == 0.0
+    assert iso.integrator == "trapezoid" and iso.jitter is False
+    assert plan_variant(iso).get("EXACT_VALUES") == 1  # 8-bit data: the binding's choice
+    assert plan(transfer_function=sharp, jitter=False).jitter is False

@@ -1,0 +1,275 @@
+"""The one room that turns a plan and the GPU resources into a program run: the variant, its uniforms and
+its texture units.
+
+A plan (server/render/plan.py) says what to draw in physical terms; this module decides HOW the raycast
+shader draws it, and nowhere else does:
+- the variant (the `#define`s of shaders/raycast.frag: mode, optical model, interpolation, shading,
+  pre-integration, exact values, the corner texture, skipping), normalised so that fields that do not
+  apply make no new program; `all_variants()` is the set compiled at start-up; `variant_name()` is what
+  the response's X-Render-Variant header says;
+- the choices that depend on the GPU's representation of the data rather than on physics: the corner
+  texture (when it fits the budget), exact values for 8-bit isosurfaces, the R8 filter margin, the value
+  scale that keeps sums finite in float32, the split of affine maps into normal float32 factors;
+- every uniform's value and every texture's unit.
+Runs on the GL thread (it asks the texture cache for the volume's textures, made on first use).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from server.render.bricks import BRICK, skip_every
+from server.render.plan import RenderPlan, preintegration_applies
+from server.render.textures import TextureCache
+from server.volumes.model import Volume
+
+# -- texture units ---------------------------------------------------------------------------------
+VOLUME_UNIT = 0
+TF_UNIT = 1
+PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
+CORNERS_UNIT = 3  # the corner texture (GRADIENT_CORNERS)
+BRICK_OCCUPANCY_UNIT = 4
+BRICK_RANGE_UNIT = 5
+# 7: the upscaler's low-resolution frame (server/render/upscale.py)
+
+MAX_SPP = 64  # the shader's u_offsets array
+
+# Isosurface: samples whose FILTERED value is within this bound of the level are checked with the exact
+# trilinear value (modes/isosurface.glsl). llvmpipe's R8 filter is off by up to 7.6e-3 of a cell's step
+# (bench/texture_filter.py; tests/gl/test_texture_filter.py keeps it inside this margin): 8e-3 of the data
+# range for 8-bit data; R16 and R32F filter exactly.
+ISO_FILTER_MARGIN_8BIT = 8e-3
+
+# -- the variant set -------------------------------------------------------------------------------
+MODES = {
+    "composite": "MODE_COMPOSITE",
+    "mip": "MODE_MIP",
+    "minip": "MODE_MINIP",
+    "average": "MODE_AVERAGE",
+    "isosurface": "MODE_ISOSURFACE",
+}
+MODELS = {
+    "emission_absorption": "MODEL_EMISSION_ABSORPTION",
+    "emission": "MODEL_EMISSION",
+    "absorption": "MODEL_ABSORPTION",
+}
+INTERPOLATIONS = {"linear": "INTERP_LINEAR", "nearest": "INTERP_NEAREST"}
+
+Defines = dict[str, str | int]
+
+
+def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
+            preintegration: bool = False, exact_values: bool = False) -> Defines:
+    """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
+    `preintegration` applies to composite's emission_absorption and absorption models only
+    (modes/composite.glsl); elsewhere it is dropped. `exact_values` (8-bit data, whose texture filter is
+    ~8-bit precise) makes the linear isosurface decide with exact trilinear values (modes/isosurface.glsl)."""
+    d: Defines = {"MODE": MODES[mode], "INTERPOLATION": INTERPOLATIONS[interpolation]}
+    if mode == "composite":
+        d["MODEL"] = MODELS[volume_model]
+        shading = shading and volume_model != "absorption"  # absorption shows no colour
+        if preintegration and preintegration_applies(mode, volume_model):
+            d["PREINTEGRATION"] = 1
+    d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
+    if exact_values and mode == "isosurface" and interpolation == "linear":
+        d["EXACT_VALUES"] = 1
+    return d
+
+
+def corners_variant(defines: Defines, itemsize: int) -> Defines | None:
+    """The twin of a composite variant that reads the corner texture (GRADIENT_CORNERS, common/volume.glsl;
+    chosen in `bind` when that texture fits the GPU budget), for data of `itemsize` bytes a sample:
+    shaded composites (the exact gradient from 2 fetches; trapezoidal ones exact linear values too), and
+    unshaded trapezoidal linear composites of 8-bit data (exact linear values, where llvmpipe's filter has
+    ~8-bit weights: 15 % faster at the default step, docs/performance.md; for 16-bit data it measured
+    5-14 % slower). None for every other variant (an isosurface takes one gradient per pixel: not worth
+    the memory)."""
+    if defines.get("MODE") != MODES["composite"]:
+        return None
+    exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and not defines.get("PREINTEGRATION")
+    if not defines.get("SHADING") and not (itemsize == 1 and exact_values):
+        return None
+    return {**defines, "GRADIENT_CORNERS": 1}
+
+
+def all_variants() -> list[Defines]:
+    """Every distinct program a plan can ask for (37 of them: 20, 6 pre-integrated composites, 2 linear
+    isosurfaces with exact values for 8-bit data, and the corner-texture twins of the 6 shaded and the 3
+    unshaded trapezoidal linear composites); compiled at start-up, so a shader bug fails the boot."""
+    seen: dict[tuple, Defines] = {}
+    for mode, model, interp, shading, pre, exact in itertools.product(
+        MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
+    ):
+        d = variant(mode, model, interp, shading, pre, exact)
+        for v in (d, corners_variant(d, 1)):
+            if v is not None:
+                seen.setdefault(tuple(sorted(v.items())), v)
+    return list(seen.values())
+
+
+def variant_name(defines: Defines) -> str:
+    """A short, stable name of a variant (the X-Render-Variant header): mode, then composite's model,
+    interpolation, and the switches that are on, joined by '/', e.g.
+    `composite/emission_absorption/linear/shaded/corners`."""
+    parts = [next(k for k, v in MODES.items() if v == defines["MODE"])]
+    if "MODEL" in defines:
+        parts.append(next(k for k, v in MODELS.items() if v == defines["MODEL"]))
+    parts.append(next(k for k, v in INTERPOLATIONS.items() if v == defines["INTERPOLATION"]))
+    for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
+                         ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners")):
+        if defines.get(define):
+            parts.append(word)
+    if defines.get("SKIP", 1) == 0:
+        parts.append("no-skip")
+    return "/".join(parts)
+
+
+def plan_variant(plan: RenderPlan) -> Defines:
+    """The plan's variant before the corner texture's choice (which needs the GPU budget: `bind`)."""
+    d = variant(plan.mode, plan.volume_model, plan.interpolation, plan.shading is not None,
+                plan.integrator == "preintegrated", exact_values=np.dtype(plan.domain.dtype).itemsize == 1)
+    if not plan.skip_empty_space:
+        d["SKIP"] = 0
+    return d
+
+
+def skips(defines: Defines) -> bool:
+    """Whether the variant marches with the brick grids (common/bricks.glsl: average never skips)."""
+    return defines.get("SKIP", 1) != 0 and defines["MODE"] != MODES["average"]
+
+
+# -- numbers as the shader takes them --------------------------------------------------------------
+def value_norm(vmin: float, vmax: float) -> float:
+    """A power of two close to 1 / max|v| that stays a normal float32 (values up to 2^128 map to <= 4)."""
+    top = max(abs(vmin), abs(vmax))
+    if top == 0.0:
+        return 1.0
+    return float(2.0 ** max(-math.ceil(math.log2(top)), -126))
+
+
+def split_affine(a: float, b: float) -> tuple[float, float, float]:
+    """x * a + b as (x * a1) * a2 + b with a1 a power of two ~ sqrt(a): both factors are normal float32
+    numbers even when a is not (a TF over values near 3e38 has a ~ 1e-39)."""
+    a1 = 2.0 ** round(math.log2(a) / 2)
+    return (a1, a / a1, b)
+
+
+def mat3(a: np.ndarray) -> tuple[float, ...]:
+    """A 3x3 matrix as GLSL's column-major mat3 uniform expects it."""
+    return tuple(float(v) for v in np.asarray(a, dtype=np.float64).T.reshape(-1))
+
+
+def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
+    """The uniforms that follow from the plan alone (no GPU resource)."""
+    dom, cam = plan.domain, plan.camera
+    m = dom.index_to_world
+    inv = np.linalg.inv(m)
+    vmin, vmax = dom.value_range
+    norm = value_norm(vmin, vmax)
+    offsets = np.zeros((MAX_SPP, 2))
+    offsets[: plan.samples_per_pixel] = plan.subpixel_offsets
+    shading = plan.shading
+    uniforms: dict[str, Any] = {
+        "u_dims": tuple(float(n) for n in dom.dims),
+        "u_inv_dims": tuple(1.0 / float(n) for n in dom.dims),
+        "u_value_bounds": (float(vmin), float(vmax)),
+        "u_tf_affine": split_affine(*plan.tf_table.coord_affine()),
+        "u_value_norm": norm,
+        "u_unit_distance": float(plan.unit_distance),
+        "u_resolution": (float(plan.width), float(plan.height)),
+        "u_orthographic": cam.projection == "orthographic",
+        "u_eye": tuple((inv @ np.append(cam.position, 1.0))[:3]),
+        "u_forward": tuple(cam.forward),
+        "u_right": tuple(cam.right),
+        "u_up": tuple(cam.up),
+        "u_tan_half_fov": cam.tan_half_fov,
+        "u_half_height": cam.half_height,
+        "u_world_to_index": mat3(inv[:3, :3]),
+        "u_step": plan.sample_distance,
+        "u_max_steps": plan.max_steps,
+        "u_spp": plan.samples_per_pixel,
+        "u_offsets": offsets,
+        "u_background": plan.background,
+        "u_jitter": 1.0 if plan.jitter else 0.0,
+        "u_gradient_to_world": mat3(np.linalg.inv(m[:3, :3]).T),
+        # in units of u_value_norm; u_gradient_scale (bind) adds the texel format's scale
+        "u_gradient_epsilon": plan.gradient_epsilon * norm,
+        "u_light": tuple(-cam.forward),  # the headlight
+        "u_ambient": shading.ambient if shading else 0.0,
+        "u_diffuse": shading.diffuse if shading else 0.0,
+        "u_specular": shading.specular if shading else 0.0,
+        "u_shininess": shading.shininess if shading else 1.0,
+        "u_iso_value": plan.iso_value,
+        "u_iso_margin": ISO_FILTER_MARGIN_8BIT * float(vmax - vmin) if np.dtype(dom.dtype).itemsize == 1 else 0.0,
+        "u_iso_color": plan.iso_color,
+    }
+    if plan.preint_table is not None:
+        uniforms["u_pi_affine"] = split_affine(*plan.preint_table.coord_affine())
+    return uniforms
+
+
+# -- binding ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Binding:
+    """What one frame runs: the program's defines (and its name), uniform values, textures by unit."""
+
+    defines: Defines
+    name: str
+    uniforms: dict[str, Any]
+    textures: dict[int, Any]  # unit -> moderngl texture
+
+
+def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture) -> Binding:
+    """The program, uniforms and textures of one frame of `plan` (GL thread). `table_texture(key, rgba)`
+    gives a TF table's texture (the renderer's cache)."""
+    vol = textures.get(volume)
+    defines = plan_variant(plan)
+    units: dict[int, Any] = {VOLUME_UNIT: vol.texture, TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
+    twin = corners_variant(defines, volume.data.dtype.itemsize)
+    if twin is not None and (corners := textures.corners(volume)) is not None:
+        defines = twin  # a cell's 8 samples in 2 fetches
+        units[CORNERS_UNIT] = corners
+    if plan.preint_table is not None:
+        units[PREINT_UNIT] = table_texture(plan.preint_key, plan.preint_table.rgba)
+    uniforms = plan_uniforms(plan)
+    uniforms.update(
+        u_value_affine=vol.value_affine,
+        u_volume=VOLUME_UNIT,
+        u_tf=TF_UNIT,
+        u_preint=PREINT_UNIT,
+        u_corners=CORNERS_UNIT,
+        u_gradient_scale=vol.value_affine[0] * uniforms["u_value_norm"],
+    )
+    if skips(defines):
+        uniforms.update(_bricks(plan, volume, textures, defines, units))
+    return Binding(defines, variant_name(defines), uniforms, units)
+
+
+def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: Defines,
+            units: dict[int, Any]) -> dict[str, Any]:
+    """The brick grids the variant marches with (empty-space skipping) and their uniforms: composite
+    reads the per-TF occupancy grid, MIP / MinIP and the isosurface the range grid."""
+    bricks = textures.bricks(volume)
+    box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
+    if defines["MODE"] == MODES["composite"]:
+        units[BRICK_OCCUPANCY_UNIT] = bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity)
+        box = bricks.occupancy_box(plan.tf_key)
+    else:
+        units[BRICK_RANGE_UNIT] = bricks.range_texture
+    if defines["MODE"] == MODES["isosurface"]:
+        box = bricks.iso_box(plan.iso_value)
+    return {
+        "u_visible_lo": box[0],
+        "u_visible_hi": box[1],
+        "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,
+        "u_brick_range": BRICK_RANGE_UNIT,
+        "u_brick_dims": tuple(float(b) for b in bricks.dims),
+        "u_brick_size": float(BRICK),
+        "u_skip_every": skip_every(volume, plan.sample_distance, str(defines["MODE"])),
+        "u_brick_margin": bricks.margin,
+    }
