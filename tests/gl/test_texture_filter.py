@@ -8,7 +8,7 @@ ISO_FILTER_MARGIN_8BIT of the level: a filter error beyond that margin would let
 from __future__ import annotations
 
 from bench.texture_filter import filter_errors
-from server.render.plan import ISO_FILTER_MARGIN_8BIT
+from server.render.binding import ISO_FILTER_MARGIN_8BIT
 
 
 def test_the_filter_errors_stay_inside_what_the_renderer_assumes(gl):
