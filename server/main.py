@@ -15,7 +15,7 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from server import __version__
-from server.api import health, metrics, render, volumes, web
+from server.api import health, metrics, pick, render, volumes, web
 from server.api.errors import install_handlers
 from server.config import Settings
 from server.middleware import AccessLog, BearerToken, BodyLimit
@@ -70,6 +70,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(metrics.router)
     app.include_router(volumes.router)
     app.include_router(render.router)
+    app.include_router(pick.router)
     web.mount(app)  # keep after the API routers: a mount at / shadows routes added after it
 
     # Outermost last: the access log sees every answer, 401s and 413s included.

@@ -15,7 +15,9 @@ from fastapi import APIRouter, Request, Response
 
 from server.api.encode import encode
 from server.api.schemas import Scene
-from server.errors import RendererUnavailable, VolumeNotFound
+from server.core.domain import check_domain
+from server.core.reference import uses_v2
+from server.errors import InvalidRequest, RendererUnavailable, VolumeNotFound
 from server.render.plan import build_plan
 
 router = APIRouter(tags=["render"])
@@ -40,7 +42,17 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     gl = state.gl
     if gl.state is None:
         raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")
-    plan = build_plan(scene.to_core(), volume, state.settings)  # the one conversion to core types
+    core_scene = scene.to_core()  # the one conversion to core types
+    label_volume = state.store.get(core_scene.labels.volume_id) if core_scene.labels is not None else None
+    check_domain(core_scene, volume.dims, label_volume)
+    if label_volume is not None:
+        label_volume = label_volume.at_frame(core_scene.labels.frame)
+    if uses_v2(core_scene):
+        # until the GL renderer draws them (issue 18), a scene using them is refused rather than drawn
+        # without them; POST /volumes/{id}/pick and the reference renderer implement them already
+        raise InvalidRequest("crop, clip_planes, labels and gradient_opacity are not yet drawn by this "
+                             "service's renderer; leave them out (null) to render")
+    plan = build_plan(core_scene, volume, state.settings)
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn
     frame = await gl.run(lambda ctx: gl.state.draw(volume, plan), gone=request.is_disconnected)

@@ -12,6 +12,14 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from server.api.domain_schemas import (
+    MAX_PICK_POINTS,
+    ClipPlanes,
+    Crop,
+    GradientOpacity,
+    Labels,
+    check_gradient_opacity,
+)
 from server.core import scene as core
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -179,10 +187,18 @@ class Scene(BaseModel):
         "'still', 0.5 for 'interactive' (docs/performance.md)",
     )
 
+    crop: Crop | None = Field(default=None, description="v2: keep the index-space box [min, max]")
+    clip_planes: ClipPlanes = Field(default_factory=list, description="v2: up to 6 half-spaces kept")
+    gradient_opacity: GradientOpacity | None = Field(
+        default=None, description="v2: [g, factor] points; composite opacity alpha(v) G(|grad v|)")
+    labels: Labels | None = Field(default=None, description="v2: a label volume drawn with the volume")
+
     @model_validator(mode="after")
     def _check(self):
         if self.mode == "isosurface" and self.iso_value is None:
             raise ValueError("iso_value is required when mode is 'isosurface'")
+        if self.gradient_opacity is not None:
+            check_gradient_opacity(self.gradient_opacity)
         return self
 
     def to_core(self) -> core.Scene:
@@ -206,4 +222,16 @@ class Scene(BaseModel):
             quality=self.quality,
             resolution_scale=self.resolution_scale,
             frame=self.frame,
+            crop=self.crop.to_core() if self.crop is not None else None,
+            clip_planes=tuple(p.to_core() for p in self.clip_planes),
+            gradient_opacity=(tuple(tuple(p) for p in self.gradient_opacity)
+                              if self.gradient_opacity is not None else None),
+            labels=self.labels.to_core() if self.labels is not None else None,
         )
+
+
+class PickRequest(BaseModel):
+    scene: Scene
+    pixels: list[tuple[Finite, Finite]] = Field(
+        ..., min_length=1, max_length=MAX_PICK_POINTS,
+        description="image points [col, row] in pixel units; [0.5, 0.5] is the top-left pixel's centre")

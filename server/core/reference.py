@@ -26,6 +26,14 @@ follows the render semantics of docs/api.md ("Render") sentence by sentence and 
   - isosurface: the first segment end with v >= iso; the crossing in the bracket before it is refined by
     bisection to float64 precision (entering above: hit at t0). A feature thinner than `step` between two
     samples can be missed; it converges as step shrinks.
+* v2 domain (crop, clip_planes, labels) and gradient opacity: server/core/domain.py cuts each ray into
+  pieces inside the domain, exactly (no sampling decides where a clip or a mask begins); each piece is
+  integrated by the rules above from its own start, and the pieces of a ray are combined front to back
+  (composite: each behind the optical depth of the earlier ones; mip/minip: the extreme over pieces;
+  average: summed integrals over the summed length; isosurface: the first piece with a hit, a piece
+  entering above the level hitting at its start: a cut face or the end of a masked stretch). A segment
+  with opacity > 0 replaces the TF's colour and alpha on its pieces; gradient opacity multiplies alpha
+  by G(|grad v|) at each sample. Scenes without these fields take the v1 path, unchanged.
 * Shading: see reference_tf.shade (headlight L = -camera forward, gradient of the trilinear field).
 
 Output: float64 (H, W, 4), RGB as the contract defines the pixel, alpha per the contract; rays missing the
@@ -38,7 +46,8 @@ import math
 
 import numpy as np
 
-from server.core.reference_tf import FieldRef, TransferFunctionRef, shade
+from server.core.domain import LabelField, Pieces, clip_region, domain_pieces
+from server.core.reference_tf import FieldRef, PiecewiseLinear, TransferFunctionRef, alpha_to_sigma, shade
 from server.core.scene import Camera, Scene
 from server.volumes.model import Geometry
 
@@ -127,17 +136,21 @@ def default_step(geometry: Geometry) -> float:
 
 
 def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: float | None = None,
-                     chunk: int = 8192) -> np.ndarray:
+                     chunk: int = 8192, labels: tuple[np.ndarray, Geometry] | None = None) -> np.ndarray:
     """Render `scene` of the volume (data (nz, ny, nx), geometry) -> float64 (H, W, 4), row 0 at the top.
 
     `step` is the integration step in world units (default: DEFAULT_STEP_VOXELS of the smallest spacing);
-    results converge as it shrinks (see module docstring for the order per mode).
+    results converge as it shrinks (see module docstring for the order per mode). `labels` is the label
+    volume (data, geometry) of `scene.labels` (the frame it names), required when the scene has labels.
     """
+    if scene.labels is not None and labels is None:
+        raise ValueError("the scene names a label volume: pass labels=(data, geometry)")
     step = default_step(geometry) if step is None else float(step)
     if not step > 0:
         raise ValueError(f"step must be > 0, got {step}")
     field = FieldRef(data, geometry)
     tf = TransferFunctionRef(scene.transfer_function)
+    label_field = LabelField(*labels) if scene.labels is not None else None
     h, w = scene.height, scene.width
     offsets = subpixel_offsets(scene.samples_per_pixel)
     flat = np.arange(h * w)
@@ -146,7 +159,10 @@ def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: f
         for s in range(0, h * w, chunk):
             pix = flat[s:s + chunk]
             o, d = camera_rays(scene, pix // w, pix % w, off)
-            out[pix] += _trace(field, geometry, tf, scene, o, d, step)
+            if uses_v2(scene):
+                out[pix] += _trace_domain(field, geometry, tf, scene, o, d, step, label_field)
+            else:
+                out[pix] += _trace(field, geometry, tf, scene, o, d, step)
     out /= len(offsets)
     return out.reshape(h, w, 4)
 
@@ -169,7 +185,7 @@ def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, 
     if mode == "composite":
         rgba[sel] = _composite(field, tf, scene, ray, -fwd, bg)
     elif mode in ("mip", "minip", "average"):
-        m = _extreme(field, scene, ray, mode) if mode != "average" else _average(field, scene, ray)
+        m = _extreme(field, scene, ray, mode)[0] if mode != "average" else _average(field, scene, ray)
         a = tf.alpha(m)
         rgba[sel, :3] = a[:, None] * tf.color(m) + (1.0 - a[:, None]) * bg
         rgba[sel, 3] = a
@@ -178,6 +194,110 @@ def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, 
     else:
         raise ValueError(f"unknown mode {mode!r}")
     return rgba
+
+
+def uses_v2(scene: Scene) -> bool:
+    """Whether the scene restricts the domain or changes the material (crop, planes, labels, gradient
+    opacity in composite): v1 scenes keep the v1 path, so their pixels do not change at all."""
+    return (scene.crop is not None or bool(scene.clip_planes) or scene.labels is not None
+            or (scene.gradient_opacity is not None and scene.mode == "composite"))
+
+
+class Look:
+    """The material of each piece: a listed segment's colour and alpha (NaN where the TF applies) and the
+    gradient-opacity function G (None: off)."""
+
+    def __init__(self, scene: Scene, segment: np.ndarray) -> None:
+        segs = scene.labels.segments if scene.labels is not None else ()
+        table_c = np.array([list(sg.color) for sg in segs] + [[np.nan] * 3], dtype=np.float64)
+        table_a = np.array([sg.opacity for sg in segs] + [np.nan], dtype=np.float64)
+        self.color = table_c[segment]  # segment -1 picks the NaN row
+        self.alpha = table_a[segment]
+        self.listed = segment >= 0
+        g = scene.gradient_opacity if scene.mode == "composite" else None
+        self.gradient = PiecewiseLinear(g) if g is not None else None
+
+
+def domain_rays(field: FieldRef, geometry: Geometry, scene: Scene, o_world, d_world, step,
+                label_field: LabelField | None) -> tuple[Pieces, _Rays | None]:
+    """The pieces of world rays inside the scene's domain, and the index-space rays of those pieces."""
+    o = geometry.world_to_index(o_world)
+    d = (d_world @ field.D) / field.spacing
+    t0, t1, hit = clip_region(scene, field.hi, o, d, o_world, d_world)
+    pieces = domain_pieces(scene, t0, t1, hit, o_world, d_world, label_field)
+    if not len(pieces):
+        return pieces, None
+    return pieces, _Rays(o[pieces.ray], d[pieces.ray], pieces.t0, pieces.t1, step)
+
+
+def group_starts(ray_of: np.ndarray) -> np.ndarray:
+    """For pieces sorted by ray: True at the first piece of each ray."""
+    return np.concatenate([[True], ray_of[1:] != ray_of[:-1]]) if len(ray_of) else np.zeros(0, bool)
+
+
+def before_in_ray(values: np.ndarray, ray_of: np.ndarray) -> np.ndarray:
+    """Sum of `values` over the earlier pieces of the same ray (pieces sorted by ray)."""
+    total = np.cumsum(values) - values
+    starts = np.flatnonzero(group_starts(ray_of))
+    counts = np.diff(np.append(starts, len(values)))
+    return total - np.repeat(total[starts], counts)
+
+
+def _trace_domain(field, geometry, tf, scene, o_world, d_world, step, label_field):
+    """RGBA of world rays through the v2 domain: each piece integrated alone, combined per ray."""
+    n = len(o_world)
+    bg = np.asarray(scene.background, dtype=np.float64)
+    rgba = np.zeros((n, 4))
+    rgba[:, :3] = bg
+    pieces, ray = domain_rays(field, geometry, scene, o_world, d_world, step, label_field)
+    if ray is None:
+        return rgba
+    look = Look(scene, pieces.segment)
+    light = -camera_basis(scene.camera)[0]
+    mode, r = scene.mode, pieces.ray
+    if mode == "composite":
+        col, tau = _composite_sums(field, tf, scene, ray, light, look)
+        tau_ray = np.zeros(n)
+        np.add.at(tau_ray, r, tau)
+        if scene.volume_model == "emission_absorption":  # front to back: each piece behind the earlier
+            col = col * np.exp(-before_in_ray(tau, r))[:, None]
+        col_ray = np.zeros((n, 3))
+        np.add.at(col_ray, r, col)
+        hit = np.zeros(n, bool)
+        hit[r] = True
+        rgba[hit] = _composite_finish(col_ray[hit], tau_ray[hit], scene.volume_model, bg)
+    elif mode in ("mip", "minip"):
+        m = np.full(n, -np.inf if mode == "mip" else np.inf)
+        (np.maximum if mode == "mip" else np.minimum).at(m, r, _extreme(field, scene, ray, mode)[0])
+        sel = np.unique(r)
+        a = tf.alpha(m[sel])
+        rgba[sel, :3] = a[:, None] * tf.color(m[sel]) + (1.0 - a[:, None]) * bg
+        rgba[sel, 3] = a
+    elif mode == "average":
+        total, length = _average_sums(field, scene, ray)
+        tot, ln = np.zeros(n), np.zeros(n)
+        np.add.at(tot, r, total)
+        np.add.at(ln, r, length)
+        sel = np.unique(r)
+        m = tot[sel] / ln[sel]
+        a = tf.alpha(m)
+        rgba[sel, :3] = a[:, None] * tf.color(m) + (1.0 - a[:, None]) * bg
+        rgba[sel, 3] = a
+    elif mode == "isosurface":
+        t_hit = _iso_hits(field, scene, ray)
+        first = first_hit_piece(t_hit, r)
+        out = _iso_color(field, tf, scene, ray, first, t_hit[first], light, look)
+        rgba[r[first], :3] = out
+        rgba[r[first], 3] = 1.0
+    return rgba
+
+
+def first_hit_piece(t_hit: np.ndarray, ray_of: np.ndarray) -> np.ndarray:
+    """Indices of the first piece with a hit (finite t_hit) of each ray that has one."""
+    hits = np.flatnonzero(np.isfinite(t_hit))
+    if not len(hits):
+        return hits
+    return hits[group_starts(ray_of[hits])]
 
 
 class _Rays:
@@ -216,28 +336,62 @@ class _Rays:
 
 
 def _composite(field, tf, scene, ray: _Rays, light, bg):
+    col, tau = _composite_sums(field, tf, scene, ray, light)
+    return _composite_finish(col, tau, scene.volume_model, bg)
+
+
+def _composite_finish(col, tau, model, bg):
+    trans = np.exp(-tau)
+    out = np.empty((len(tau), 4))
+    if model == "emission_absorption":
+        out[:, :3] = col + trans[:, None] * bg
+    elif model == "emission":
+        out[:, :3] = np.minimum(bg + col, 1.0)
+    else:
+        out[:, :3] = trans[:, None] * bg
+    out[:, 3] = -np.expm1(-tau)  # 1 - T_end without cancellation
+    return out
+
+
+def _material(field, tf, scene, p, idx, look: Look | None, need_color: bool, light):
+    """(sigma, colour or None) at index points p (R, K, 3) of rays idx: the TF or the piece's segment,
+    times gradient opacity, shaded when the scene says so."""
+    shaded = scene.shading is not None and need_color
+    gop = look.gradient if look is not None else None
+    if shaded or gop is not None:
+        v, g = field.value_and_gradient(p, scene.interpolation)
+    else:
+        v, g = field.value(p, scene.interpolation), None
+    alpha = tf.alpha(v)
+    c = tf.color(v) if need_color else None
+    if look is not None:
+        listed = look.listed[idx][:, None]
+        alpha = np.where(listed, look.alpha[idx][:, None], alpha)
+        if c is not None:
+            c = np.where(listed[..., None], look.color[idx][:, None, :], c)
+        if gop is not None:
+            alpha = alpha * gop(np.sqrt(np.sum(g * g, axis=-1)))[..., 0]
+    sigma = alpha_to_sigma(alpha, tf.unit_distance)
+    if shaded:
+        c = shade(c, g, light, scene.shading, field.gradient_threshold())
+    return sigma, c
+
+
+def _composite_sums(field, tf, scene, ray: _Rays, light, look: Look | None = None):
+    """Per ray: the colour integral (C, or the emission-only integral) and the optical depth."""
     n = len(ray.t0)
     tau = np.zeros(n)  # optical depth so far
     col = np.zeros((n, 3))  # emission-absorption C, or the emission-only integral
     model = scene.volume_model
-    shading = scene.shading
-    thr = field.gradient_threshold()
     keep = None if model == "emission" else (lambda idx: tau[idx] < TAU_DONE)
     for idx, _k, a, b, _valid in ray.blocks(keep):
         dl = np.maximum(b - a, 0.0)
         p = ray.points(idx, 0.5 * (a + b))
-        if shading is not None and model != "absorption":
-            v, g = field.value_and_gradient(p, scene.interpolation)
-        else:
-            v, g = field.value(p, scene.interpolation), None
-        sigma = tf.sigma(v)
+        sigma, c = _material(field, tf, scene, p, idx, look, model != "absorption", light)
         seg = dl > 0
         with np.errstate(invalid="ignore"):
             dtau = np.where(seg, sigma * dl, 0.0)  # inf * 0 never reaches the sums
         if model != "absorption":
-            c = tf.color(v)
-            if g is not None:
-                c = shade(c, g, light, shading, thr)
             if model == "emission":
                 with np.errstate(invalid="ignore"):
                     e = np.where((c > 0) & seg[..., None], c * dtau[..., None], 0.0)
@@ -247,16 +401,7 @@ def _composite(field, tf, scene, ray: _Rays, light, bg):
                 weight = np.exp(-(tau[idx, None] + before)) * -np.expm1(-dtau)
                 col[idx] += np.einsum("rk,rkc->rc", weight, c)
         tau[idx] += dtau.sum(axis=1)
-    trans = np.exp(-tau)
-    out = np.empty((n, 4))
-    if model == "emission_absorption":
-        out[:, :3] = col + trans[:, None] * bg
-    elif model == "emission":
-        out[:, :3] = np.minimum(bg + col, 1.0)
-    else:
-        out[:, :3] = trans[:, None] * bg
-    out[:, 3] = -np.expm1(-tau)  # 1 - T_end without cancellation
-    return out
+    return col, tau
 
 
 def _node_values(field, scene, ray: _Rays):
@@ -276,6 +421,7 @@ def _node_values(field, scene, ray: _Rays):
 
 
 def _extreme(field, scene, ray: _Rays, mode):
+    """Per ray: (the extreme value, the first t found where it is taken)."""
     sign = 1.0 if mode == "mip" else -1.0  # minimise -v for minip
     n = len(ray.t0)
     best = np.full(n, -np.inf)
@@ -300,7 +446,7 @@ def _extreme(field, scene, ray: _Rays, mode):
     x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
     f1, f2 = f(x1), f(x2)
     for _ in range(GOLDEN_ITERS):
-        best = np.maximum(best, np.maximum(f1, f2))
+        best, best_t = _raise(best, best_t, f1, f2, x1, x2)
         left = f1 > f2  # maximum in [lo, x2]
         hi = np.where(left, x2, hi)
         lo = np.where(left, lo, x1)
@@ -310,11 +456,27 @@ def _extreme(field, scene, ray: _Rays, mode):
         fn = f(new)
         f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
         x1, x2 = x1n, x2n
-    best = np.maximum(best, np.maximum(f1, f2))
-    return sign * best
+    best, best_t = _raise(best, best_t, f1, f2, x1, x2)
+    return sign * best, best_t
+
+
+def _raise(best, best_t, f1, f2, x1, x2):
+    """The golden search's update: a strictly better value moves the best point (ties keep the first)."""
+    cand = np.maximum(f1, f2)
+    at = np.where(f1 >= f2, x1, x2)
+    up = cand > best
+    return np.where(up, cand, best), np.where(up, at, best_t)
 
 
 def _average(field, scene, ray: _Rays):
+    n = len(ray.t0)
+    total, length = _average_sums(field, scene, ray)
+    at_point = field.value(ray.points(np.arange(n), ray.t0[:, None])[:, 0], scene.interpolation)
+    return np.where(length > 0, total / np.where(length > 0, length, 1.0), at_point)
+
+
+def _average_sums(field, scene, ray: _Rays):
+    """Per ray: Simpson's integral of v over [t0, t1], and the length t1 - t0."""
     n = len(ray.t0)
     total = np.zeros(n)
     for idx, _k, a, b, _valid in ray.blocks():
@@ -323,12 +485,22 @@ def _average(field, scene, ray: _Rays):
         vm = field.value(ray.points(idx, 0.5 * (a + b)), scene.interpolation)
         vb = field.value(ray.points(idx, b), scene.interpolation)
         total[idx] += np.sum(np.where(dl > 0, dl * (va + 4.0 * vm + vb) / 6.0, 0.0), axis=1)
-    length = ray.t1 - ray.t0
-    at_point = field.value(ray.points(np.arange(n), ray.t0[:, None])[:, 0], scene.interpolation)
-    return np.where(length > 0, total / np.where(length > 0, length, 1.0), at_point)
+    return total, ray.t1 - ray.t0
 
 
 def _isosurface(field, tf, scene, ray: _Rays, light, bg):
+    t = _iso_hits(field, scene, ray)
+    out = np.zeros((len(ray.t0), 4))
+    out[:, :3] = bg
+    r = np.flatnonzero(np.isfinite(t))
+    if len(r):
+        out[r, :3] = _iso_color(field, tf, scene, ray, r, t[r], light)
+        out[r, 3] = 1.0
+    return out
+
+
+def _iso_hits(field, scene, ray: _Rays) -> np.ndarray:
+    """Per ray: t of the first point with v >= iso_value (NaN: no hit); entering above hits at t0."""
     iso = float(scene.iso_value)
     n = len(ray.t0)
     hit_hi = np.full(n, np.nan)  # first node with v >= iso
@@ -342,12 +514,7 @@ def _isosurface(field, tf, scene, ray: _Rays, light, bg):
         j = np.argmax(above[rows], axis=1)
         hit_hi[idx[rows]] = t[rows, j]
         hit_lo[idx[rows]] = prev[rows, j]
-    out = np.zeros((n, 4))
-    out[:, :3] = bg
-    hit = ~np.isnan(hit_hi)
-    if not hit.any():
-        return out
-    r = np.flatnonzero(hit)
+    r = np.flatnonzero(~np.isnan(hit_hi))
     lo, hi = hit_lo[r], hit_hi[r]
     refine = ~np.isnan(lo)
     lo = np.where(refine, lo, hi)
@@ -356,10 +523,16 @@ def _isosurface(field, tf, scene, ray: _Rays, light, bg):
         above = field.value(ray.points(r, mid[:, None])[:, 0], scene.interpolation) >= iso
         hi = np.where(refine & above, mid, hi)
         lo = np.where(refine & ~above, mid, lo)
-    c = np.broadcast_to(tf.color(np.array(iso)), (len(r), 3))
+    hit_hi[r] = hi
+    return hit_hi
+
+
+def _iso_color(field, tf, scene, ray: _Rays, r, t, light, look: Look | None = None) -> np.ndarray:
+    """The surface colour at the hits t of rays r: c(iso_value), or the piece's segment colour; shaded."""
+    c = np.broadcast_to(tf.color(np.array(float(scene.iso_value))), (len(r), 3))
+    if look is not None:
+        c = np.where(look.listed[r][:, None], look.color[r], c)
     if scene.shading is not None:
-        _v, g = field.value_and_gradient(ray.points(r, hi[:, None])[:, 0], scene.interpolation)
+        _v, g = field.value_and_gradient(ray.points(r, t[:, None])[:, 0], scene.interpolation)
         c = shade(c, g, light, scene.shading, field.gradient_threshold())
-    out[r, :3] = c
-    out[r, 3] = 1.0
-    return out
+    return c

@@ -70,6 +70,45 @@ class Shading:
 
 
 @dataclass(frozen=True)
+class Crop:
+    """Keep the box [min, max] of the rendered volume's continuous index space (v2 `crop`)."""
+
+    min: Vec3
+    max: Vec3
+
+
+@dataclass(frozen=True)
+class ClipPlane:
+    """Keep the closed half-space (p - point) . normal >= 0, world coordinates (v2 `clip_planes`)."""
+
+    point: Vec3
+    normal: Vec3
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A label's look: opacity 0 masks its points out of the domain; > 0 replaces the TF's colour, alpha."""
+
+    label: int
+    color: Vec3
+    opacity: float
+
+
+@dataclass(frozen=True)
+class Labels:
+    """A label volume drawn with the volume (v2 `labels`): its nearest sample's label at each world point."""
+
+    volume_id: str
+    segments: tuple[Segment, ...]
+    frame: int = 0
+
+    def __post_init__(self) -> None:
+        labels = [s.label for s in self.segments]
+        if not labels or len(set(labels)) != len(labels):
+            raise ValueError("labels.segments needs 1 or more segments with distinct labels")
+
+
+@dataclass(frozen=True)
 class Scene:
     """One frame to render. `None` fields mean "the service's default" (chosen in server/render/plan.py)."""
 
@@ -90,6 +129,17 @@ class Scene:
     quality: Quality = "still"
     resolution_scale: float | None = None
     frame: int = 0  # which frame of a 4-D volume is drawn (Volume.at_frame picks its data)
+    # v2: the domain restriction, gradient opacity and a segmentation; all off by default
+    crop: Crop | None = None
+    clip_planes: tuple[ClipPlane, ...] = ()
+    gradient_opacity: tuple[tuple[float, float], ...] | None = None  # [g, factor] points, g non-decreasing
+    labels: Labels | None = None
+
+    @property
+    def restricts_domain(self) -> bool:
+        """Whether the domain is less than the volume's box (crop, clip planes or a mask)."""
+        masks = self.labels is not None and any(s.opacity == 0 for s in self.labels.segments)
+        return self.crop is not None or bool(self.clip_planes) or masks
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -100,5 +150,12 @@ class Scene:
             raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}")
         if self.mode == "isosurface" and self.iso_value is None:
             raise ValueError("iso_value is required when mode is 'isosurface'")
+        if self.gradient_opacity is not None and (
+            not self.gradient_opacity
+            or any(b[0] < a[0] for a, b in zip(self.gradient_opacity, self.gradient_opacity[1:]))
+        ):
+            raise ValueError("gradient_opacity needs 1 or more [g, factor] points in non-decreasing g order")
+        if len(self.clip_planes) > 6 or any(not any(p.normal) for p in self.clip_planes):
+            raise ValueError("clip_planes: at most 6 planes, each with a non-zero normal")
         if self.width < 1 or self.height < 1 or self.samples_per_pixel < 1:
             raise ValueError("width, height and samples_per_pixel must be >= 1")

@@ -62,3 +62,19 @@ def segments_of(data: np.ndarray, named: list[dict] | None) -> list[dict]:
     if named is not None:
         return named
     return [{"label": v, "name": None, "color": None} for v in distinct_labels(data)]
+
+
+_INTEGRAL: dict[tuple[str, str], bool] = {}  # (id, checksum) -> holds_integers; stored data never changes
+_INTEGRAL_MAX = 256
+
+
+def holds_integers_cached(volume) -> bool:
+    """`holds_integers` of a stored volume, computed once per volume (a float32 scan is not free)."""
+    if volume.is_labels or volume.data.dtype.name in INTEGER_DTYPES:
+        return True
+    key = (volume.id, volume.checksum)
+    if key not in _INTEGRAL:
+        if len(_INTEGRAL) >= _INTEGRAL_MAX:
+            _INTEGRAL.pop(next(iter(_INTEGRAL)))
+        _INTEGRAL[key] = holds_integers(volume.series if volume.series is not None else volume.data)
+    return _INTEGRAL[key]
