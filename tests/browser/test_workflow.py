@@ -272,3 +272,54 @@ def test_a_slow_first_frame_says_what_it_waits_for(page):
         route.continue_()
     wait_still(page)
     assert page.locator("[data-testid=view-message]").is_hidden()
+
+
+def test_time_points_of_a_4d_volume(page, service):
+    """A 4-D upload gets a frame slider and play/pause; the 3D view and the slices follow the frame."""
+    frames = np.zeros((3, 8, 8, 8), np.uint8)
+    for t in range(3):  # a block growing with time
+        frames[t, 2 : 4 + t, 2 : 4 + t, 2 : 4 + t] = 200
+    meta = upload(service, "growing.npy", frames)
+    try:
+        assert meta["frames"] == 3
+        log = RenderLog(page)
+        urls: list[str] = []
+        page.on("request", lambda r: "/reslice?" in r.url and urls.append(r.url))
+        open_volume(page, meta["id"])
+        assert page.locator("#frame-bar").is_visible()
+        assert page.get_attribute("[data-testid=frame-slider]", "max") == "2"
+        assert log.bodies[-1]["frame"] == 0
+        first = page.evaluate("window.voxcast.viewer.shown.blob.size")
+        page.eval_on_selector(
+            "[data-testid=frame-slider]", "s => { s.value = '2'; s.dispatchEvent(new Event('input')); }"
+        )
+        wait_current_still(page)
+        page.wait_for_function(SETTLED)
+        assert log.bodies[-1]["frame"] == 2
+        assert {"axial", "coronal", "sagittal"} <= {
+            httpx.URL(u).params["plane"] for u in urls if "frame=2" in u
+        }
+        assert page.evaluate("window.voxcast.viewer.shown.blob.size") != first
+        assert "3 / 3" in page.inner_text("#frame-out")
+
+        n0 = len(log.bodies)
+        page.click("[data-testid=frame-play]")
+        assert page.get_attribute("[data-testid=frame-play]", "data-playing") == "true"
+        page.wait_for_function("() => window.voxcast.frame === 0")  # wrapped round from the last frame
+        page.wait_for_function("() => window.voxcast.frame === 1")
+        page.keyboard.press(" ")  # Space pauses too
+        assert page.get_attribute("[data-testid=frame-play]", "data-playing") is None
+        stopped = page.evaluate("window.voxcast.frame")
+        page.wait_for_timeout(900)
+        assert page.evaluate("window.voxcast.frame") == stopped
+        played = log.bodies[n0:]
+        assert {0, 1} <= {b["frame"] for b in played}
+        assert any(b.get("quality") == "interactive" for b in played)  # frames while playing are interactive
+    finally:
+        httpx.delete(service.url + f"/volumes/{meta['id']}")
+    # a 3-D volume: no time bar, and the Scene carries no frame (the v1 request, the v1 bytes)
+    page.goto(page.url.split("?")[0] + "?max=256")
+    log = RenderLog(page)
+    wait_still(page)
+    assert page.locator("#frame-bar").is_hidden()
+    assert all("frame" not in b for b in log.bodies)
