@@ -7,6 +7,7 @@ with its trace, answered without internals.
 
 from __future__ import annotations
 
+import errno
 import logging
 
 from fastapi import FastAPI, Request
@@ -14,7 +15,21 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.errors import RendererBusy, Unauthorized, VoxcastError
+from server.errors import InsufficientStorage, RendererBusy, Unauthorized, VoxcastError
+
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+SPOOL_FULL = ("the server's disk is full while receiving the request body; nothing was stored (free space "
+              "or delete volumes, then send it again)")
+DISK_FULL_MESSAGE = "the server's disk is full; nothing was stored (free space or delete volumes)"
+
+
+def _disk_full(exc: BaseException | None) -> bool:
+    """Whether the exception is, or was caused by, a full disk (the body's spooling to a temporary file)."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno in DISK_FULL:
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 log = logging.getLogger("voxcast")
 
@@ -68,11 +83,15 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_: Request, exc: StarletteHTTPException):
+        if _disk_full(exc):  # FastAPI answers 400 for any failure parsing a form, a full disk included
+            return error_response(InsufficientStorage(SPOOL_FULL))
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
 
     @app.exception_handler(Exception)
     async def _bug(request: Request, exc: Exception):
+        if _disk_full(exc):
+            return error_response(InsufficientStorage(DISK_FULL_MESSAGE))
         # A 5xx is a bug: log it with its trace, answer without internals.
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse({"detail": "internal error; the service log has the details"}, status_code=500)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import shutil
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Form, Query, UploadFile
@@ -15,7 +17,7 @@ from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo
 from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
 from server.volumes import gradient, labels, queries, reslice
 from server.volumes.model import normalize_array, validate_geometry
-from server.volumes.readers import read_volume, suffix_of, supported_suffixes
+from server.volumes.readers import read_files, suffix_of, supported_suffixes
 from server.volumes.readers.fields import bool_field
 
 router = APIRouter(prefix="/volumes", tags=["volumes"])
@@ -37,20 +39,27 @@ def _receive(upload: UploadFile, dest, limit: int) -> int:
                     raise VolumeTooLarge(f"the upload is over the limit of {limit} bytes (VOXCAST_MAX_UPLOAD_BYTES)")
                 out.write(chunk)
     except OSError as exc:
-        if exc.errno in (28, 122):
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
             raise InsufficientStorage("the server's disk is full; the upload was not stored") from None
         raise
     return total
 
 
-def _ingest(store, settings, upload: UploadFile, fields: dict[str, str]):
-    filename = os.path.basename(upload.filename or "")
-    if not filename:
-        raise BadRequest(f"the file field needs a file name with an extension ({', '.join(supported_suffixes())})")
-    tmp = store.new_tmp_path(suffix_of(filename))
+def _ingest(store, settings, uploads: list[UploadFile], fields: dict[str, str]):
+    names = [os.path.basename((u.filename or "").replace("\\", "/")) for u in uploads]
+    if not all(names):
+        raise BadRequest(f"every file part needs a file name (with an extension naming its format: "
+                         f"{', '.join(supported_suffixes())}; DICOM files may have none)")  # fmt: skip
+    tmp = store.new_tmp_path()
     try:
-        _receive(upload, tmp, settings.max_upload_bytes)
-        loaded = read_volume(tmp, filename, fields, settings.max_volume_bytes)
+        tmp.mkdir()
+        files, left = [], settings.max_upload_bytes
+        for n, (upload, filename) in enumerate(zip(uploads, names, strict=True)):
+            # server-made names: only the suffix comes from the client
+            path = tmp / f"part-{n:05d}{suffix_of(filename)}"
+            left -= _receive(upload, path, left)
+            files.append((path, filename))
+        loaded = read_files(files, fields, settings.max_volume_bytes)
         geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
         data = normalize_array(loaded.data, settings.max_volume_bytes)
         name = fields.get("name") or loaded.name or filename
@@ -62,14 +71,22 @@ def _ingest(store, settings, upload: UploadFile, fields: dict[str, str]):
         interval = loaded.frame_interval_s if data.ndim == 4 else None
         return store.add(name, data, geometry, is_labels, segments, frame_interval_s=interval)
     finally:
-        tmp.unlink(missing_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
-@router.post("", status_code=201, response_model=VolumeInfo, summary="Upload a volume")
+MAX_FILE_PARTS = 20_000  # a DICOM folder sent as file parts (as many as a .zip may hold)
+
+
+@router.post("", status_code=201, response_model=VolumeInfo, summary="Upload a volume",
+             form_limits={"max_files": MAX_FILE_PARTS})
 async def upload_volume(
     store: StoreDep,
     settings: SettingsDep,
-    file: Annotated[UploadFile, File(description="the volume file; its extension names the format")],
+    file: Annotated[list[UploadFile], File(description=(
+        "the volume file; its extension names the format (docs/api.md lists them). Several `file` parts "
+        f"(up to {MAX_FILE_PARTS}) are one DICOM series, such as a folder, whatever the files are named: DICOM "
+        "is recognised by its content and other files among them are skipped. A single file whose extension "
+        "names no format is read as DICOM when its content is DICOM."))],
     name: FormStr = None,
     spacing: Annotated[str | None, Form(description="JSON [dx, dy, dz] (formats without geometry)")] = None,
     origin: Annotated[str | None, Form(description="JSON [x, y, z]")] = None,
@@ -90,7 +107,7 @@ async def upload_volume(
                  pixel_spacing=pixel_spacing, ppi=ppi, slice_spacing=slice_spacing, dims=dims, dtype=dtype,
                  byte_order=byte_order, component=component, is_labels=is_labels)
     fields = {k: v for k, v in given.items() if v is not None}
-    volume = await run_in_threadpool(_ingest, store, settings, file, fields)
+    volume = await run_in_threadpool(_ingest, store, settings, list(file), fields)
     return volume.info()
 
 

@@ -10,6 +10,7 @@ from the file name's extension; the table below is the one place that says which
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,13 +60,76 @@ def supported_suffixes() -> list[str]:
     return sorted(_READERS)
 
 
+def scrub(message: str, path: Path, filename: str) -> str:
+    """`message` with the server's path of the upload replaced by the user's file name: parsers (nibabel,
+    pydicom, ...) quote the path they opened, and a client must never see the server's directories."""
+    for p in {str(path.resolve()), str(path)}:
+        message = message.replace(p, filename)
+    for d in {str(path.parent.resolve()), str(path.parent)}:
+        message = re.sub(re.escape(d) + r"/[^\s'\",)]*", filename, message)
+    return message.replace(path.name, filename) if path.name else message
+
+
 def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: int | None = None) -> Loaded:
+    """Read the uploaded file at `path`, whose name on the client was `filename`; errors name `filename`."""
+    try:
+        return _read(path, filename, fields, max_bytes)
+    except VoxcastError as exc:
+        exc.message = scrub(exc.message, path, filename)
+        exc.args = (exc.message,)
+        raise
+
+
+def read_files(files: list[tuple[Path, str]], fields: dict[str, str], max_bytes: int | None = None) -> Loaded:
+    """An upload of one or several files: (server path, the client's file name) each.
+
+    Several files are one DICOM series (a folder sent as several `file` parts), whatever they are named:
+    DICOM is recognised by its content, and other files among them (a DICOMDIR, notes) are skipped. A single
+    file is read by its extension; one whose extension names no format (scanners often write none) is read
+    as DICOM when its content is DICOM.
+    """
+    if len(files) == 1:
+        path, filename = files[0]
+        if suffix_of(filename) in _READERS and suffix_of(filename) != ".dcm":
+            return read_volume(path, filename, fields, max_bytes)
+        if suffix_of(filename) != ".dcm" and not dicom.is_dicom(path):
+            return read_volume(path, filename, fields, max_bytes)  # refused, naming the extensions
+    paths = dict(_unique_names(files))
+    try:
+        return dicom.read_datasets(lambda name: paths[name].read_bytes(), list(paths), fields, max_bytes)
+    except VoxcastError as exc:
+        for name, path in paths.items():
+            exc.message = scrub(exc.message, path, name)
+        exc.args = (exc.message,)
+        raise
+    except MemoryError:
+        raise VolumeTooLarge(f"the {len(paths)} DICOM files need more memory to read than the server has") from None
+    except Exception as exc:  # as in _read: a parser failing on untrusted bytes is the client's 400
+        log.warning("DICOM reader failed on %d files: %s", len(paths), exc, exc_info=True)
+        message = f"the DICOM files are not readable ({type(exc).__name__}: {exc})"[:500]
+        for name, path in paths.items():
+            message = scrub(message, path, name)
+        raise BadRequest(message) from None
+
+
+def _unique_names(files: list[tuple[Path, str]]) -> list[tuple[str, Path]]:
+    """(name, path) with the client's names made unique: a folder's subfolders may repeat a name."""
+    seen: dict[str, int] = {}
+    out = []
+    for path, filename in files:
+        n = seen[filename] = seen.get(filename, 0) + 1
+        out.append((filename if n == 1 else f"{filename} ({n})", path))
+    return out
+
+
+def _read(path: Path, filename: str, fields: dict[str, str], max_bytes: int | None) -> Loaded:
     suffix = suffix_of(filename)
     reader = _READERS.get(suffix)
     if reader is None:
         raise UnsupportedFormat(
-            f"cannot read {filename!r}: the format follows from the file name's extension, and "
-            f"{suffix or '(none)'} is not one of {', '.join(supported_suffixes())}"
+            f"cannot read {filename!r}: the format follows from the file name's extension ({suffix or 'none'} is "
+            f"not one of {', '.join(supported_suffixes())}), or from the content for DICOM files, and this is "
+            f"not DICOM"
         )
     try:
         return reader(path, fields, max_bytes)

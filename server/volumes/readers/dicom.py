@@ -36,6 +36,24 @@ from server.volumes.readers.fields import check_claim, lps_to_ras
 JITTER = 1e-3  # relative tolerance of slice positions against their fitted line
 ORIENTATION_TOL = 1e-4
 DICOMDIR_CLASS = "1.2.840.10008.1.3.10"
+# suffixes of files that sit beside a series and are never probed as preamble-less DICOM
+NOT_DICOM = (".txt", ".md", ".json", ".xml", ".csv", ".html", ".htm", ".pdf", ".png", ".jpg", ".jpeg", ".gif",
+             ".bmp", ".ini", ".log", ".zip", ".exe", ".bat", ".sh", ".inf", ".js", ".css", ".ico")
+PROBE_BYTES = 1 << 20  # enough for any header before the pixel data
+
+
+def is_dicom(path: Path) -> bool:
+    """Whether a file is DICOM by its content: the 'DICM' mark after the 128-byte preamble, or (files written
+    without it) a dataset pydicom can parse from its first bytes that describes an image or names its class."""
+    with open(path, "rb") as f:
+        head = f.read(PROBE_BYTES)
+    if head[128:132] == b"DICM":
+        return True
+    try:
+        ds = _dcmread(head, path.name + ".dcm", headers_only=True)
+    except BadRequest:
+        return False
+    return ds is not None
 
 
 @dataclass
@@ -60,9 +78,10 @@ def _dcmread(data: bytes, name: str, headers_only: bool):
         try:
             return pydicom.dcmread(io.BytesIO(data), stop_before_pixels=headers_only)
         except InvalidDicomError:
-            # files written without the 128-byte preamble are common; only try that for likely names
+            # files written without the 128-byte preamble are common, under any name (scanners write
+            # 1.2.840.113619.2.55.3.1234 or IM0001): probe the content, except for names of other formats
             ext = posixpath.splitext(name)[1].lower()
-            if ext not in ("", ".dcm", ".dicom", ".ima"):
+            if ext in NOT_DICOM:
                 return None
             try:
                 ds = pydicom.dcmread(io.BytesIO(data), stop_before_pixels=headers_only, force=True)
@@ -152,7 +171,8 @@ def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[flo
     """Sort the frames along the slice normal; spacing, origin (LPS) and D (LPS) of the grid they form."""
     if len(frames) < 2:
         raise InvalidRequest(
-            "the DICOM upload holds a single image; a volume needs at least 2 slices (upload the series as a .zip)"
+            "the DICOM upload holds a single image; a volume needs at least 2 slices (upload every file of the "
+            "series: a folder, several file parts in one POST, or a .zip)"
         )
     ori = frames[0].orientation
     for f in frames:
