@@ -75,7 +75,8 @@ def read_volume(path: Path, filename: str, fields: dict[str, str], max_bytes: in
     try:
         return _read(path, filename, fields, max_bytes)
     except VoxcastError as exc:
-        exc.message = scrub(exc.message, path, filename)
+        message = scrub(exc.message, path, filename)
+        exc.message = message if filename in message else f"{filename}: {message}"
         exc.args = (exc.message,)
         raise
 
@@ -88,6 +89,9 @@ def read_files(files: list[tuple[Path, str]], fields: dict[str, str], max_bytes:
     file is read by its extension; one whose extension names no format (scanners often write none) is read
     as DICOM when its content is DICOM.
     """
+    headers = [(p, n) for p, n in files if suffix_of(n) in HEADER_SUFFIXES]
+    if len(files) > 1 and len(headers) == 1:
+        return _read_header_and_data(headers[0], files, fields, max_bytes)
     if len(files) == 1:
         path, filename = files[0]
         if suffix_of(filename) in _READERS and suffix_of(filename) != ".dcm":
@@ -100,16 +104,53 @@ def read_files(files: list[tuple[Path, str]], fields: dict[str, str], max_bytes:
     except VoxcastError as exc:
         for name, path in paths.items():
             exc.message = scrub(exc.message, path, name)
+        if len(paths) == 1 and files[0][1] not in exc.message:
+            exc.message = f"{files[0][1]}: {exc.message}"
         exc.args = (exc.message,)
         raise
     except MemoryError:
         raise VolumeTooLarge(f"the {len(paths)} DICOM files need more memory to read than the server has") from None
     except Exception as exc:  # as in _read: a parser failing on untrusted bytes is the client's 400
         log.warning("DICOM reader failed on %d files: %s", len(paths), exc, exc_info=True)
-        message = f"the DICOM files are not readable ({type(exc).__name__}: {exc})"[:500]
+        message = f"the DICOM files ({', '.join(list(paths)[:3])}{', ...' if len(paths) > 3 else ''}) are not readable ({type(exc).__name__}: {exc})"[:500]
         for name, path in paths.items():
             message = scrub(message, path, name)
         raise BadRequest(message) from None
+
+
+HEADER_SUFFIXES = (".mhd", ".mha", ".nhdr")  # headers that may name a data file beside them
+
+
+def _read_header_and_data(header: tuple[Path, str], files: list[tuple[Path, str]], fields: dict[str, str],
+                          max_bytes: int | None) -> Loaded:
+    """A detached header (MetaImage .mhd/.mha, NRRD .nhdr) sent with its data file as separate file parts:
+    the data file is looked up by name among the other parts only, never on the server's disk."""
+    path, filename = header
+    others = {name.lower(): p for name, p in _unique_names(files) if p != path}
+
+    def data_file(wanted: str) -> bytes:
+        found = others.get(wanted.replace("\\", "/").rsplit("/", 1)[-1].lower())
+        if found is None:
+            raise BadRequest(f"the header {filename!r} names the data file {wanted[:80]!r}, which is not among "
+                             f"the uploaded files ({', '.join(n for _, n in files if n != filename)[:200]})")
+        return found.read_bytes()
+
+    try:
+        with open(path, "rb") as fh:
+            if suffix_of(filename) == ".nhdr":
+                return nrrd.read_nrrd_file(fh, fields, max_bytes, data_file)
+            return metaimage.read_metaimage(fh, fields, max_bytes, data_file)
+    except VoxcastError as exc:
+        message = scrub(exc.message, path, filename)
+        exc.message = message if filename in message else f"{filename}: {message}"
+        exc.args = (exc.message,)
+        raise
+    except MemoryError:
+        raise VolumeTooLarge(f"{filename!r} needs more memory to read than the server has") from None
+    except Exception as exc:
+        log.warning("reader failed on %r and its data file: %s", filename, exc, exc_info=True)
+        raise BadRequest(scrub(f"{filename!r} is not readable ({type(exc).__name__}: {exc})"[:500], path,
+                               filename)) from None
 
 
 def _unique_names(files: list[tuple[Path, str]]) -> list[tuple[str, Path]]:

@@ -134,7 +134,8 @@ def read_metaimage(
     elif data_file is None:
         raise BadRequest(
             f"the MetaImage header names a separate data file ({name!r}); upload the header and that file "
-            f"together in one .zip, or as a single .mha"
+            f"together (two file parts in one POST, or one .zip holding both), or as a single .mha with "
+            f"ElementDataFile = LOCAL"
         )
     else:
         data_fh = io.BytesIO(data_file(name))

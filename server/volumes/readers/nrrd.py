@@ -140,8 +140,8 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     name = header.get("data file", header.get("datafile"))
     if name is not None:
         if data_file is None:
-            raise BadRequest(f"the NRRD header names a separate data file ({str(name)[:80]!r}); upload the .nhdr and "
-                             f"its data file together in one .zip")  # fmt: skip
+            raise BadRequest(f"the NRRD header names a separate data file ({str(name)[:80]!r}); upload the header and "
+                             f"its data file together (two file parts in one POST, or one .zip holding both)")  # fmt: skip
         if str(name).upper().startswith("LIST") or " " in str(name).strip():
             raise BadRequest("NRRD headers that spread the data over several files are not supported")
         fh, data_start = io.BytesIO(data_file(str(name))), 0

@@ -1,6 +1,7 @@
 """A .zip upload: what it holds decides how it is read.
 
-- one `.mhd` header (+ its data file): MetaImage;
+- one `.mhd` header (+ its data file), or one `.mha` beside other files (a header naming its data
+  file; ITK writes both kinds): MetaImage;
 - one `.nhdr` header (+ its data file): detached NRRD;
 - images (PNG, TIFF, JPEG), perhaps with notes (.txt, .json, ...): an image stack, slices in natural file-name order;
 - one file of another format (.nii.gz, .nrrd, .mha, .tif, ...), perhaps with notes: that file, copied
@@ -51,7 +52,9 @@ def read_zip(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loade
         names = members.names
         if not names:
             raise BadRequest("the archive is empty")
-        if header := _one(names, ".mhd"):
+        real = [n for n in names if not n.lower().endswith(NOTES)]
+        header = _one(names, ".mhd") or (_one(names, ".mha") if len(real) > 1 else None)
+        if header:
             return metaimage.read_metaimage(
                 members.read(header), fields, max_bytes, _data_file(members, header)
             )
@@ -59,7 +62,6 @@ def read_zip(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loade
             return nrrd.read_nrrd_file(
                 io.BytesIO(members.read(header)), fields, max_bytes, _data_file(members, header)
             )
-        real = [n for n in names if not n.lower().endswith(NOTES)]
         single = suffix_of(real[0]) if len(real) == 1 else None
         if single in supported_suffixes() and single not in (".zip", ".dcm"):
             with tempfile.NamedTemporaryFile(suffix=single, dir=path.parent) as tmp:
