@@ -16,9 +16,10 @@ from fastapi import FastAPI
 
 from server import __version__
 from server.api import health, metrics, pick, render, volumes, web
+from server.api.auth import protect
 from server.api.errors import install_handlers
 from server.config import Settings
-from server.middleware import AccessLog, BearerToken, BodyLimit
+from server.middleware import AccessLog, BodyLimit
 from server.render.gl_thread import GLThread
 from server.render.renderer import delete_hook, renderer_hooks
 from server.volumes.store import VolumeStore
@@ -67,15 +68,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     app.state.metrics = metrics.Metrics()
     app.include_router(health.router)
-    app.include_router(metrics.router)
-    app.include_router(volumes.router)
-    app.include_router(render.router)
-    app.include_router(pick.router)
+    # the API and /metrics ask for VOXCAST_TOKEN when it is set; /healthz, the page and /docs stay open
+    protect(app, [metrics.router, volumes.router, render.router, pick.router], settings.token)
     web.mount(app)  # keep after the API routers: a mount at / shadows routes added after it
 
     # Outermost last: the access log sees every answer, 401s and 413s included.
     app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
-    app.add_middleware(BearerToken, token=settings.token)
     if settings.cors_origins:
         from fastapi.middleware.cors import CORSMiddleware
 

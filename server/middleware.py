@@ -1,11 +1,11 @@
-"""Cross-cutting request handling, as plain ASGI middleware: body-size limit, bearer token, access log.
+"""Cross-cutting request handling, as plain ASGI middleware: body-size limit, access log (the bearer token
+is server/api/auth.py).
 
 Each wraps the app once in `create_app`; none of them touches the request body beyond counting bytes.
 """
 
 from __future__ import annotations
 
-import hmac
 import json
 import logging
 import time
@@ -14,9 +14,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 access_log = logging.getLogger("voxcast.access")
-
-PROTECTED_PREFIXES = ("/volumes", "/metrics")  # /healthz, the static page and the API docs stay open
-
 
 async def _send_json(send: Send, status: int, detail: str, headers: dict[str, str] | None = None) -> None:
     body = json.dumps({"detail": detail}).encode()
@@ -68,27 +65,6 @@ class BodyLimit:
         except _TooLarge:
             if not started:
                 await _send_json(send, 413, message, {"connection": "close"})
-
-
-class BearerToken:
-    """When a token is configured, the API asks for `Authorization: Bearer <token>` (constant-time compare)."""
-
-    def __init__(self, app: ASGIApp, token: str | None):
-        self.app, self.token = app, token.encode() if token else None
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if self.token is None or scope["type"] != "http" or scope.get("method") == "OPTIONS":
-            return await self.app(scope, receive, send)
-        path = scope.get("path", "")
-        if path.startswith(PROTECTED_PREFIXES):
-            auth = dict(scope["headers"]).get(b"authorization", b"")
-            scheme, _, given = auth.partition(b" ")
-            if scheme.lower() != b"bearer" or not hmac.compare_digest(given.strip(), self.token):
-                return await _send_json(
-                    send, 401, "this service needs a bearer token: send 'Authorization: Bearer <token>'",
-                    {"www-authenticate": "Bearer"},
-                )
-        await self.app(scope, receive, send)
 
 
 class AccessLog:

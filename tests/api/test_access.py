@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
 import logging
 
 import numpy as np
 from fastapi.testclient import TestClient
 
+from server.api import auth
 from server.config import Settings
 from server.main import create_app
 from tests.conftest import npy_bytes, upload_array
@@ -25,6 +28,57 @@ def test_token_guards_the_api_but_not_health(tmp_path):
         assert c.get("/volumes", headers=ok).json() == []
         r = c.post("/volumes", files={"file": ("v.npy", npy_bytes(np.zeros((2, 2, 2), np.uint8)))}, headers=ok)
         assert r.status_code == 201
+
+
+def test_openapi_declares_the_bearer_scheme_on_every_guarded_route(tmp_path):
+    def operations(spec):
+        return {(m.upper(), path): op for path, ops in spec["paths"].items() for m, op in ops.items()}
+
+    with TestClient(create_app(Settings(data_dir=tmp_path / "a", demo_volume=False, token="s3cret"))) as c:
+        spec = c.get("/openapi.json").json()  # the document itself stays open
+    assert spec["components"]["securitySchemes"]["HTTPBearer"] == {
+        "type": "http", "scheme": "bearer", "description": auth.bearer.model.description}
+    ops = operations(spec)
+    assert ("GET", "/healthz") in ops and ("POST", "/volumes/{volume_id}/render") in ops
+    for key, op in ops.items():  # every route but /healthz: a router added later must be guarded too
+        assert op.get("security") == (None if key == ("GET", "/healthz") else [{"HTTPBearer": []}]), key
+
+    with TestClient(create_app(Settings(data_dir=tmp_path / "b", demo_volume=False))) as c:
+        spec = c.get("/openapi.json").json()
+    assert "securitySchemes" not in spec.get("components", {})  # no token: nothing asks for one
+    assert all("security" not in op for op in operations(spec).values())
+
+
+def test_a_body_without_the_token_is_refused_before_it_is_read(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, demo_volume=False, token="s3cret"))
+    sent = []
+
+    async def receive():
+        raise AssertionError("the body was read before the token was checked")
+
+    async def send(message):
+        sent.append(message)
+
+    multipart = (b"content-type", b"multipart/form-data; boundary=b")
+    for path, headers in (("/volumes", [(b"content-length", b"2000000000"), multipart]),
+                          ("/volumes", [(b"transfer-encoding", b"chunked"), multipart,
+                                        (b"authorization", b"Bearer wrong")]),
+                          ("/volumes/0123456789abcdef/render", [(b"content-length", b"900000000"),
+                                                                 (b"content-type", b"application/json")])):
+        sent.clear()
+        scope = {"type": "http", "method": "POST", "path": path, "raw_path": path.encode(), "query_string": b"",
+                 "root_path": "", "scheme": "http", "server": ("testserver", 80), "headers": headers}
+        asyncio.run(app(scope, receive, send))
+        start = sent[0]
+        assert start["status"] == 401 and (b"www-authenticate", b"Bearer") in start["headers"]
+        assert json.loads(sent[1]["body"]) == {"detail": auth.MESSAGE}
+    with TestClient(app) as c:  # the same answer as the dependency's, whatever the body holds
+        r = c.post("/volumes/0123456789abcdef/render", content=b"{not json")
+        assert r.status_code == 401 and r.json() == {"detail": auth.MESSAGE}
+        assert r.headers["www-authenticate"] == "Bearer"
+        ok = c.post("/volumes/0123456789abcdef/render", content=b"{not json",
+                    headers={"Authorization": "bearer s3cret"})  # the scheme's name is case-insensitive
+        assert ok.status_code == 422
 
 
 def test_body_over_limit_is_413_before_it_is_read(tmp_path):
