@@ -1,6 +1,6 @@
 """The reference renderer's v2 domain (crop, clip planes, labels) and gradient opacity, against closed forms.
 
-Chord lengths are worked out here by hand from the ray's parameters (../shared conventions restated in
+Chord lengths are worked out here by hand from the ray's parameters (the conventions of
 docs/api.md), so a wrong clip in the code under test cannot also be in the expectation.
 """
 
