@@ -31,7 +31,7 @@ from server.volumes.model import Volume
 # -- texture units ---------------------------------------------------------------------------------
 VOLUME_UNIT = 0
 TF_UNIT = 1
-PREINT_UNIT = 2  # the pre-integrated TF table (composite with PREINTEGRATION)
+PREINT_UNIT = 2  # the TF's pieces (composite with PREINTEGRATION: exact segments)
 CORNERS_UNIT = 3  # the corner texture (GRADIENT_CORNERS)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
@@ -208,8 +208,8 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         "u_iso_margin": ISO_FILTER_MARGIN_8BIT * float(vmax - vmin) if np.dtype(dom.dtype).itemsize == 1 else 0.0,
         "u_iso_color": plan.iso_color,
     }
-    if plan.preint_table is not None:
-        uniforms["u_pi_affine"] = split_affine(*plan.preint_table.coord_affine())
+    if plan.preint_pieces is not None:
+        uniforms["u_piece_count"] = plan.preint_pieces.count
     return uniforms
 
 
@@ -234,14 +234,15 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
     if twin is not None and (corners := textures.corners(volume)) is not None:
         defines = twin  # a cell's 8 samples in 2 fetches
         units[CORNERS_UNIT] = corners
-    if plan.preint_table is not None:
-        units[PREINT_UNIT] = table_texture(plan.preint_key, plan.preint_table.rgba)
+    if plan.preint_pieces is not None:  # values scaled as the shader's (u_value_norm, a power of two)
+        units[PREINT_UNIT] = table_texture(plan.preint_key,
+                                           plan.preint_pieces.texture(value_norm(*plan.domain.value_range)))
     uniforms = plan_uniforms(plan)
     uniforms.update(
         u_value_affine=vol.value_affine,
         u_volume=VOLUME_UNIT,
         u_tf=TF_UNIT,
-        u_preint=PREINT_UNIT,
+        u_pieces=PREINT_UNIT,
         u_corners=CORNERS_UNIT,
         u_gradient_scale=vol.value_affine[0] * uniforms["u_value_norm"],
     )

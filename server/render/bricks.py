@@ -12,9 +12,9 @@ outside the brick) and rounded outwards to float32.
 What a brick means to each mode (shaders/common/bricks.glsl decides, the host only supplies grids):
 - composite: the brick is EMPTY when alpha is 0 for every value of its range, judged from the table's
   entries (what the linear lookup interpolates between, one hundredth of a cell of slack) AND from the
-  exact TF, with the range widened by one pre-integration table cell (`preintegration_pad`), so every
-  sample in it has sigma = 0 and every segment between such samples looks up a zero entry, point-sampled
-  or pre-integrated. An R8 grid per TF (`occupancy`).
+  exact TF, so every sample in it has sigma = 0 and every segment between such samples adds nothing,
+  point-sampled or integrated over the TF's pieces (its values lie in the union of the touching bricks'
+  overlapping ranges, where the TF is 0). An R8 grid per TF (`occupancy`).
 - MIP / MinIP: a brick whose max (min) cannot beat the ray's current extreme; isosurface: a brick whose
   max (plus the margin) is below the iso value. Both read the RG32F range grid (exact ranges) directly.
 Runs on the GL thread (textures); the numpy functions are pure and tested on their own.
@@ -85,23 +85,13 @@ def widen(lo: np.ndarray, hi: np.ndarray, m: float) -> tuple[np.ndarray, np.ndar
     return lo32, hi32
 
 
-def preintegration_pad(value_range: tuple[float, float], integer_data: bool) -> float:
-    """How far a pre-integrated lookup reaches beyond its two values: one cell of a 256-node table over
-    the data range (h = 1 for narrow integer data), server/core/preintegration.py. Widening every
-    brick's range by it keeps the grid exact for pre-integration too (a finer table needs less)."""
-    span = float(value_range[1]) - float(value_range[0])
-    return max(span / 255.0, 1.0 if integer_data else 0.0)
-
-
-def occupancy(
-    lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None, pad: float = 0.0
-) -> np.ndarray:
-    """uint8 grid: 1 where some value in [lo - pad, hi + pad] can be visible (composite): the table's
+def occupancy(lo: np.ndarray, hi: np.ndarray, table: TransferTable, opacity=None) -> np.ndarray:
+    """uint8 grid: 1 where some value in [lo, hi] can be visible (composite): the table's
     entries that the linear lookup reads there (a hundredth of a cell of slack), and, given the TF's
     opacity points, the exact piecewise-linear alpha (its max over an interval is at an end or a point;
-    a pre-integrated lookup integrates the exact TF)."""
-    lo = lo.astype(np.float64) - pad
-    hi = hi.astype(np.float64) + pad
+    the pre-integrated segments integrate the exact TF)."""
+    lo = lo.astype(np.float64)
+    hi = hi.astype(np.float64)
     visible = table.rgba[:, 3] > 0
     count = np.concatenate([[0], np.cumsum(visible)])  # count[e] = visible entries below e
     h = table.resolution
@@ -138,7 +128,6 @@ class BrickSet:
         self.ctx = ctx
         self.volume_dims = data.shape[::-1]  # (nx, ny, nz)
         self._boxes: dict[str, tuple] = {}  # per occupancy key: the box of its visible bricks
-        self.pad = preintegration_pad(value_range, data.dtype.kind in "iu")
         lo, hi = brick_ranges(data)
         self.margin = range_margin(value_range)
         self.lo, self.hi = widen(lo, hi, self.margin)  # for the occupancy grids
@@ -160,7 +149,7 @@ class BrickSet:
         """The per-TF grid (key: the plan's tf_key, which covers TF and data range)."""
         tex = self._occupancy.get(key)
         if tex is None:
-            grid = occupancy(self.lo, self.hi, table, opacity, self.pad)
+            grid = occupancy(self.lo, self.hi, table, opacity)
             tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")  # R8: 1.0 = visible
             self._occupancy[key] = tex
             self._boxes[key] = grid_box(grid > 0, self.volume_dims)

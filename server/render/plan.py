@@ -20,7 +20,7 @@ import numpy as np
 
 from server.config import Settings
 from server.core.camera import CameraBasis, basis_of, subpixel_offsets
-from server.core.preintegration import PreintegratedTable, cached_table, table_key, tf_is_sharp
+from server.core.preintegration import Pieces, tf_is_sharp, tf_pieces
 from server.core.scene import Interpolation, Mode, Scene, Shading, VolumeModel
 from server.core.transfer import TransferTable, build_table, evaluate
 from server.errors import InvalidRequest
@@ -111,8 +111,8 @@ class RenderPlan:
     tf_key: str  # names the TF over this data range (texture and occupancy caches)
     tf_table: TransferTable
     tf_opacity: tuple[tuple[float, float], ...]  # the exact TF's opacity points (brick occupancy)
-    preint_key: str | None = None  # the pre-integrated table, when integrator == "preintegrated"
-    preint_table: PreintegratedTable | None = None
+    preint_key: str | None = None  # the TF's pieces, when integrator == "preintegrated" (exact segments)
+    preint_pieces: Pieces | None = None
     skip_empty_space: bool = True  # bricks; False only for tests that compare with the full march
 
     @property
@@ -211,10 +211,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
     iso = scene.iso_value if scene.iso_value is not None else 0.0
     key = tf_key(scene, volume)
     pre = use_preintegration(scene, volume)
-    pre_table = None
-    if pre:
-        pre_table = cached_table(key, tf.color, tf.opacity, float(tf.unit_distance), d, volume.value_range,
-                                 integer_data)
+    pieces = tf_pieces(tf.color, tf.opacity) if pre else None  # server/core/preintegration.py
     shaded = scene.shading is not None and (
         scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
     )  # absorption shows no colour; MIP, MinIP and average have no surface
@@ -244,8 +241,8 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
         tf_key=key,
         tf_table=table,
         tf_opacity=tuple(tuple(p) for p in tf.opacity),
-        preint_key=table_key(key, d, float(tf.unit_distance)) if pre else None,
-        preint_table=pre_table,
+        preint_key=f"{key}:pieces" if pre else None,
+        preint_pieces=pieces,
     )
 
 

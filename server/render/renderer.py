@@ -81,7 +81,7 @@ class Renderer:
     # -- pieces -------------------------------------------------------------------------------------
     def _table_texture(self, key: str, table: np.ndarray) -> moderngl.Texture:
         """A TF table as a float texture, cached by key (least recently used out first): the 1D lookup
-        table (N, 4) as N x 1, the pre-integrated table (N, N, 4) as N x N (rows = back value)."""
+        table (N, 4) as N x 1, the TF's pieces (3, P, 4) as P x 3 (server/core/preintegration.py)."""
         tex = self._tf.get(key)
         if tex is None:
             rgba = np.ascontiguousarray(table, dtype=np.float32)

@@ -1,13 +1,16 @@
 // Composite: the emission-absorption integral, front to back, per segment between two samples a, b.
 // Two integrators of a segment (front value, back value, length), chosen by the PREINTEGRATION define:
 //
-// PREINTEGRATION 1 (emission_absorption and absorption; server/core/preintegration.py): the segment's
-//   alpha and premultiplied colour C come from a 2D table over (front value, back value) built for
-//   length u_step with the exact exponential, assuming the value runs linearly between the samples; TF
-//   features between the two values (thin spikes, steps) keep their full integral. A segment of another
-//   length (the last one, a jittered first one) scales the table's optical depth by len / u_step (exact
-//   for the linear ramp) and keeps the segment's mean colour: C' = C alpha' / alpha. Shaded: the light
-//   at the segment's midpoint (one gradient per segment), C' = min(C l.x + l.y alpha, alpha) per
+// PREINTEGRATION 1 (emission_absorption and absorption; server/core/preintegration.py has the maths and
+//   its float64 twin): the value is taken to run linearly between the two samples and the segment is
+//   integrated EXACTLY over the transfer function's pieces (between consecutive TF points alpha and c
+//   are linear): it is split where its value crosses a TF point, each part gets its exact optical depth
+//   (the mean of -ln(1 - alpha) in closed form) and its colour from the exact depths of the part and of
+//   its first half; the parts are composited front to back. No table, so nothing depends on the data
+//   range or on how narrow a TF feature is. The piece of the current value rides along the ray (found by
+//   a binary search once, at the entry), so a segment that crosses no TF point is one part. Every
+//   segment (the last and a jittered first one too) is integrated with its true length. Shaded: the
+//   light at the segment's midpoint (one gradient per segment), C' = min(C l.x + l.y alpha, alpha) per
 //   channel (the contract's min(c (a + d |N.L|) + s |N.H|^p, 1), exact for constant c).
 // PREINTEGRATION 0: trapezoidal extinction, tau = (sigma_a + sigma_b) / 2 * len and the colour the
 //   extinction-weighted mean of c_a, c_b; for homogeneous material exactly the TF's opacity corrected
@@ -19,38 +22,146 @@
 // alpha = 1 - T in every model. Early termination at T < ERT_TRANSMITTANCE (see defines.glsl).
 
 #if PREINTEGRATION
-uniform sampler2D u_preint;  // (N x N) RGBA32F: [back, front] -> (C rgb premultiplied, alpha) for u_step
-uniform vec3 u_pi_affine;    // texture coordinate of value v on either axis = (v * x) * y + z
+uniform sampler2D u_pieces;  // (P x 3) RGBA32F, preintegration.Pieces.texture: row 0 (lo, hi) of piece p
+                             // in values times u_value_norm, row 1 the TF at lo (from above), row 2 at hi
+                             // (from below); pieces 0 and P - 1 are the constant ends (+-1e30)
+uniform int u_piece_count;
+
+struct Piece {
+    vec2 span;  // [lo, hi) in normalised values
+    vec4 lo;    // rgba at lo, from above
+    vec4 hi;    // rgba at hi, from below
+};
+
+Piece fetch_piece(int i) {
+    Piece q;
+    q.span = texelFetch(u_pieces, ivec2(i, 0), 0).xy;
+    q.lo = texelFetch(u_pieces, ivec2(i, 1), 0);
+    q.hi = texelFetch(u_pieces, ivec2(i, 2), 0);
+    return q;
+}
+
+// The piece holding v: the last one with lo <= v (at a TF point, the piece above: the contract's value).
+int find_piece(float v) {
+    int lo = 0;
+    int hi = u_piece_count - 1;
+    while (lo < hi) {
+        int mid = (lo + hi + 1) / 2;
+        if (texelFetch(u_pieces, ivec2(mid, 0), 0).x <= v) lo = mid;
+        else hi = mid - 1;
+    }
+    return lo;
+}
+
+vec4 piece_at(Piece q, float v) {
+    return mix(q.lo, q.hi, clamp((v - q.span.x) / (q.span.y - q.span.x), 0.0, 1.0));
+}
 
 struct RayState {
     vec3 color;  // accumulated C
     float T;     // transmittance so far
-    float v;     // the segment's front: the last sample's value ...
-    vec3 p;      // ... and position (index space)
+    float v;     // the segment's front: the last sample's value (normalised) ...
+    vec3 p;      // ... its position (index space) ...
+    int piece;   // ... and the TF piece holding it
+    Piece q;
 };
 
 bool mode_begin(out RayState s, float v, vec3 p) {
     s.color = vec3(0.0);
     s.T = 1.0;
-    s.v = v;
+    s.v = v * u_value_norm;
     s.p = p;
+    s.piece = find_piece(s.v);
+    s.q = fetch_piece(s.piece);
     return true;
 }
 
 // -ln(1 - a) without cancellation for small a (the first dropped term of the series is a^5 / 5)
 float optical_depth(float a) {
-    if (a >= 1.0) return 1e30;
+    if (a >= 1.0) return SIGMA_OPAQUE;
     return a < 0.01 ? a * (1.0 + a * (0.5 + a * (1.0 / 3.0 + a * 0.25))) : -log(1.0 - a);
 }
 
-bool mode_segment(inout RayState s, float v, vec3 p, float len) {
-    vec4 seg = texture(u_preint, (vec2(s.v, v) * u_pi_affine.x) * u_pi_affine.y + u_pi_affine.z);
-    float a = seg.a;
-    vec3 c = seg.rgb;
-    if (abs(len - u_step) > 1e-5 * u_step && a > 0.0) {  // first (jittered) or last segment: true length
-        float a2 = one_minus_exp(optical_depth(a) * (len / u_step));
-        c *= a2 / a;
-        a = a2;
+float xlogx(float b) { return b > 0.0 ? b * log(b) : 0.0; }
+
+// The mean of -ln(1 - alpha) for alpha linear from a0 to a1: with b = 1 - alpha,
+// 1 - (b0 ln b0 - b1 ln b1) / (b0 - b1); its series in r = (b0 - b1) / (b0 + b1) when the ends are close.
+float mean_extinction(float a0, float a1) {
+    float b0 = 1.0 - min(a0, 1.0);
+    float b1 = 1.0 - min(a1, 1.0);
+    float bm = 0.5 * (b0 + b1);
+    if (!(bm > 0.0)) return SIGMA_OPAQUE;  // opacity 1 along the whole part: opaque at once
+    float r = 0.5 * (b0 - b1) / bm;
+    if (abs(r) < 0.1) {
+        float r2 = r * r;
+        return optical_depth(0.5 * (a0 + a1)) + r2 * (1.0 / 6.0 + r2 * (1.0 / 20.0 + r2 * (1.0 / 42.0)));
+    }
+    return 1.0 - (xlogx(b0) - xlogx(b1)) / (b0 - b1);
+}
+
+float expm1_small(float x) {  // e^x - 1 for |x| <= 1
+    return abs(x) < 1e-3 ? x * (1.0 + x * (0.5 + x * (1.0 / 6.0))) : exp(x) - 1.0;
+}
+
+// Where the emission of a part of constant extinction and depth x is centred: 1/x - 1/(e^x - 1).
+float w0(float x) {
+    if (x < 0.5) return 0.5 - x * (1.0 / 12.0 - x * x * (1.0 / 720.0 - x * x * (1.0 / 30240.0)));
+    return x > 80.0 ? 1.0 / x : 1.0 / x - 1.0 / (exp(x) - 1.0);
+}
+
+// integral_0^1 t (1 - t) e^(-x t) dt
+float e12(float x) {
+    if (x < 1.0) {
+        return 1.0 / 6.0 - x * (1.0 / 12.0 - x * (1.0 / 40.0 - x * (1.0 / 180.0 - x * (1.0 / 1008.0
+               - x * (1.0 / 6720.0 - x * (1.0 / 51840.0 - x * (1.0 / 453600.0)))))));
+    }
+    return x > 1e12 ? 0.0 : (x - 2.0 + (x + 2.0) * exp(-x)) / (x * x * x);
+}
+
+// preintegration.colour_weight: the emission of a part is (c0 + (c1 - c0) w) alpha, from the exact
+// depths of the part (tau, alpha = 1 - e^-tau) and of its first half (tau_half).
+float colour_weight(float tau, float tau_half, float alpha) {
+    float tau2 = tau - tau_half;
+    float q = exp(-tau_half) * one_minus_exp(tau2) / alpha;  // the share absorbed in the second half
+    if (abs(tau_half - 0.5 * tau) > 1.0) {  // very different halves: constant extinction in each
+        return 0.5 * (1.0 - q) * w0(tau_half) + q * (0.5 + 0.5 * w0(tau2));
+    }
+    float kappa = expm1_small(0.5 * tau - tau_half);
+    return clamp(w0(tau) + 4.0 * kappa * e12(tau) / alpha, 0.5 * q, 0.5 + 0.5 * q);
+}
+
+// Adds a part (TF fa where the ray enters it, fb where it leaves, world length l) behind the segment's
+// parts so far: c premultiplied, a = 1 - their transmittance (kept as alpha: no 1 - tiny rounding).
+void add_part(inout vec3 c, inout float a, vec4 fa, vec4 fb, float l) {
+    float tau = l * mean_extinction(fa.a, fb.a) / u_unit_distance;
+    if (!(tau > 0.0)) return;
+    float tau_half = 0.5 * l * mean_extinction(fa.a, 0.5 * (fa.a + fb.a)) / u_unit_distance;
+    float ap = one_minus_exp(tau);
+    vec3 cp = mix(fa.rgb, fb.rgb, colour_weight(tau, tau_half, ap)) * ap;
+    c += (1.0 - a) * cp;
+    a += (1.0 - a) * ap;
+}
+
+bool mode_segment(inout RayState s, float v_data, vec3 p, float len) {
+    float v = v_data * u_value_norm;
+    vec3 c = vec3(0.0);
+    float a = 0.0;
+    if (v == s.v) {  // homogeneous along the segment
+        vec4 f = piece_at(s.q, v);
+        add_part(c, a, f, f, len);
+    } else {
+        bool up = v > s.v;
+        float dv = abs(v - s.v);
+        float x = s.v;
+        for (int guard = 0; guard < u_piece_count; ++guard) {  // the pieces from s.v's to v's
+            float end = up ? min(v, s.q.span.y) : max(v, s.q.span.x);
+            if (end != x) add_part(c, a, piece_at(s.q, x), piece_at(s.q, end), len * (abs(end - x) / dv));
+            bool last = up ? v < s.q.span.y || s.piece >= u_piece_count - 1 : v >= s.q.span.x || s.piece <= 0;
+            if (last) break;
+            x = end;
+            s.piece += up ? 1 : -1;
+            s.q = fetch_piece(s.piece);
+        }
     }
 #if SHADING
     if (a > 0.0) {
