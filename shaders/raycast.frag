@@ -40,11 +40,15 @@
 #ifndef PREINTEGRATION
 #define PREINTEGRATION 0  // 1: composite's pre-integrated segments (modes/composite.glsl)
 #endif
+#ifndef CLIP
+#define CLIP 0  // 1: the v2 crop box and clip planes (common/clip.glsl)
+#endif
 
 #include "common/defines.glsl"
 #include "common/uniforms.glsl"
 #include "common/camera.glsl"
 #include "common/box.glsl"
+#include "common/clip.glsl"
 #include "common/volume.glsl"
 #include "common/transfer.glsl"
 #include "modes/hooks.glsl"
@@ -81,8 +85,13 @@ bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, int k, inou
 }
 
 vec4 cast_ray(Ray r, float jitter) {
+#if CLIP
+    vec2 span = clip_span(r);
+    if (!(span.x < span.y)) return vec4(u_background, 0.0);  // no length inside the clip region: a miss
+#else
     vec2 span = ray_box(r, vec3(0.0), u_dims - 1.0);
     if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
+#endif
     float te = span.x;                // the entry (mode_begin's sample)
     float t0 = te - jitter * u_step;  // the sample grid's origin: samples at t0 + k u_step (k >= 1), t1
     float t1 = span.y;

@@ -121,7 +121,7 @@ def variant_name(defines: Defines) -> str:
         parts.append(next(k for k, v in MODELS.items() if v == defines["MODEL"]))
     parts.append(next(k for k, v in INTERPOLATIONS.items() if v == defines["INTERPOLATION"]))
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
-                         ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners")):
+                         ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -135,6 +135,8 @@ def plan_variant(plan: RenderPlan) -> Defines:
                 plan.integrator == "preintegrated", exact_values=np.dtype(plan.domain.dtype).itemsize == 1)
     if not plan.skip_empty_space:
         d["SKIP"] = 0
+    if plan.clip is not None:
+        d["CLIP"] = 1
     return d
 
 
@@ -210,6 +212,12 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
     }
     if plan.preint_pieces is not None:
         uniforms["u_piece_count"] = plan.preint_pieces.count
+    if plan.clip is not None:
+        planes = np.zeros((6, 4))
+        if plan.clip.planes:
+            planes[: len(plan.clip.planes)] = plan.clip.planes
+        uniforms.update(u_crop_lo=plan.clip.lo, u_crop_hi=plan.clip.hi, u_clip_count=len(plan.clip.planes),
+                        u_clip_planes=planes)
     return uniforms
 
 

@@ -83,6 +83,37 @@ class Domain:
     dtype: str  # the stored dtype's name (uint8, int16, float32, ...)
 
 
+@dataclass(frozen=True)
+class Clip:
+    """The v2 clip region in the volume's INDEX space: the crop box clamped into [0, n-1], and each clip
+    plane as (m, c) with |m| = 1, kept where m . x + c >= 0 (the world half-space (p - q) . n >= 0 with
+    p = M x + o: m ~ M^T n, c ~ (o - q) . n)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    planes: tuple[tuple[float, float, float, float], ...]
+
+
+def clip_of(scene: Scene, volume: Volume) -> Clip | None:
+    """The scene's crop and clip planes for this volume, or None when it has neither."""
+    if scene.crop is None and not scene.clip_planes:
+        return None
+    top = np.asarray(volume.dims, dtype=np.float64) - 1.0
+    lo, hi = np.zeros(3), top
+    if scene.crop is not None:
+        lo = np.clip(np.asarray(scene.crop.min, dtype=np.float64), 0.0, top)
+        hi = np.clip(np.asarray(scene.crop.max, dtype=np.float64), 0.0, top)
+    m4 = volume.geometry.index_to_world_matrix()
+    planes = []
+    for p in scene.clip_planes:
+        n = np.asarray(p.normal, dtype=np.float64)
+        m = m4[:3, :3].T @ n
+        scale = float(np.linalg.norm(m))
+        c = float((m4[:3, 3] - np.asarray(p.point, dtype=np.float64)) @ n)
+        planes.append((*(float(v) for v in m / scale), c / scale))
+    return Clip(tuple(float(v) for v in lo), tuple(float(v) for v in hi), tuple(planes))
+
+
 @dataclass(frozen=True, eq=False)
 class RenderPlan:
     """One frame, decided: everything below is in world units, data values and pixels."""
@@ -114,6 +145,7 @@ class RenderPlan:
     preint_key: str | None = None  # the TF's pieces, when integrator == "preintegrated" (exact segments)
     preint_pieces: Pieces | None = None
     skip_empty_space: bool = True  # bricks; False only for tests that compare with the full march
+    clip: Clip | None = None  # v2 crop and clip planes (None: the volume's whole box)
 
     @property
     def samples_per_pixel(self) -> int:
@@ -243,6 +275,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
         tf_opacity=tuple(tuple(p) for p in tf.opacity),
         preint_key=f"{key}:pieces" if pre else None,
         preint_pieces=pieces,
+        clip=clip_of(scene, volume),
     )
 
 

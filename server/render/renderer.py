@@ -125,7 +125,7 @@ class Renderer:
         for name, value in bound.uniforms.items():
             if name not in prog:  # compiled out of this variant
                 continue
-            if name == "u_offsets":
+            if name in ("u_offsets", "u_clip_planes"):
                 prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
             else:
                 prog[name].value = value

@@ -109,11 +109,18 @@ bool confirm_candidate(inout RayState s) {
     if (value_exact(s.pb) >= u_iso_value) return true;
     if (!(s.len > 0.0)) return false;
     vec3 dir = (s.pb - s.p) / s.len;  // index displacement per world unit
+#if CLIP
+    Ray rest;  // the rest of the ray, from pb: its exit from the clip region
+    rest.origin = s.pb;
+    rest.dir = dir;
+    float texit = clip_span(rest).y;
+#else
     vec3 hi = u_dims - 1.0;
     float texit = 3.0e38;             // world distance from pb to the box's exit
     for (int a = 0; a < 3; ++a) {
         if (abs(dir[a]) >= 1e-12) texit = min(texit, ((dir[a] > 0.0 ? hi[a] : 0.0) - s.pb[a]) / dir[a]);
     }
+#endif
     int n = min(int(ceil(max(texit, 0.0) / u_step)), u_max_steps);
     vec3 start = s.pb;
     for (int k = 1; k <= n; ++k) {

@@ -278,3 +278,17 @@ def test_a_shader_bug_fails_the_boot(tmp_path, monkeypatch):
     boot = TestClient(create_app(settings))
     with pytest.raises(RendererUnavailable, match=r"ShaderError[\s\S]*shaders/raycast\.frag:\d+"), boot:
         pass
+
+
+def test_a_cropped_render_draws_the_clip_variant_and_removes_what_is_outside(client):
+    vid = upload_array(client, np.full((8, 8, 8), 200, np.uint8)).json()["id"]
+    base = {"width": 16, "height": 16, "format": "npy",
+            "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20},
+            "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.5]]}}
+    whole = client.post(f"/volumes/{vid}/render", json=base)
+    cropped = client.post(f"/volumes/{vid}/render", json={**base, "crop": {"min": [0, 0, 0], "max": [3, 7, 7]}})
+    assert cropped.status_code == 200, cropped.text
+    assert "clip" in cropped.headers["x-render-variant"] and "clip" not in whole.headers["x-render-variant"]
+    a_whole = np.load(io.BytesIO(whole.content))[..., 3]
+    a_crop = np.load(io.BytesIO(cropped.content))[..., 3]
+    assert (a_crop > 0).sum() < (a_whole > 0).sum()  # the columns outside the crop are gone

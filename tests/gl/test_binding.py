@@ -39,6 +39,9 @@ SCENES = [
     dict(mode="average"),
     dict(mode="isosurface", iso_value=90.0),
     dict(mode="isosurface", iso_value=90.0, shading={}),
+    dict(mode="isosurface", iso_value=90.0, crop={"min": [1, 1, 1], "max": [9, 8, 6]},
+         clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
+    dict(mode="composite", shading={}, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
 ]
 
 
