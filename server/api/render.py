@@ -46,12 +46,11 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     check_domain(core_scene, volume.dims, label_volume)
     if label_volume is not None:
         label_volume = label_volume.at_frame(core_scene.labels.frame)
-    if core_scene.labels is not None or (core_scene.gradient_opacity is not None
-                                         and core_scene.mode == "composite"):
+    if core_scene.labels is not None:
         # until the GL renderer draws them (issue 18), a scene using them is refused rather than drawn
         # without them; POST /volumes/{id}/pick and the reference renderer implement them already
-        raise InvalidRequest("labels and gradient_opacity are not yet drawn by this service's renderer; "
-                             "leave them out (null) to render")
+        raise InvalidRequest("labels are not yet drawn by this service's renderer; leave them out (null) "
+                             "to render")
     plan = build_plan(core_scene, volume, state.settings)
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn

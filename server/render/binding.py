@@ -35,6 +35,7 @@ PREINT_UNIT = 2  # the TF's pieces (composite with PREINTEGRATION: exact segment
 CORNERS_UNIT = 3  # the corner texture (GRADIENT_CORNERS)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
+GRADIENT_OPACITY_UNIT = 6  # composite's G(|grad v|) table (GRADIENT_OPACITY)
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
 
 MAX_SPP = 64  # the shader's u_offsets array
@@ -121,7 +122,8 @@ def variant_name(defines: Defines) -> str:
         parts.append(next(k for k, v in MODELS.items() if v == defines["MODEL"]))
     parts.append(next(k for k, v in INTERPOLATIONS.items() if v == defines["INTERPOLATION"]))
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
-                         ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip")):
+                         ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
+                         ("GRADIENT_OPACITY", "gradient-opacity")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -137,6 +139,8 @@ def plan_variant(plan: RenderPlan) -> Defines:
         d["SKIP"] = 0
     if plan.clip is not None:
         d["CLIP"] = 1
+    if plan.gradient_opacity is not None and plan.mode == "composite":
+        d["GRADIENT_OPACITY"] = 1
     return d
 
 
@@ -212,6 +216,9 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
     }
     if plan.preint_pieces is not None:
         uniforms["u_piece_count"] = plan.preint_pieces.count
+    if plan.gradient_opacity is not None:
+        a, b = plan.gradient_opacity.coord_affine()
+        uniforms["u_gop_affine"] = split_affine(a / norm, b)  # the shader's |g| is times u_value_norm
     if plan.clip is not None:
         planes = np.zeros((6, 4))
         if plan.clip.planes:
@@ -245,8 +252,11 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
     if plan.preint_pieces is not None:  # values scaled as the shader's (u_value_norm, a power of two)
         units[PREINT_UNIT] = table_texture(plan.preint_key,
                                            plan.preint_pieces.texture(value_norm(*plan.domain.value_range)))
+    if plan.gradient_opacity is not None:
+        units[GRADIENT_OPACITY_UNIT] = table_texture(plan.gradient_opacity_key, plan.gradient_opacity.rgba)
     uniforms = plan_uniforms(plan)
     uniforms.update(
+        u_gop=GRADIENT_OPACITY_UNIT,
         u_value_affine=vol.value_affine,
         u_volume=VOLUME_UNIT,
         u_tf=TF_UNIT,

@@ -146,6 +146,8 @@ class RenderPlan:
     preint_pieces: Pieces | None = None
     skip_empty_space: bool = True  # bricks; False only for tests that compare with the full march
     clip: Clip | None = None  # v2 crop and clip planes (None: the volume's whole box)
+    gradient_opacity: TransferTable | None = None  # composite: G(|grad v|) in .a (None: off)
+    gradient_opacity_key: str | None = None
 
     @property
     def samples_per_pixel(self) -> int:
@@ -276,6 +278,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
         preint_key=f"{key}:pieces" if pre else None,
         preint_pieces=pieces,
         clip=clip_of(scene, volume),
+        **gradient_opacity_of(scene),
     )
 
 
@@ -302,10 +305,27 @@ def preintegration_applies(mode: str, volume_model: str) -> bool:
     return mode == "composite" and volume_model in ("emission_absorption", "absorption")
 
 
+def gradient_opacity_of(scene: Scene) -> dict:
+    """Composite's gradient-opacity table: G over [first g, last g] (constant beyond, as the table's
+    texture coordinate clamps), sampled and exact at its points like a TF (server/core/transfer.py)."""
+    points = scene.gradient_opacity
+    if points is None or scene.mode != "composite":
+        return {}
+    g = [p[0] for p in points]
+    lo, hi = (g[0], g[-1]) if g[-1] > g[0] else (g[0] - 0.5, g[0] + 0.5)
+    table = build_table([[g[0], 0.0, 0.0, 0.0]], points, (float(lo), float(hi)), integer_data=False)
+    key = "gop:" + hashlib.sha256(json.dumps(points).encode()).hexdigest()[:24]
+    return {"gradient_opacity": table, "gradient_opacity_key": key}
+
+
 def use_preintegration(scene: Scene, volume: Volume) -> bool:
     """The scene's `preintegration`, where the mode and model have it; null = DEFAULT_PREINTEGRATION, or
-    when that is None, whether the TF is sharp for this volume's data range."""
+    when that is None, whether the TF is sharp for this volume's data range. Never with gradient opacity
+    or segments: they change alpha point by point, which a segment integrated over the TF's pieces
+    between two sample values cannot hold, so those scenes take the trapezoid whatever they ask."""
     if not preintegration_applies(scene.mode, scene.volume_model):
+        return False
+    if scene.labels is not None or scene.gradient_opacity is not None:
         return False
     asked = scene.preintegration
     if asked is not None:

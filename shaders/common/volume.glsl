@@ -74,7 +74,7 @@ float sample_value(vec3 p) {
 #endif
 }
 
-#if SHADING
+#if SHADING || GRADIENT_OPACITY
 // The gradient of the trilinear reconstruction itself: the exact derivative of the interpolant in the
 // cell floor(p) (clamped to the last cell, so it is one-sided on the domain's faces), from the cell's 8
 // samples fetched exactly (no filtering error). The result is the world gradient times u_value_norm (a

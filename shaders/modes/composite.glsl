@@ -196,7 +196,7 @@ struct RayState {
 };
 
 void classify(vec3 p, float v, out vec3 cs, out float sigma) {
-    vec4 rgba = transfer(v);
+    vec4 rgba = material(p, v);
     sigma = extinction(rgba.a);
 #if MODEL == MODEL_ABSORPTION
     cs = vec3(0.0);

@@ -42,6 +42,8 @@ SCENES = [
     dict(mode="isosurface", iso_value=90.0, crop={"min": [1, 1, 1], "max": [9, 8, 6]},
          clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
     dict(mode="composite", shading={}, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
+    dict(mode="composite", gradient_opacity=[[0, 0], [30, 1]]),
+    dict(mode="composite", shading={}, gradient_opacity=[[0, 0], [30, 1]], volume_model="emission"),
 ]
 
 
