@@ -233,9 +233,9 @@ def test_viewer_in_jupyterlab_renders_orbits_and_syncs_the_scene(browser, lab):
         assert blue[2, 2, 2] > 200 and blue[2, 2, 0] < 30
 
         before = frames(page)  # the preset picker: the kernel builds the TF, the browser shows it
-        page.locator("select.voxcast-preset").select_option("mip-greyscale")
+        page.locator("select.voxcast-preset").select_option("mip")
         wait_still(page, before)
-        assert evaluate(kc, "viewer.scene.mode") == "mip" and evaluate(kc, "viewer.preset") == "mip-greyscale"
+        assert evaluate(kc, "viewer.scene.mode") == "mip" and evaluate(kc, "viewer.preset") == "mip"
         assert np.abs(frame_pixels(page) - blue).mean() > 3
         assert page.locator(".voxcast-status").inner_text().startswith("still")
         kc.stop_channels()

@@ -127,7 +127,7 @@ def test_scene_helpers_frame_the_volume_with_the_services_presets(client):
     lo, hi = vol.range
     assert scene.transfer_function.color[1][0] == pytest.approx(lo + mr["color"][1][0] * (hi - lo))
     assert scene.transfer_function.unit_distance == 1.0 and scene.shading is not None
-    assert client.scene(vol, "mip-greyscale").mode == "mip"
+    assert client.scene(vol, "mip").mode == "mip"
 
     cam = scene.camera
     np.testing.assert_allclose(cam.target, vol.center)
@@ -226,6 +226,8 @@ def test_async_client_covers_the_same_api(service, tmp_path):
             frames = await asyncio.gather(*(c.render(vol, scene.with_(format="npy", camera=orbit_camera(vol, az)))
                                             for az in (0, 90, 180, 270)))  # past the queue of 1: retried
             assert len({f.tobytes() for f in frames}) == 4
+            (hit, miss) = await c.pick(vol, scene.with_(mode="mip"), [[12, 12], [0, 0]])
+            assert hit.hit and hit.value == pytest.approx(200) and not miss.hit
             with pytest.raises(NotFound):
                 await c.delete("0123456789abcdef")
             for v in (vol, small):
@@ -245,4 +247,26 @@ def test_client_scene_json_is_accepted_by_the_service_as_sent(client):
     assert "sample_distance" not in body and "crop" not in body  # None fields are the service's defaults
     r = httpx.post(f"{client.url}/volumes/{vol.id}/render", json=body, headers={"Authorization": f"Bearer {TOKEN}"})
     np.testing.assert_array_equal(np.load(io.BytesIO(r.content)), client.render(vol, scene))
+    client.delete(vol)
+
+
+def test_pick_finds_the_surface_under_a_pixel(client):
+    vol = client.upload(ball(24), name="pick")  # ball semi-axes 8, 5.3, 8 around (11.5, 11.5, 11.5)
+    scene = Scene(width=24, height=24, mode="isosurface", iso_value=110,
+                  camera=Camera(position=(11.5, 100, 11.5), target=(11.5, 11.5, 11.5), projection="orthographic",
+                                ortho_height=24),
+                  transfer_function=TransferFunction(color=[(0, 1, 1, 1)], opacity=[(0, 1)]))
+    centre, corner = client.pick(vol, scene, [[12, 12], [0.5, 0.5]])
+    assert centre.hit and not corner.hit and corner.world is None and corner.value is None
+    x, y, z = centre.world
+    assert (x, z) == pytest.approx((11.5, 11.5)) and 11.5 + 4.5 < y < 11.5 + 6.5  # on the ball's front
+    assert centre.distance == pytest.approx(100 - y, abs=0.5)
+    assert centre.value == pytest.approx(110, abs=2)  # the iso value, where the ray crosses it
+    assert client.probe(vol, [centre.world])[0] == pytest.approx(centre.value, abs=1e-3)
+    composite = client.pick(vol, scene.with_(mode="composite", iso_value=None), [[12, 12]])[0]
+    assert composite.hit and composite.world[1] == pytest.approx(23, abs=0.5)  # opacity 1: opaque at the box
+    with pytest.raises(ValueError, match="pixels"):
+        client.pick(vol, scene, [])
+    with pytest.raises(NotFound):  # a label volume that does not exist
+        client.pick(vol, scene.with_(labels={"volume_id": "0123456789abcdef", "segments": [{"label": 1}]}), [[1, 1]])
     client.delete(vol)

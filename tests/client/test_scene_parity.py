@@ -13,10 +13,13 @@ import pytest
 from pydantic import ValidationError
 from voxcast.client import scene as client
 
+from server.api import domain_schemas as server_v2
 from server.api import schemas as server
 
 PAIRS = [(server.Scene, client.Scene), (server.Camera, client.Camera),
-         (server.TransferFunction, client.TransferFunction), (server.Shading, client.Shading)]
+         (server.TransferFunction, client.TransferFunction), (server.Shading, client.Shading),
+         (server_v2.Crop, client.Crop), (server_v2.ClipPlane, client.ClipPlane), (server_v2.Segment, client.Segment),
+         (server_v2.Labels, client.Labels)]
 
 BASE = {
     "width": 64, "height": 48,
@@ -42,6 +45,20 @@ CASES = [  # (dotted field, value); each is tried on BASE by both models
     ("format", "gif"), ("jpeg_quality", 0), ("jpeg_quality", 100), ("preintegration", False), ("jitter", True),
     ("quality", "interactive"), ("quality", "draft"), ("resolution_scale", 0.125), ("resolution_scale", 0.1),
     ("resolution_scale", 1.01),
+    # contract v2
+    ("frame", 0), ("frame", 3), ("frame", -1), ("crop", {"min": [0, 0, 0], "max": [1, 1, 1]}),
+    ("crop", {"min": [-1, 0, 0], "max": [1, 1, 1]}), ("crop", {"min": [1, 0, 0], "max": [1, 1, 1]}),
+    ("crop", {"min": [0, 0], "max": [1, 1, 1]}), ("clip_planes", []),
+    ("clip_planes", [{"point": [0, 0, 0], "normal": [0, 0, 1]}] * 6),
+    ("clip_planes", [{"point": [0, 0, 0], "normal": [0, 0, 1]}] * 7),
+    ("clip_planes", [{"point": [0, 0, 0], "normal": [0, 0, 0]}]), ("gradient_opacity", [[0, 0], [5, 1]]),
+    ("gradient_opacity", [[5, 0], [1, 1]]), ("gradient_opacity", []), ("gradient_opacity", [[0, 1.5]]),
+    ("labels", {"volume_id": "a", "segments": [{"label": 1}]}),
+    ("labels", {"volume_id": "a", "segments": [{"label": 1, "color": [1, 0, 0], "opacity": 0}], "frame": 2}),
+    ("labels", {"volume_id": "a", "segments": []}),
+    ("labels", {"volume_id": "a", "segments": [{"label": 1}, {"label": 1}]}),
+    ("labels", {"volume_id": "a", "segments": [{"label": n} for n in range(257)]}),
+    ("labels", {"volume_id": "a", "segments": [{"label": 1, "opacity": 2}]}),
 ]
 
 
@@ -80,8 +97,10 @@ def test_isosurface_needs_an_iso_value_in_both():
 def test_every_service_field_is_a_client_field_with_the_same_default(server_model, client_model):
     for name, field in server_model.model_fields.items():
         assert name in client_model.model_fields, f"{server_model.__name__}.{name} is missing from the client"
-        theirs, ours = field.get_default(), client_model.model_fields[name].get_default()
-        assert ours == theirs or (ours is None and theirs in (None, 0, False)), (name, theirs, ours)
+        theirs = field.get_default(call_default_factory=True)
+        ours = client_model.model_fields[name].get_default(call_default_factory=True)
+        # None: left out of the JSON, so the service's default (0, false, an empty list) applies
+        assert ours == theirs or (ours is None and theirs in (None, 0, False, [])), (name, theirs, ours)
 
 
 def test_v2_fields_are_left_out_until_used():

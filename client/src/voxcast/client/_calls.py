@@ -62,7 +62,7 @@ class Pick(BaseModel):
     world: tuple[float, float, float] | None = None
     distance: float | None = None
     value: float | None = None
-    label: int | None = None
+    label: float | None = None  # the label volume's raw value there
 
 
 def volume_id(volume: VolumeRef) -> str:

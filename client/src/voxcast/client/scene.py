@@ -124,9 +124,12 @@ class ClipPlane(Model):
 
 
 class Segment(Model):
+    """One label's look: opacity 0 masks its points out of the domain; > 0 replaces the TF's colour and
+    alpha there."""
+
     label: int
-    color: tuple[Unit, Unit, Unit]
-    opacity: Unit
+    color: tuple[Unit, Unit, Unit] = (1.0, 1.0, 1.0)
+    opacity: Unit = 1.0
 
 
 class Labels(Model):
