@@ -234,6 +234,24 @@ def test_the_view_survives_a_reload_and_a_file(page, tmp_path):
     assert loaded["camera"]["position"] == pytest.approx(before["camera"]["position"])
     assert loaded["transfer_function"] == before["transfer_function"]
     assert page.input_value("[data-testid=slice-convention]") == "neurological"
+
+    # Scene fields the page has no control for (a script's light) render, reload and save whole.
+    log = RenderLog(page)
+    extra = {"light": {"direction": [1, -1, -1], "shadows": False}}
+    saved["scene"] = {**saved["scene"], **extra, "mode": "composite", "shading": {"ambient": 0.3}}
+    path.write_text(json.dumps(saved))
+    page.set_input_files("[data-testid=scene-load]", str(path))
+    wait_current_still(page)
+    assert page.inner_text("[data-testid=carried]").startswith("from the loaded scene: light")
+    assert log.bodies[-1]["light"] == extra["light"]
+    page.wait_for_timeout(500)
+    page.reload()
+    log = RenderLog(page)
+    wait_current_still(page)
+    assert log.bodies[-1]["light"] == extra["light"]
+    page.click("#carried-clear")
+    wait_current_still(page)
+    assert "light" not in log.bodies[-1]
     assert page.errors == []
 
 

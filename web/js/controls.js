@@ -1,10 +1,15 @@
 // controls.js: the render controls (mode, iso value, volume model, shading, interpolation, quality,
 // background, projection) read into the Scene fields of the contract. Only the fields a control sets are
 // produced; the viewer adds camera, size and format.
+//
+// Scene fields the page has no control for yet (crop, clip planes, light, gradient opacity, labels) are
+// carried through from a loaded view (`apply`), so a scene made by a script renders, reloads and saves
+// whole; they are shown as a note with a button to drop them, and dropped when another volume opens.
 
 import { hexOf, rgbOf } from "./tf.js";
 
 const $ = (id) => document.getElementById(id);
+export const CARRIED_FIELDS = ["crop", "clip_planes", "light", "gradient_opacity", "labels"];
 
 export class Controls {
   /** hooks: {change(), projection(projection, fovDeg)} */
@@ -12,6 +17,12 @@ export class Controls {
     this.hooks = hooks;
     this.range = [0, 1];
     this.minSpacing = 1;
+    this.carried = {}; // CARRIED_FIELDS of a loaded scene
+    $("carried-clear").addEventListener("click", () => {
+      this.carried = {};
+      this.showCarried();
+      this.hooks.change();
+    });
     const ids = ["mode", "volume-model", "shading", "interpolation", "quality", "background",
       "sh-ambient", "sh-diffuse", "sh-specular", "sh-shininess"];
     for (const id of ids) $(id).addEventListener("input", () => this.changed());
@@ -30,7 +41,15 @@ export class Controls {
     iso.max = String(this.range[1]);
     iso.step = meta.dtype.includes("int") ? "1" : String((this.range[1] - this.range[0]) / 1000);
     iso.value = String(this.range[0] + 0.35 * (this.range[1] - this.range[0]));
+    this.carried = {};
+    this.showCarried();
     this.showOutputs();
+  }
+
+  showCarried() {
+    const names = Object.keys(this.carried);
+    $("carried").hidden = !names.length;
+    $("carried-names").textContent = names.join(", ");
   }
 
   setMode(mode) {
@@ -89,6 +108,12 @@ export class Controls {
     set("iso", f.iso_value);
     if (f.projection) $("projection").value = f.projection;
     if (f.fov_deg) $("fov").value = String(Math.round(f.fov_deg));
+    this.carried = {};
+    for (const k of CARRIED_FIELDS) {
+      const v = f[k];
+      if (v !== null && v !== undefined && !(Array.isArray(v) && !v.length)) this.carried[k] = structuredClone(v);
+    }
+    this.showCarried();
     this.showOutputs();
   }
 
@@ -113,6 +138,6 @@ export class Controls {
       };
     }
     if (mode === "isosurface") fields.iso_value = Number($("iso").value);
-    return fields;
+    return { ...fields, ...structuredClone(this.carried) };
   }
 }
