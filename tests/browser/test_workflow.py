@@ -341,3 +341,54 @@ def test_time_points_of_a_4d_volume(page, service):
     wait_still(page)
     assert page.locator("#frame-bar").is_hidden()
     assert all("frame" not in b for b in log.bodies)
+
+
+def drop_paths(page, selector: str, paths: list[str]) -> None:
+    """Drag files or folders from the disk onto an element, as a file manager would (CDP drag events)."""
+    cdp = page.context.new_cdp_session(page)
+    box = page.locator(selector).bounding_box()
+    at = {"x": box["x"] + box["width"] / 2, "y": box["y"] + box["height"] / 2}
+    data = {"items": [], "files": paths, "dragOperationsMask": 1}
+    for kind in ("dragEnter", "dragOver", "drop"):
+        cdp.send("Input.dispatchDragEvent", {"type": kind, **at, "data": data})
+
+
+def test_a_dicom_folder_uploads_as_one_series(page, service, tmp_path):
+    """A folder of extension-less DICOM files, picked or dropped, is one upload of every file."""
+    from tests.unit.test_readers_fixtures import dicom_series
+
+    slices = (np.arange(4 * 6 * 5).reshape(4, 6, 5) * 10).astype(np.int16)  # 4 slices of 6 rows x 5 columns
+    folder = tmp_path / "CT_SERIES"
+    for name, data in dicom_series(slices).items():  # "series/IM0003", ...: no extension, scrambled order
+        (folder / name.split("/")[-1]).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name.split("/")[-1]).write_bytes(data)
+    (folder / ".DS_Store").write_bytes(b"\0\0\0\1Bud1")  # what a Mac leaves in folders: the page skips it
+    wait_still(page)
+    assert ".zip" in page.inner_text("#dropzone")
+    added = []
+    try:
+        for how in ("picker", "drop"):
+            if how == "picker":
+                page.set_input_files("[data-testid=upload-folder]", str(folder))
+            else:
+                drop_paths(page, "#dropzone", [str(folder)])
+            page.wait_for_function(
+                "() => /^added |refused/.test(document.querySelector('#upload-status').textContent)",
+                timeout=30_000,
+            )
+            status = page.inner_text("#upload-status")
+            # all 4 DICOM files reached the service (one series needs them in one request), the .DS_Store
+            # stayed home
+            assert status.startswith("added CT_SERIES: 5 × 6 × 4") and status.endswith("from 4 files"), status
+            page.wait_for_function(
+                "(ids) => window.voxcast.volume?.name === 'CT_SERIES' && !ids.includes(window.voxcast.volume.id)",
+                arg=[m["id"] for m in added],
+            )
+            added.append(page.evaluate("window.voxcast.volume"))
+            assert added[-1]["dims"] == [5, 6, 4]
+            page.evaluate("document.querySelector('#upload-status').textContent = ''")
+        wait_still(page)
+    finally:
+        for meta in httpx.get(service.url + "/volumes").json():
+            if meta["name"] == "CT_SERIES":
+                httpx.delete(service.url + f"/volumes/{meta['id']}")

@@ -166,7 +166,8 @@ async function upload(files, folder = null) {
       if (f >= 1) setStatus(`${what}: sent, the service is reading it…`);
     });
     const frames = meta.frames > 1 ? `, ${meta.frames} time points` : "";
-    setStatus(`added ${meta.name}: ${meta.dims.join(" × ")} ${meta.dtype}${frames}`);
+    const parts = files.length > 1 ? ` from ${files.length} files` : "";
+    setStatus(`added ${meta.name}: ${meta.dims.join(" × ")} ${meta.dtype}${frames}${parts}`);
     await refreshVolumes(meta.id);
   } catch (err) {
     setStatus(`${what} refused: ${err.detail || err.message}`, true);
