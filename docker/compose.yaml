@@ -34,6 +34,15 @@ x-voxcast: &voxcast
     VOXCAST_GPU_BUDGET_BYTES:
     VOXCAST_RENDER_QUEUE_SIZE:
     VOXCAST_GL_DEVICE:
+    VOXCAST_STORE_URL:
+    VOXCAST_S3_ENDPOINT_URL:
+    VOXCAST_CACHE_BYTES:
+    VOXCAST_CACHE_TTL_S:
+    VOXCAST_REPLICA_NAME:
+    AWS_ACCESS_KEY_ID:                     # the object store's credentials (boto3 reads the standard AWS_* names)
+    AWS_SECRET_ACCESS_KEY:
+    AWS_SESSION_TOKEN:
+    AWS_REGION:
     LP_NUM_THREADS:                        # Mesa llvmpipe's render threads (default: every CPU it sees)
   volumes:
     - voxcast-data:/data

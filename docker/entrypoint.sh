@@ -20,7 +20,8 @@ die() { say "error: $*"; exit 64; }
 # Every setting the server reads (server/config.py Settings, prefix VOXCAST_) plus VOXCAST_LOG_LEVEL, which
 # only this script reads. tests/unit/test_docker.py keeps this list equal to Settings' fields.
 KNOWN="HOST PORT DATA_DIR MAX_VOLUME_BYTES MAX_UPLOAD_BYTES DEMO_VOLUME MAX_IMAGE_PIXELS MAX_SAMPLES_PER_RAY \
-MAX_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE TOKEN CORS_ORIGINS LOG_LEVEL"
+MAX_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE TOKEN CORS_ORIGINS LOG_LEVEL \
+STORE_URL S3_ENDPOINT_URL CACHE_BYTES CACHE_TTL_S REPLICA_NAME"
 
 # Empty means unset, for every VOXCAST_* variable.
 for name in $(env | sed -n 's/^\(VOXCAST_[A-Za-z0-9_]*\)=$/\1/p'); do
@@ -61,7 +62,7 @@ case "$level" in
 esac
 
 for name in VOXCAST_MAX_VOLUME_BYTES VOXCAST_MAX_UPLOAD_BYTES VOXCAST_MAX_IMAGE_PIXELS \
-  VOXCAST_MAX_SAMPLES_PER_RAY VOXCAST_GPU_BUDGET_BYTES VOXCAST_RENDER_QUEUE_SIZE; do
+  VOXCAST_MAX_SAMPLES_PER_RAY VOXCAST_GPU_BUDGET_BYTES VOXCAST_RENDER_QUEUE_SIZE VOXCAST_CACHE_BYTES; do
   positive_int "$name"
 done
 
@@ -79,6 +80,13 @@ if [ -n "${VOXCAST_DEMO_VOLUME-}" ]; then
   case "$(printf '%s' "$VOXCAST_DEMO_VOLUME" | tr '[:upper:]' '[:lower:]')" in
     1 | 0 | true | false | yes | no | on | off | t | f | y | n) ;;
     *) die "VOXCAST_DEMO_VOLUME='$VOXCAST_DEMO_VOLUME' must be true or false (also 1/0, yes/no, on/off)" ;;
+  esac
+fi
+
+if [ -n "${VOXCAST_STORE_URL-}" ]; then
+  case "$VOXCAST_STORE_URL" in
+    s3://?*) ;;
+    *) die "VOXCAST_STORE_URL='$VOXCAST_STORE_URL' must be s3://BUCKET or s3://BUCKET/PREFIX (unset: the data directory is the store)" ;;
   esac
 fi
 

@@ -32,6 +32,17 @@ class Settings(BaseSettings):
     render_queue_size: int = Field(8, description="renders waiting for the GL thread; 503 when full")
     gl_device: str | None = Field(None, description="EGL device index to use; None picks the first")
 
+    # Where volumes live (README, "Deploy"). Unset: the data directory is the store. s3://BUCKET/PREFIX: an
+    # S3-compatible object store holds them (credentials from the standard AWS_* variables) and the data
+    # directory is a bounded cache, so any number of replicas serve the same volumes.
+    store_url: str | None = Field(None, pattern=r"^s3://[a-z0-9][a-z0-9.-]{1,61}[a-z0-9](/.*)?$",
+                                  description="s3://BUCKET/PREFIX of the shared store; unset = the data directory")
+    s3_endpoint_url: str | None = Field(None, description="S3 endpoint (MinIO, SeaweedFS, Ceph); unset = AWS")
+    cache_bytes: int = Field(20 << 30, ge=1, description="object store only: local cache size before LRU eviction")
+    cache_ttl_s: float = Field(1.0, gt=0, le=3600,
+                               description="object store only: a cached volume is revalidated at most this often")
+    replica_name: str | None = Field(None, description="X-Voxcast-Replica response header; unset = the host name")
+
     # Security / access
     token: str | None = Field(None, description="bearer token required by the API when set")
     cors_origins: list[str] = Field(default_factory=list, description="origins allowed by CORS")

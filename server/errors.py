@@ -79,6 +79,16 @@ class RendererUnavailable(VoxcastError):
     status = 503
 
 
+class StoreUnavailable(VoxcastError):
+    """The object store cannot be reached (or refuses): try again later, the service resumes by itself."""
+
+    status = 503
+
+    def __init__(self, message: str, retry_after_s: int = 2):
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
 class InsufficientStorage(VoxcastError):
     """The data directory's disk is full."""
 

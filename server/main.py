@@ -7,7 +7,9 @@ in the lifespan and live on `app.state`; nothing here is a module-level global.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import logging
+import socket
 from contextlib import asynccontextmanager
 from importlib import resources
 from pathlib import Path
@@ -19,23 +21,27 @@ from server.api import health, metrics, pick, render, volumes, web
 from server.api.auth import protect
 from server.api.errors import install_handlers
 from server.config import Settings
-from server.middleware import AccessLog, BodyLimit
+from server.errors import StoreUnavailable
+from server.middleware import AccessLog, BodyLimit, ReplicaHeader
 from server.render.gl_thread import GLThread
 from server.render.renderer import delete_hook, renderer_hooks
-from server.volumes.store import VolumeStore
+from server.volumes.store import VolumeStore, open_store
 
 log = logging.getLogger("voxcast")
 
 
 def load_demo(store: VolumeStore) -> None:
-    """Put the embedded demo head into an empty store so a newcomer's first request shows a picture."""
+    """Put the embedded demo head into an empty store so a newcomer's first request shows a picture.
+
+    Its id derives from its content, so replicas starting together over one object store store it once."""
     from server.volumes.model import normalize_array, validate_geometry
     from server.volumes.readers import read_volume
 
     with resources.as_file(resources.files("server") / "demo" / "ch2.nii.gz") as path:
         loaded = read_volume(Path(path), "ch2.nii.gz", {})
     geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
-    store.add("demo: Colin27 T1 head (ch2)", normalize_array(loaded.data), geometry)
+    data = normalize_array(loaded.data)
+    store.add("demo: Colin27 T1 head (ch2)", data, geometry, volume_id=hashlib.sha256(data.data).hexdigest()[:16])
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -43,10 +49,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        store = VolumeStore(settings.data_dir)
-        store.open()
-        if settings.demo_volume and len(store) == 0:
-            load_demo(store)
+        store = open_store(settings)
+        if settings.demo_volume and store.status()["reachable"] and len(store) == 0:
+            try:
+                load_demo(store)
+            except StoreUnavailable as exc:  # the service still starts; /readyz reports the store
+                log.error("demo volume not stored: %s", exc.message)
         # the renderer is the GL thread's per-context state: built (every shader variant compiled) with the
         # context, rebuilt with it after a GL fault
         gl = GLThread(settings.render_queue_size, settings.gl_device, **renderer_hooks(settings))
@@ -61,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,
                  gl.info.get("gl_renderer", "unavailable"))
         yield
+        store.close()
         gl.stop()  # releases the renderer's GL objects, then the context
 
     app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
@@ -81,8 +90,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag", "X-Render-Size",
                                                           "X-Render-Variant",
                                                           "X-Pixel-Size", "X-Slice-Corner", "X-Slice-Axes",
-                                                          "X-Orientation"])
+                                                          "X-Orientation", "X-Voxcast-Replica"])
     app.add_middleware(AccessLog, observe=app.state.metrics.observe_request)
+    # on every answer, errors included: which replica behind a balancer answered
+    app.add_middleware(ReplicaHeader, name=settings.replica_name or socket.gethostname())
     return app
 
 

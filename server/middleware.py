@@ -1,5 +1,5 @@
-"""Cross-cutting request handling, as plain ASGI middleware: body-size limit, access log (the bearer token
-is server/api/auth.py).
+"""Cross-cutting request handling, as plain ASGI middleware: body-size limit, access log, the replica's name
+on every answer (the bearer token is server/api/auth.py).
 
 Each wraps the app once in `create_app`; none of them touches the request body beyond counting bytes.
 """
@@ -99,3 +99,21 @@ class AccessLog:
             }))
             if self.observe is not None:
                 self.observe(scope.get("method"), template, status, dur)
+
+
+class ReplicaHeader:
+    """`X-Voxcast-Replica: <name>` on every response, so a client behind a balancer sees who answered."""
+
+    def __init__(self, app: ASGIApp, name: str):
+        self.app, self.header = app, (b"x-voxcast-replica", name.encode("latin-1", "replace"))
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def named_send(msg: Message) -> None:
+            if msg["type"] == "http.response.start":
+                msg = {**msg, "headers": [*msg.get("headers", []), self.header]}
+            await send(msg)
+
+        await self.app(scope, receive, named_send)

@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.errors import InsufficientStorage, RendererBusy, Unauthorized, VoxcastError
+from server.errors import InsufficientStorage, RendererBusy, StoreUnavailable, Unauthorized, VoxcastError
 
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 SPOOL_FULL = ("the server's disk is full while receiving the request body; nothing was stored (free space "
@@ -36,7 +36,7 @@ log = logging.getLogger("voxcast")
 
 def http_headers(exc: VoxcastError) -> dict[str, str] | None:
     """Headers a client needs to act on the error (when to retry, how to authenticate)."""
-    if isinstance(exc, RendererBusy):
+    if isinstance(exc, (RendererBusy, StoreUnavailable)):
         return {"Retry-After": str(exc.retry_after_s)}
     if isinstance(exc, Unauthorized):
         return {"WWW-Authenticate": "Bearer"}

@@ -1,4 +1,10 @@
-"""Liveness and renderer identity: "ok", "degraded" (the GL context is being rebuilt), or "unavailable"."""
+"""Health for people and orchestrators.
+
+/healthz: the renderer ("ok", "degraded" while the GL context is rebuilt, or "unavailable") plus the store's
+status; 200 only when the renderer is ok. /readyz: ready for traffic = renderer ok AND store reachable
+(a Kubernetes readiness probe). /livez: the process answers (a liveness probe; never restarts a replica
+for a store outage it cannot fix).
+"""
 
 from __future__ import annotations
 
@@ -10,13 +16,33 @@ from server.api.deps import GLDep
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", summary="Service health and the GL renderer in use",
+@router.get("/healthz", summary="Service health, the GL renderer in use and the store",
             responses={503: {"description": "degraded or unavailable renderer; `detail` says why"}})
 async def healthz(gl: GLDep, request: Request):
-    status = gl.status
+    status, store = gl.status, request.app.state.store.status()
     if status == "ok":
         # render_queue_size (an extension): how many renders a client may have in flight before 503s
         return {"status": "ok", **gl.info, "gl_restarts": gl.restarts,
-                "render_queue_size": request.app.state.settings.render_queue_size}
+                "render_queue_size": request.app.state.settings.render_queue_size, "store": store}
     detail = gl.degraded if status == "degraded" else (gl.error or "GL context not up")
-    return JSONResponse({"status": status, "detail": detail, **gl.info}, status_code=503)
+    return JSONResponse({"status": status, "detail": detail, **gl.info, "store": store}, status_code=503)
+
+
+@router.get("/readyz", summary="Ready for traffic: renderer up and store reachable",
+            responses={503: {"description": "not ready; `detail` says which part is not"}})
+async def readyz(gl: GLDep, request: Request):
+    store = request.app.state.store.status()
+    faults = []
+    if gl.status != "ok":
+        faults.append(f"renderer {gl.status}: {gl.degraded or gl.error or 'GL context not up'}")
+    if not store["reachable"]:
+        faults.append(f"store unreachable: {store.get('detail', '')}")
+    if faults:
+        return JSONResponse({"status": "not ready", "detail": "; ".join(faults)}, status_code=503,
+                            headers={"Retry-After": "2"})
+    return {"status": "ready"}
+
+
+@router.get("/livez", summary="The process answers")
+async def livez():
+    return {"status": "alive"}

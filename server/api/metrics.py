@@ -50,9 +50,9 @@ class Metrics:
 async def metrics(request: Request):
     m: Metrics = request.app.state.metrics
     state = request.app.state
-    vols = state.store.list()
-    m.volumes.set(len(vols))
-    m.volume_bytes.set(sum(v.nbytes for v in vols))
+    infos = state.store.infos(fresh=False)  # what is known now: /metrics never waits on a remote store
+    m.volumes.set(len(infos))
+    m.volume_bytes.set(sum(i["bytes"] for i in infos))
     m.queue_depth.set(state.gl.queue_depth)
     renderer = state.gl.state  # the live renderer (rebuilt with the context after a GL fault)
     if renderer is not None:

@@ -16,7 +16,7 @@ from fastapi import APIRouter, Request, Response
 from server.api.encode import encode
 from server.api.schemas import Scene
 from server.core.domain import check_domain
-from server.errors import InvalidRequest, RendererUnavailable, VolumeNotFound
+from server.errors import InvalidRequest, RendererUnavailable
 from server.render.plan import build_plan
 
 router = APIRouter(tags=["render"])
@@ -37,12 +37,14 @@ router = APIRouter(tags=["render"])
 )
 async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:
     state = request.app.state
-    volume = state.store.get(volume_id).at_frame(scene.frame)
+    # off the event loop: with the object store this may fetch the volume
+    volume = (await asyncio.to_thread(state.store.get, volume_id)).at_frame(scene.frame)
     gl = state.gl
     if gl.state is None:
         raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")
     core_scene = scene.to_core()  # the one conversion to core types
-    label_volume = state.store.get(core_scene.labels.volume_id) if core_scene.labels is not None else None
+    label_volume = (await asyncio.to_thread(state.store.get, core_scene.labels.volume_id)
+                    if core_scene.labels is not None else None)
     check_domain(core_scene, volume.dims, label_volume)
     if label_volume is not None:
         label_volume = label_volume.at_frame(core_scene.labels.frame)
@@ -58,9 +60,7 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     render_ms = frame.ms
     state.metrics.renders.labels(scene.mode, scene.format).inc()
     state.metrics.render_seconds.labels(scene.mode).observe(render_ms / 1e3)
-    try:  # deleted while it rendered: do not keep its texture until eviction
-        state.store.get(volume_id)
-    except VolumeNotFound:
+    if not state.store.known(volume_id):  # deleted while it rendered: do not keep its texture until eviction
         gl.state.schedule_release(volume_id)
 
     t = time.perf_counter()

@@ -113,12 +113,12 @@ async def upload_volume(
 
 @router.get("", response_model=list[VolumeInfo], summary="List stored volumes")
 async def list_volumes(store: StoreDep):
-    return [v.info() for v in store.list()]
+    return await run_in_threadpool(store.infos)
 
 
 @router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata")
 async def get_volume(volume_id: str, store: StoreDep):
-    return store.get(volume_id).info()
+    return (await run_in_threadpool(store.get, volume_id)).info()
 
 
 @router.delete("/{volume_id}", status_code=204, summary="Delete a volume (memory, GPU and disk)")
@@ -138,7 +138,7 @@ async def get_histogram(
         "the trilinear reconstruction at every cell's centre) over [0, its maximum]")] = "value",
     frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id).at_frame(frame)
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(frame)
     if of == "gradient":
         return await run_in_threadpool(gradient.gradient_histogram, volume, bins)
     return await run_in_threadpool(queries.histogram, volume, bins)
@@ -146,7 +146,7 @@ async def get_histogram(
 
 @router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points")
 async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
-    volume = store.get(volume_id).at_frame(body.frame)
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(body.frame)
     values = await run_in_threadpool(queries.probe, volume, body.points, body.interpolation)
     return {"values": values}
 
@@ -167,7 +167,7 @@ async def get_slice(
     threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
     frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id).at_frame(frame)
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(frame)
     if index is None:
         index = volume.dims["ijk".index(axis)] // 2
     png = await run_in_threadpool(queries.slice_png, volume, axis, index, window, level, threshold)
@@ -225,7 +225,7 @@ async def get_reslice(
     threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,
     frame: FrameQuery = 0,
 ):
-    volume = store.get(volume_id).at_frame(frame)
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(frame)
     grid = reslice.reslice_grid(volume, plane, position, pixel_size, convention, settings.max_image_pixels)
     png = await run_in_threadpool(reslice.reslice_png, volume, grid, interpolation, window, level, threshold)
     headers = {

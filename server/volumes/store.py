@@ -1,4 +1,8 @@
-"""The on-disk volume store: every acknowledged volume survives a restart, nothing half-written is seen.
+"""The local volume store: every acknowledged volume survives a restart, nothing half-written is seen.
+
+`open_store(settings)` picks the store: this one on the data directory (the default), or the object store
+(server/volumes/object_store.py) when VOXCAST_STORE_URL names an s3:// bucket; then this directory layout is
+its bounded local cache. Both answer the same calls: list / infos / get / known / add / delete / status.
 
 Layout under the data directory:
     volumes/<id>/data.npy    the array as stored (C order, shape (nz, ny, nx); (frames, nz, ny, nx) for 4-D)
@@ -7,7 +11,8 @@ Layout under the data directory:
 
 A volume is written into tmp/<id>/ (each file fsynced), then renamed to volumes/<id>/ and the parent
 directory fsynced: the rename is atomic, so after a crash a volume is either whole or absent. Ids are made
-here (random hex), never taken from a request, so no path is ever built from user input.
+here (random hex, or derived from the content for the demo volume), never taken from a request, so no path is
+ever built from user input.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from server.config import Settings
 from server.errors import InsufficientStorage, VolumeNotFound
 from server.volumes.model import Geometry, Volume
 
@@ -39,6 +45,13 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _raise_if_full(exc: OSError) -> None:
+    if exc.errno in (28, 122):  # ENOSPC, EDQUOT
+        raise InsufficientStorage(
+            "the server's disk is full; the volume was not stored (free space or delete volumes)"
+        ) from None
 
 
 def _sha256(path: Path) -> str:
@@ -83,14 +96,19 @@ class VolumeStore:
         if meta.get("sha256") and _sha256(data_path) != meta["sha256"]:
             raise ValueError("data.npy does not match the checksum in meta.json")
         data = np.load(data_path, mmap_mode="r", allow_pickle=False)
+        return created, self._volume(d.name, meta, data)
+
+    @staticmethod
+    def _volume(volume_id: str, meta: dict, data: np.ndarray) -> Volume:
+        """The Volume a stored entry's metadata and (memory-mapped) data make."""
         geom = Geometry(
             spacing=tuple(meta["spacing"]),
             origin=tuple(meta["origin"]),
             direction=tuple(tuple(r) for r in meta["direction"]),
         )
-        return created, Volume(d.name, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""),
-                               bool(meta.get("is_labels", False)), meta.get("segments"),
-                               frame_interval_s=meta.get("frame_interval_s"))
+        return Volume(volume_id, meta["name"], data, geom, tuple(meta["range"]), meta.get("sha256", ""),
+                      bool(meta.get("is_labels", False)), meta.get("segments"),
+                      frame_interval_s=meta.get("frame_interval_s"))
 
     # -- queries ------------------------------------------------------------------------------------
     def list(self) -> list[Volume]:
@@ -104,6 +122,23 @@ class VolumeStore:
             raise VolumeNotFound(volume_id)
         return v
 
+    def infos(self, fresh: bool = True) -> list[dict]:
+        """Every stored volume's metadata (GET /volumes), in upload order; `fresh=False`: what is known now,
+        without asking a remote store (metrics)."""
+        return [v.info() for v in self.list()]
+
+    def known(self, volume_id: str) -> bool:
+        """Whether the volume is held here now (no I/O: safe on the event loop)."""
+        with self._lock:
+            return volume_id in self._volumes
+
+    def status(self) -> dict:
+        """For /healthz and /readyz: which store, and whether it can be reached."""
+        return {"backend": "local", "reachable": True}
+
+    def close(self) -> None:
+        """Nothing to stop for the local store (the object store stops its refresher)."""
+
     def __len__(self) -> int:
         return len(self._volumes)
 
@@ -113,9 +148,18 @@ class VolumeStore:
 
     # -- changes ------------------------------------------------------------------------------------
     def add(self, name: str, data: np.ndarray, geometry: Geometry, is_labels: bool = False,
-            segments: list[dict] | None = None, frame_interval_s: float | None = None) -> Volume:
-        """Store a volume: `data` is (nz, ny, nx), or (frames, nz, ny, nx) for a 4-D series."""
-        volume_id = secrets.token_hex(8)
+            segments: list[dict] | None = None, frame_interval_s: float | None = None,
+            volume_id: str | None = None) -> Volume:
+        """Store a volume: `data` is (nz, ny, nx), or (frames, nz, ny, nx) for a 4-D series. `volume_id` only
+        for content-derived ids (the demo), where an equal volume may be stored already."""
+        work, meta = self._stage(name, data, geometry, is_labels, segments, frame_interval_s, volume_id)
+        return self._commit(work, meta)
+
+    def _stage(self, name: str, data: np.ndarray, geometry: Geometry, is_labels: bool,
+               segments: list[dict] | None, frame_interval_s: float | None,
+               volume_id: str | None) -> tuple[Path, dict]:
+        """Write data.npy and meta.json (each fsynced) into tmp/<id>/; (that folder, the metadata)."""
+        volume_id = volume_id or secrets.token_hex(8)
         work = self.tmp_dir / volume_id
         try:
             work.mkdir(parents=True)
@@ -145,19 +189,27 @@ class VolumeStore:
                 f.flush()
                 os.fsync(f.fileno())
             _fsync_dir(work)
-            final = self.volumes_dir / volume_id
-            os.rename(work, final)
-            _fsync_dir(self.volumes_dir)
         except OSError as exc:
             shutil.rmtree(work, ignore_errors=True)
-            if exc.errno in (28, 122):  # ENOSPC, EDQUOT
-                raise InsufficientStorage(
-                    "the server's disk is full; the volume was not stored (free space or delete volumes)"
-                ) from None
+            _raise_if_full(exc)
             raise
-        data = np.load(final / "data.npy", mmap_mode="r")
-        vol = Volume(volume_id, name, data, geometry, rng, meta["sha256"], is_labels, segments,
-                     frame_interval_s=frame_interval_s)
+        return work, meta
+
+    def _commit(self, work: Path, meta: dict) -> Volume:
+        """Rename a staged tmp/<id>/ into volumes/<id>/ (atomic) and make it visible."""
+        volume_id = work.name
+        final = self.volumes_dir / volume_id
+        try:
+            if final.exists():  # a content-derived id stored before: the same bytes
+                shutil.rmtree(work, ignore_errors=True)
+            else:
+                os.rename(work, final)
+                _fsync_dir(self.volumes_dir)
+        except OSError as exc:
+            shutil.rmtree(work, ignore_errors=True)
+            _raise_if_full(exc)
+            raise
+        vol = self._volume(volume_id, meta, np.load(final / "data.npy", mmap_mode="r"))
         with self._lock:
             self._volumes[volume_id] = vol
         return vol
@@ -173,3 +225,16 @@ class VolumeStore:
         trash = self.tmp_dir / f"deleted-{volume_id}"
         os.rename(self.volumes_dir / volume_id, trash)
         shutil.rmtree(trash, ignore_errors=True)
+
+
+def open_store(settings: Settings) -> VolumeStore:
+    """The store the settings name, opened: the object store for an s3:// VOXCAST_STORE_URL, else local."""
+    if settings.store_url:
+        from server.volumes.object_store import ObjectStore  # boto3 is imported only when it is used
+
+        store: VolumeStore = ObjectStore(settings.data_dir, settings.store_url, settings.s3_endpoint_url,
+                                         settings.cache_bytes, settings.cache_ttl_s)
+    else:
+        store = VolumeStore(settings.data_dir)
+    store.open()
+    return store
