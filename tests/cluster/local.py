@@ -42,10 +42,14 @@ def _free(port: int) -> bool:
 
 
 def free_ports(n: int, grpc: bool = False) -> list[int]:
-    """n free loopback ports (with P + 10000 free as well when `grpc`), none below 20000."""
+    """n free loopback ports (with P + 10000 free as well when `grpc`).
+
+    All below the kernel's ephemeral range (32768 up), P + 10000 too: a port that the kernel hands out to
+    some outgoing connection while SeaweedFS is down would stop it from binding again when it restarts."""
+    lo, hi = (20000, 22700) if grpc else (23000, 29900)
     out: list[int] = []
     while len(out) < n:
-        p = random.randrange(20000, 45000)
+        p = random.randrange(lo, hi)
         if p not in out and _free(p) and (not grpc or _free(p + 10000)):
             out.append(p)
     return out
