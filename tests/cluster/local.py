@@ -24,7 +24,7 @@ from pathlib import Path
 import boto3
 import httpx
 
-from server.tools.service import Service
+from bench.service import Service
 
 ROOT = Path(__file__).resolve().parents[2]
 HAPROXY_CFG = ROOT / "deploy" / "haproxy" / "haproxy.cfg"
