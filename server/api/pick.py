@@ -24,8 +24,9 @@ router = APIRouter(tags=["render"])
              summary="The world point, value and label under image points of a scene (v2)")
 async def pick_points(volume_id: str, body: PickRequest, store: StoreDep, settings: SettingsDep):
     scene = body.scene.to_core()
-    volume = store.get(volume_id).at_frame(scene.frame)
-    label_volume = store.get(scene.labels.volume_id) if scene.labels is not None else None
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(scene.frame)  # may fetch it (object store)
+    label_volume = (await run_in_threadpool(store.get, scene.labels.volume_id)
+                    if scene.labels is not None else None)
     step = scene.sample_distance or default_sample_distance(volume, settings.max_samples_per_ray)
 
     def work():
