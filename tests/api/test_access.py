@@ -40,8 +40,10 @@ def test_openapi_declares_the_bearer_scheme_on_every_guarded_route(tmp_path):
         "type": "http", "scheme": "bearer", "description": auth.bearer.model.description}
     ops = operations(spec)
     assert ("GET", "/healthz") in ops and ("POST", "/volumes/{volume_id}/render") in ops
-    for key, op in ops.items():  # every route but /healthz: a router added later must be guarded too
-        assert op.get("security") == (None if key == ("GET", "/healthz") else [{"HTTPBearer": []}]), key
+    probes = {("GET", "/healthz"), ("GET", "/readyz"), ("GET", "/livez")}  # orchestrators send no token
+    assert probes <= set(ops)
+    for key, op in ops.items():  # every route but the probes: a router added later must be guarded too
+        assert op.get("security") == (None if key in probes else [{"HTTPBearer": []}]), key
 
     with TestClient(create_app(Settings(data_dir=tmp_path / "b", demo_volume=False))) as c:
         spec = c.get("/openapi.json").json()
