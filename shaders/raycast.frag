@@ -43,6 +43,9 @@
 #ifndef CLIP
 #define CLIP 0  // 1: the v2 crop box and clip planes (common/clip.glsl)
 #endif
+#ifndef LABELS
+#define LABELS 0  // 1: a segmentation: segment looks and masks (common/labels.glsl)
+#endif
 #ifndef GRADIENT_OPACITY
 #define GRADIENT_OPACITY 0  // 1: composite's alpha times G(|grad v|) (common/material.glsl)
 #endif
@@ -54,6 +57,7 @@
 #include "common/clip.glsl"
 #include "common/volume.glsl"
 #include "common/transfer.glsl"
+#include "common/labels.glsl"
 #include "common/material.glsl"
 #include "modes/hooks.glsl"
 #include "common/bricks.glsl"

@@ -16,7 +16,7 @@ from fastapi import APIRouter, Request, Response
 from server.api.encode import encode
 from server.api.schemas import Scene
 from server.core.domain import check_domain
-from server.errors import InvalidRequest, RendererUnavailable
+from server.errors import RendererUnavailable
 from server.render.plan import build_plan
 
 router = APIRouter(tags=["render"])
@@ -48,12 +48,7 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     check_domain(core_scene, volume.dims, label_volume)
     if label_volume is not None:
         label_volume = label_volume.at_frame(core_scene.labels.frame)
-    if core_scene.labels is not None:
-        # until the GL renderer draws them (issue 18), a scene using them is refused rather than drawn
-        # without them; POST /volumes/{id}/pick and the reference renderer implement them already
-        raise InvalidRequest("labels are not yet drawn by this service's renderer; leave them out (null) "
-                             "to render")
-    plan = build_plan(core_scene, volume, state.settings)
+    plan = build_plan(core_scene, volume, state.settings, label_volume)
     # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
     # a render still waiting when its client disconnects is dropped, never drawn
     frame = await gl.run(lambda ctx: gl.state.draw(volume, plan), gone=request.is_disconnected)

@@ -16,6 +16,7 @@ Runs on the GL thread (it asks the texture cache for the volume's textures, made
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 from dataclasses import dataclass
@@ -36,6 +37,8 @@ CORNERS_UNIT = 3  # the corner texture (GRADIENT_CORNERS)
 BRICK_OCCUPANCY_UNIT = 4
 BRICK_RANGE_UNIT = 5
 GRADIENT_OPACITY_UNIT = 6  # composite's G(|grad v|) table (GRADIENT_OPACITY)
+SEGMENT_INDEX_UNIT = 8  # the label volume's segment-index texture (LABELS)
+SEGMENTS_UNIT = 9  # the segments' looks (LABELS)
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
 
 MAX_SPP = 64  # the shader's u_offsets array
@@ -123,7 +126,7 @@ def variant_name(defines: Defines) -> str:
     parts.append(next(k for k, v in INTERPOLATIONS.items() if v == defines["INTERPOLATION"]))
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
-                         ("GRADIENT_OPACITY", "gradient-opacity")):
+                         ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -141,6 +144,12 @@ def plan_variant(plan: RenderPlan) -> Defines:
         d["CLIP"] = 1
     if plan.gradient_opacity is not None and plan.mode == "composite":
         d["GRADIENT_OPACITY"] = 1
+    if plan.labels is not None:
+        d["LABELS"] = 1
+        if plan.mode == "composite" and plan.labels.any_shown:
+            # a shown segment can make space the TF's occupancy grid calls empty visible: no skipping
+            # (masks only remove, so a scene whose segments are all masks keeps the TF's grid)
+            d["SKIP"] = 0
     return d
 
 
@@ -254,7 +263,24 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
                                            plan.preint_pieces.texture(value_norm(*plan.domain.value_range)))
     if plan.gradient_opacity is not None:
         units[GRADIENT_OPACITY_UNIT] = table_texture(plan.gradient_opacity_key, plan.gradient_opacity.rgba)
+    label_uniforms = {}
+    if plan.labels is not None:
+        lab = plan.labels
+        units[SEGMENT_INDEX_UNIT], scale = textures.segment_index(lab.volume, lab.labels)
+        looks = np.concatenate([np.zeros((1, 4), np.float32), lab.looks])  # row 0: not listed
+        looks_key = "seg:" + hashlib.sha256(looks.tobytes()).hexdigest()[:24]
+        units[SEGMENTS_UNIT] = table_texture(looks_key, looks)
+        label_uniforms = {
+            "u_segment_index": SEGMENT_INDEX_UNIT,
+            "u_segments": SEGMENTS_UNIT,
+            "u_index_scale": scale,
+            "u_to_label_m": mat3(lab.to_label[:3, :3]),
+            "u_to_label_b": tuple(float(v) for v in lab.to_label[:3, 3]),
+            "u_label_dims": tuple(float(n) for n in lab.volume.dims),
+            "u_outside_segment": lab.outside + 1,
+        }
     uniforms = plan_uniforms(plan)
+    uniforms.update(label_uniforms)
     uniforms.update(
         u_gop=GRADIENT_OPACITY_UNIT,
         u_value_affine=vol.value_affine,

@@ -115,6 +115,34 @@ def clip_of(scene: Scene, volume: Volume) -> Clip | None:
 
 
 @dataclass(frozen=True, eq=False)
+class LabelPlan:
+    """A segmentation drawn with the volume: the label volume (the frame the scene names), the listed
+    labels in the scene's order, each segment's look (rgb, opacity) and the affine map from the rendered
+    volume's index space to the label volume's (nearest sample there, label 0 outside its box)."""
+
+    volume: Volume
+    labels: tuple[float, ...]
+    looks: np.ndarray  # (S, 4) float32: colour and opacity of segment s (a row per listed label)
+    to_label: np.ndarray  # 4x4 float64: rendered index -> label index
+    outside: int  # the segment of label 0 (applies outside the label box), -1 when 0 is not listed
+    any_shown: bool  # a segment with opacity > 0 (it can make TF-transparent space visible)
+
+
+def labels_of(scene: Scene, volume: Volume, label_volume: Volume | None) -> LabelPlan | None:
+    if scene.labels is None:
+        return None
+    if label_volume is None:
+        raise ValueError("scene.labels names a label volume: build_plan needs it (label_volume=)")
+    segs = scene.labels.segments
+    labels = tuple(float(s.label) for s in segs)
+    looks = np.array([[*s.color, s.opacity] for s in segs], dtype=np.float32)
+    m = volume.geometry.index_to_world_matrix()
+    to_label = np.linalg.inv(label_volume.geometry.index_to_world_matrix()) @ m
+    outside = labels.index(0.0) if 0.0 in labels else -1
+    return LabelPlan(label_volume, labels, looks, to_label, outside, any(s.opacity > 0 for s in segs))
+
+
+@dataclass(frozen=True, eq=False)
 class RenderPlan:
     """One frame, decided: everything below is in world units, data values and pixels."""
 
@@ -148,6 +176,7 @@ class RenderPlan:
     clip: Clip | None = None  # v2 crop and clip planes (None: the volume's whole box)
     gradient_opacity: TransferTable | None = None  # composite: G(|grad v|) in .a (None: off)
     gradient_opacity_key: str | None = None
+    labels: LabelPlan | None = None  # v2 segmentation (None: off)
 
     @property
     def samples_per_pixel(self) -> int:
@@ -219,7 +248,8 @@ def tf_key(scene: Scene, volume: Volume) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
+def build_plan(scene: Scene, volume: Volume, settings: Settings,
+               label_volume: Volume | None = None) -> RenderPlan:
     """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. May build a
     pre-integrated table (~0.1 s, cached): call it off the event loop."""
     given = scene.sample_distance is not None
@@ -279,6 +309,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings) -> RenderPlan:
         preint_pieces=pieces,
         clip=clip_of(scene, volume),
         **gradient_opacity_of(scene),
+        labels=labels_of(scene, volume, label_volume),
     )
 
 

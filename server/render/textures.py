@@ -31,6 +31,12 @@ value comes from the same 2: 24-37 % less time a shaded frame for 8-bit data and
 is made only when it fits the budget beside what is already resident (it never evicts another volume;
 without it the 8-fetch gradient and the filtered value run).
 
+A label volume drawn as a segmentation gets a SEGMENT-INDEX texture per list of labels a scene names:
+texel (i, j, k) holds 1 + the index of its label in that list, 0 where the label is not listed (R8, or
+R16 beyond 254 segments), read with texelFetch (nearest sample). Colours and opacities are uniforms of
+the frame, so toggling a segment or changing its colour re-uploads nothing. The few most recent lists
+are kept, counted in the budget and released with the label volume.
+
 Textures are keyed by (volume id, frame): each frame of a 4-D volume is its own texture (with its own brick
 grids), evicted like any other; releasing a volume id releases every frame of it.
 
@@ -53,6 +59,7 @@ from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
 
+SEGMENT_INDEX_KEPT = 4  # segment-index textures kept (lists of labels recently drawn)
 UPLOAD_SLAB_BYTES = 64 << 20  # host memory touched per upload step (a bit-flipped copy for signed data)
 
 # dtype -> (moderngl dtype, bits to flip, scale, offset)
@@ -99,10 +106,42 @@ class TextureCache:
         self._textures: OrderedDict[tuple[str, int], VolumeTexture] = OrderedDict()
         self._pending: set[str] = set()
         self._lock = threading.Lock()  # only _pending is touched from other threads
+        # (label volume id, frame, listed labels) -> (segment-index texture, bytes), least recent first
+        self._segments: OrderedDict[tuple, tuple[moderngl.Texture3D, int]] = OrderedDict()
 
     @property
     def bytes_used(self) -> int:
-        return sum(t.total_bytes for t in self._textures.values())
+        segments = sum(n for _, n in self._segments.values())
+        return sum(t.total_bytes for t in self._textures.values()) + segments
+
+    def segment_index(self, volume: Volume, labels: tuple[float, ...]) -> tuple[moderngl.Texture3D, float]:
+        """The label volume's segment-index texture for this list of labels (module docstring), and the
+        scale that turns its normalised texel back into the index (255 or 65535)."""
+        self.drain_releases()
+        key = (volume.id, volume.frame, labels)
+        wide = len(labels) >= 255
+        scale = 65535.0 if wide else 255.0
+        hit = self._segments.get(key)
+        if hit is not None:
+            self._segments.move_to_end(key)
+            return hit[0], scale
+        self._check_fits(volume)
+        order = np.argsort(labels, kind="stable")
+        sorted_labels = np.asarray(labels, dtype=np.float64)[order]
+        out = np.dtype(np.uint16 if wide else np.uint8)
+        nz, ny, nx = volume.data.shape
+        tex = self.ctx.texture3d((nx, ny, nz), 1, dtype="nu2" if wide else "f1", alignment=1)
+        slab = max(1, UPLOAD_SLAB_BYTES // max(1, 8 * nx * ny))
+        for z0 in range(0, nz, slab):
+            part = np.asarray(volume.data[z0 : z0 + slab], dtype=np.float64)
+            at = np.clip(np.searchsorted(sorted_labels, part), 0, len(labels) - 1)
+            index = np.where(sorted_labels[at] == part, order[at] + 1, 0).astype(out)
+            tex.write(np.ascontiguousarray(index), viewport=(0, 0, z0, nx, ny, part.shape[0]), alignment=1)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._segments[key] = (tex, nx * ny * nz * out.itemsize)
+        while len(self._segments) > SEGMENT_INDEX_KEPT:
+            self._segments.popitem(last=False)[1][0].release()
+        return tex, scale
 
     def __contains__(self, volume_id: str) -> bool:
         """Whether any frame of the volume is resident."""
@@ -189,6 +228,8 @@ class TextureCache:
         """Release every frame's texture of the volume."""
         for key in [k for k in self._textures if k[0] == volume_id]:
             self._textures.pop(key).release()
+        for key in [k for k in self._segments if k[0] == volume_id]:
+            self._segments.pop(key)[0].release()
 
     def schedule_release(self, volume_id: str) -> None:
         """Thread-safe: mark a volume's texture for release at the GL thread's next chance."""
@@ -204,6 +245,8 @@ class TextureCache:
     def release_all(self) -> None:
         while self._textures:
             self._textures.popitem()[1].release()
+        while self._segments:
+            self._segments.popitem()[1][0].release()
 
 
 def corner_texels(slab: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 //   GRADIENT_OPACITY (composite): alpha(v) G(|grad v|), G a table over the gradient magnitude (data units
 //   per world unit, the trilinear gradient of common/volume.glsl) sampled like the TF (server/core/
 //   transfer.py's table over [first, last] point, constant beyond); the colour is unchanged.
+//   LABELS: a listed segment's colour and opacity replace the TF's (common/labels.glsl).
 // Without them, material() is transfer() and compiles to the same code.
 #if GRADIENT_OPACITY
 uniform sampler2D u_gop;     // (N x 1) RGBA32F, G in .a
@@ -15,6 +16,10 @@ float gradient_factor(vec3 p) {
 
 vec4 material(vec3 p, float v) {
     vec4 rgba = transfer(v);
+#if LABELS
+    int s = segment_at(p);
+    if (s > 0) rgba = segment_look(s);  // a listed segment replaces the TF's colour and alpha (0: a mask)
+#endif
 #if GRADIENT_OPACITY
     if (rgba.a > 0.0) rgba.a *= gradient_factor(p);  // a transparent sample stays so: skip its gradient
 #endif

@@ -19,6 +19,7 @@ struct RayState {
     vec3 after;   // the sample after it (or it, at the exit)
     vec3 last;
     bool need_after;
+    bool found;   // a sample inside the domain was seen (LABELS: masked samples are not)
 };
 
 // the march can stop once the extreme reaches the data's own bound: nothing further can beat it
@@ -34,6 +35,10 @@ bool mode_begin(out RayState s, float v, vec3 p) {
     s.m = v;
     s.best = s.before = s.after = s.last = p;
     s.need_after = true;
+    s.found = !sample_masked(p);
+#if LABELS
+    if (!s.found) s.m = BETTER(1.0, 0.0) ? -3.4e38 : 3.4e38;  // anything in the domain beats it
+#endif
     return can_improve(s.m);
 }
 
@@ -42,6 +47,20 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         s.after = p;
         s.need_after = false;
     }
+#if LABELS
+    if (sample_masked(p)) {  // outside the domain: not a candidate
+        s.last = p;
+        return true;
+    }
+    if (!s.found) {
+        s.found = true;
+        s.m = v;
+        s.before = s.last;
+        s.best = s.after = s.last = p;
+        s.need_after = true;
+        return can_improve(s.m);
+    }
+#endif
     if (BETTER(v, s.m)) {
         s.m = v;
         s.before = s.last;
@@ -84,6 +103,7 @@ float refine_extremum(RayState s) {
 }
 
 vec4 mode_end(RayState s, float ray_length) {
+    if (!s.found) return vec4(u_background, 0.0);  // the whole ray is masked
     float m = s.m;
     if (can_improve(m) && ray_length > 0.0) m = refine_extremum(s);
     vec4 rgba = transfer(m);

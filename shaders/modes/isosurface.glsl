@@ -29,7 +29,20 @@ struct RayState {
     float vb;
     bool bracket;
     float len;   // WORLD length of the segment p -> pb (the continuation's direction)
+    bool masked_before;  // LABELS: the last sample was masked (outside the domain)
 };
+
+#if LABELS
+// The domain's entry between a masked sample a and an unmasked one b: bisection on the mask (the edge
+// of a nearest-sample label cell), ending on the unmasked side.
+vec3 mask_edge(vec3 a, vec3 b) {
+    for (int i = 0; i < 12; ++i) {
+        vec3 m = 0.5 * (a + b);
+        if (sample_masked(m)) a = m; else b = m;
+    }
+    return b;
+}
+#endif
 
 // The trilinear reconstruction at p from exactly fetched samples (nearest: the exact sample anyway).
 float value_exact(vec3 p) {
@@ -77,7 +90,8 @@ vec3 refine_crossing(vec3 pa, float va, vec3 pb, float vb) {
 }
 
 bool mode_begin(out RayState s, float v, vec3 p) {
-    s.hit = value_iso(p, v) >= u_iso_value;
+    s.masked_before = sample_masked(p);
+    s.hit = !s.masked_before && value_iso(p, v) >= u_iso_value;
     s.bracket = false;
     s.p = s.pb = p;
     s.v = s.vb = v;
@@ -89,6 +103,22 @@ bool mode_begin(out RayState s, float v, vec3 p) {
 // exact check and the refinement run once, after the loop (mode_end), so the loop body stays one fetch
 // and one compare (an exact check in the loop cost ~1.5x the frame on llvmpipe, even when not taken).
 bool mode_segment(inout RayState s, float v, vec3 p, float len) {
+#if LABELS
+    if (sample_masked(p)) {
+        s.p = p;
+        s.v = v;
+        s.masked_before = true;
+        return true;
+    }
+    if (s.masked_before) {  // the ray enters the domain here: above the level, that is the hit
+        s.masked_before = false;
+        if (value_iso(p, v) >= u_iso_value) {
+            s.p = mask_edge(s.p, p);
+            s.hit = true;
+            return false;
+        }
+    }
+#endif
     if (v >= u_iso_value - u_iso_margin) {
         s.pb = p;
         s.vb = v;
@@ -127,7 +157,8 @@ bool confirm_candidate(inout RayState s) {
         vec3 q = start + (k == n ? texit : float(k) * u_step) * dir;
         s.p = s.pb;
         s.pb = q;
-        if (sample_value(q) >= u_iso_value - u_iso_margin && value_exact(q) >= u_iso_value) return true;
+        if (sample_value(q) >= u_iso_value - u_iso_margin && value_exact(q) >= u_iso_value
+            && !sample_masked(q)) return true;
     }
     return false;
 }
@@ -142,9 +173,14 @@ vec4 mode_end(RayState s, float ray_length) {
         s.hit = true;
     }
     if (!s.hit) return vec4(u_background, 0.0);
+    vec3 c = u_iso_color;
+#if LABELS
+    int sg = segment_at(s.p);
+    if (sg > 0) c = segment_look(sg).rgb;  // a listed segment replaces the surface colour
+#endif
 #if SHADING
-    return vec4(shade(u_iso_color, s.p), 1.0);
+    return vec4(shade(c, s.p), 1.0);
 #else
-    return vec4(u_iso_color, 1.0);
+    return vec4(c, 1.0);
 #endif
 }

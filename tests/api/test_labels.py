@@ -124,3 +124,30 @@ def test_gradient_histogram_of_a_constant_volume_is_all_zero_in_the_first_bin(cl
     h = client.get(f"/volumes/{vid}/histogram", params={"of": "gradient", "bins": 4}).json()
     assert h["edges"] == [0.0, 0.25, 0.5, 0.75, 1.0]
     assert h["counts"] == [8, 0, 0, 0]
+
+
+def test_a_segmentation_is_drawn_and_a_hidden_segment_disappears(client):
+    import io
+
+    vid = upload_array(client, np.full((8, 8, 8), 100, np.uint8)).json()["id"]
+    lab = np.zeros((8, 8, 8), np.uint8)
+    lab[:, :, :4] = 3  # the left half (x < 3.5) is segment 3
+    lid = upload_array(client, lab, is_labels="true").json()["id"]
+    scene = {"width": 16, "height": 16, "format": "npy",
+             "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20},
+             "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.2]]}}
+
+    def frame(opacity):
+        body = {**scene, "labels": {"volume_id": lid, "segments": [
+            {"label": 3, "color": [1, 0, 0], "opacity": opacity}]}}
+        r = client.post(f"/volumes/{vid}/render", json=body)
+        assert r.status_code == 200, r.text
+        assert "labels" in r.headers["x-render-variant"]
+        return np.load(io.BytesIO(r.content))
+
+    shown, hidden = frame(0.5), frame(0.0)
+    # right = forward x up = +z x +y = -x: image columns run towards -x, so x < 3.5 is the RIGHT half
+    red = shown[8, 12]
+    assert red[0] > 0.5 and red[1] < 0.1  # the segment's colour replaces the TF's white
+    assert hidden[8, 12, 3] == 0.0  # a hidden segment (opacity 0) is gone: nothing left on that ray
+    assert hidden[8, 3, 3] > 0.5 and np.allclose(hidden[8, 3, :3], hidden[8, 3, 0])  # the rest keeps the TF

@@ -32,11 +32,25 @@ def test_clipped_modes_match_the_reference(gl, renderer, mode, what):
     if what != "crop":
         extra["clip_planes"] = PLANES
     tf = TF if mode == "composite" else {"color": TF["color"], "opacity": [[0, 0], [1000, 1]]}
-    sc = scene(width=24, height=20, camera=CAM, transfer_function=tf, sample_distance=D, background=BG,
-               mode=mode, **extra)
+    sc = scene(
+        width=24,
+        height=20,
+        camera=CAM,
+        transfer_function=tf,
+        sample_distance=D,
+        background=BG,
+        mode=mode,
+        **extra,
+    )
     img, ref = compare(gl, renderer, blob_volume(), sc, TOL[mode], what=f"{mode} {what}")
-    full = render(gl, renderer, blob_volume(), scene(width=24, height=20, camera=CAM, transfer_function=tf,
-                                                     sample_distance=D, background=BG, mode=mode))
+    full = render(
+        gl,
+        renderer,
+        blob_volume(),
+        scene(
+            width=24, height=20, camera=CAM, transfer_function=tf, sample_distance=D, background=BG, mode=mode
+        ),
+    )
     assert np.abs(img - full).max() > 0.02  # the clip changed the frame
 
 
@@ -51,10 +65,23 @@ def test_clipped_shaded_composite_on_every_data_type(gl, renderer, dtype, interp
     vol = volume(data, spacing=(1.0, 1.5, 0.8))
     top = float(data.max())
     tf = {"color": [[0, 0.2, 0.4, 1], [top, 1, 0.6, 0.1]], "opacity": [[0, 0.01], [top, 0.08]]}
-    sc = scene(width=24, height=20, camera=CAM, transfer_function=tf, sample_distance=D, background=BG,
-               shading={}, interpolation=interpolation, crop=CROP, clip_planes=PLANES[:1], preintegration=False)
+    sc = scene(
+        width=24,
+        height=20,
+        camera=CAM,
+        transfer_function=tf,
+        sample_distance=D,
+        background=BG,
+        shading={},
+        interpolation=interpolation,
+        crop=CROP,
+        clip_planes=PLANES[:1],
+        preintegration=False,
+    )
     # nearest: the value jumps at cell faces, the gradient is the trilinear one: first order, 3e-3
-    compare(gl, renderer, vol, sc, 3e-3 if interpolation == "nearest" else 2e-3, what=f"{dtype} {interpolation}")
+    compare(
+        gl, renderer, vol, sc, 3e-3 if interpolation == "nearest" else 2e-3, what=f"{dtype} {interpolation}"
+    )
 
 
 def constant(n=12):
@@ -79,8 +106,10 @@ def test_a_plane_through_the_camera_inside_the_volume(gl, renderer):
 def test_a_plane_tangent_to_a_face_and_a_crop_touching_every_face_change_nothing(gl, renderer):
     plain = const_scene(camera=CAM)
     base = render(gl, renderer, constant(), plain)
-    for extra in ({"clip_planes": [{"point": [0, 0, 0], "normal": [1, 0, 0]}]},
-                  {"crop": {"min": [0, 0, 0], "max": [11, 11, 11]}}):
+    for extra in (
+        {"clip_planes": [{"point": [0, 0, 0], "normal": [1, 0, 0]}]},
+        {"crop": {"min": [0, 0, 0], "max": [11, 11, 11]}},
+    ):
         sc = const_scene(camera=CAM, **extra)
         assert plan_variant(build_plan(sc, constant(), renderer.settings))["CLIP"] == 1
         img = render(gl, renderer, constant(), sc)
@@ -91,8 +120,13 @@ def test_a_plane_tangent_to_a_face_and_a_crop_touching_every_face_change_nothing
 def test_a_plane_parallel_to_the_rays_keeps_whole_rays(gl, renderer):
     # orthographic view along +y; the plane x = 6.3 contains the view direction: columns left of it keep
     # their whole chord (11), columns right of it have none. No pixel centre lies in the plane.
-    cam = {"position": [5.5, -20, 5.5], "target": [5.5, 0, 5.5], "up": [0, 0, 1],
-           "projection": "orthographic", "ortho_height": 16}
+    cam = {
+        "position": [5.5, -20, 5.5],
+        "target": [5.5, 0, 5.5],
+        "up": [0, 0, 1],
+        "projection": "orthographic",
+        "ortho_height": 16,
+    }
     sc = const_scene(camera=cam, clip_planes=[{"point": [6.3, 0, 0], "normal": [-1, 0, 0]}])
     img = render(gl, renderer, constant(), sc)
     ref = render_reference(constant().data, constant().geometry, sc, step=0.25)
@@ -116,8 +150,18 @@ def test_six_planes_at_once_and_a_crop_one_cell_thick(gl, renderer):
 def test_an_isosurface_cut_open_by_a_plane_shows_the_cut_face(gl, renderer):
     vol = blob_volume()
     plane = [{"point": [9.5, 14.25, 7.6], "normal": [-1, -1, -0.5]}]  # keeps the half away from the camera
-    sc = scene(width=40, height=32, camera=NEAR_CAM, transfer_function=TF, sample_distance=D, background=BG,
-               mode="isosurface", iso_value=400, shading={}, clip_planes=plane)
+    sc = scene(
+        width=40,
+        height=32,
+        camera=NEAR_CAM,
+        transfer_function=TF,
+        sample_distance=D,
+        background=BG,
+        mode="isosurface",
+        iso_value=400,
+        shading={},
+        clip_planes=plane,
+    )
     img = render(gl, renderer, vol, sc)
     ref = render_reference(vol.data, vol.geometry, sc, step=D / 4)
     hit, hit_ref = img[..., 3] > 0.5, ref[..., 3] > 0.5
@@ -125,9 +169,22 @@ def test_an_isosurface_cut_open_by_a_plane_shows_the_cut_face(gl, renderer):
     both = hit & hit_ref
     assert np.abs(img[both] - ref[both]).max() <= 2e-3
     # the cut face is hit: where the plane cuts the blob, rays enter above the level, at the plane
-    whole = render(gl, renderer, vol, scene(width=40, height=32, camera=NEAR_CAM, transfer_function=TF,
-                                            sample_distance=D, background=BG, mode="isosurface",
-                                            iso_value=400, shading={}))
+    whole = render(
+        gl,
+        renderer,
+        vol,
+        scene(
+            width=40,
+            height=32,
+            camera=NEAR_CAM,
+            transfer_function=TF,
+            sample_distance=D,
+            background=BG,
+            mode="isosurface",
+            iso_value=400,
+            shading={},
+        ),
+    )
     assert hit.sum() > 20 and np.abs(img - whole)[both].max() > 0.05
 
 
@@ -137,5 +194,7 @@ def test_scenes_without_clipping_run_todays_program(renderer):
     clipped = scene(camera=CAM, transfer_function=TF, crop=CROP)
     assert "CLIP" not in plan_variant(build_plan(plain, vol, renderer.settings))
     assert plan_variant(build_plan(clipped, vol, renderer.settings))["CLIP"] == 1
-    assert math.isclose(build_plan(plain, vol, renderer.settings).sample_distance,
-                        build_plan(clipped, vol, renderer.settings).sample_distance)
+    assert math.isclose(
+        build_plan(plain, vol, renderer.settings).sample_distance,
+        build_plan(clipped, vol, renderer.settings).sample_distance,
+    )
