@@ -37,6 +37,9 @@
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl
 #endif
+#ifndef EXACT_VALUES
+#define EXACT_VALUES 0  // 1: 8-bit data, exact trilinear values (isosurface, pre-integrated composite)
+#endif
 #ifndef PREINTEGRATION
 #define PREINTEGRATION 0  // 1: composite's pre-integrated segments (modes/composite.glsl)
 #endif

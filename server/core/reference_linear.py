@@ -36,7 +36,8 @@ def _depth(a0: np.ndarray, a1: np.ndarray, length: np.ndarray, unit_distance: fl
         mid = -np.log1p(-np.minimum(0.5 * (a0 + a1), 1.0))
     mean = np.where(np.abs(a1 - a0) > 1e-7, quotient, mid)
     mean = np.where((a0 >= 1) & (a1 >= 1), np.inf, mean)
-    return np.where(length > 0, length * mean / unit_distance, 0.0)
+    with np.errstate(invalid="ignore"):  # 0 * inf where length is 0: not used
+        return np.where(length > 0, length * mean / unit_distance, 0.0)
 
 
 def composite_linear(color, opacity, unit_distance: float, v_enter, v_exit, length,

@@ -72,7 +72,10 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
     """The #defines of a scene, normalised so that fields that do not apply do not make new programs.
     `preintegration` applies to composite's emission_absorption and absorption models only
     (modes/composite.glsl); elsewhere it is dropped. `exact_values` (8-bit data, whose texture filter is
-    ~8-bit precise) makes the linear isosurface decide with exact trilinear values (modes/isosurface.glsl)."""
+    ~8-bit precise) makes the linear isosurface decide with exact trilinear values (modes/isosurface.glsl)
+    and the pre-integrated composite integrate between exact trilinear values (common/volume.glsl: its
+    segments resolve TF features of any width, so a filter off by 0.07 data units on a 17-unit cell
+    already cost 2e-2 RMSE on 1-unit spikes, tests/gl/test_sharp_tf.py)."""
     d: Defines = {"MODE": MODES[mode], "INTERPOLATION": INTERPOLATIONS[interpolation]}
     if mode == "composite":
         d["MODEL"] = MODELS[volume_model]
@@ -80,7 +83,7 @@ def variant(mode: str, volume_model: str, interpolation: str, shading: bool,
         if preintegration and preintegration_applies(mode, volume_model):
             d["PREINTEGRATION"] = 1
     d["SHADING"] = int(shading and mode in ("composite", "isosurface"))
-    if exact_values and mode == "isosurface" and interpolation == "linear":
+    if exact_values and interpolation == "linear" and (mode == "isosurface" or d.get("PREINTEGRATION")):
         d["EXACT_VALUES"] = 1
     return d
 
@@ -91,20 +94,23 @@ def corners_variant(defines: Defines, itemsize: int) -> Defines | None:
     shaded composites (the exact gradient from 2 fetches; trapezoidal ones exact linear values too), and
     unshaded trapezoidal linear composites of 8-bit data (exact linear values, where llvmpipe's filter has
     ~8-bit weights: 15 % faster at the default step, docs/performance.md; for 16-bit data it measured
-    5-14 % slower). None for every other variant (an isosurface takes one gradient per pixel: not worth
+    5-14 % slower), and pre-integrated composites with EXACT_VALUES (the same 8 samples from 2 fetches
+    instead of 8). None for every other variant (an isosurface takes one gradient per pixel: not worth
     the memory)."""
     if defines.get("MODE") != MODES["composite"]:
         return None
-    exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and not defines.get("PREINTEGRATION")
+    exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and (
+        not defines.get("PREINTEGRATION") or bool(defines.get("EXACT_VALUES")))
     if not defines.get("SHADING") and not (itemsize == 1 and exact_values):
         return None
     return {**defines, "GRADIENT_CORNERS": 1}
 
 
 def all_variants() -> list[Defines]:
-    """Every distinct program a plan can ask for (37 of them: 20, 6 pre-integrated composites, 2 linear
-    isosurfaces with exact values for 8-bit data, and the corner-texture twins of the 6 shaded and the 3
-    unshaded trapezoidal linear composites); compiled at start-up, so a shader bug fails the boot."""
+    """Every distinct program a plan can ask for (43 of them: 20, 6 pre-integrated composites and 3 with
+    exact values for 8-bit data, 2 linear isosurfaces with exact values for 8-bit data, and the
+    corner-texture twins of the 6 shaded composites, the 3 unshaded trapezoidal linear ones and the 3
+    exact-valued pre-integrated ones); compiled at start-up, so a shader bug fails the boot."""
     seen: dict[tuple, Defines] = {}
     for mode, model, interp, shading, pre, exact in itertools.product(
         MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)

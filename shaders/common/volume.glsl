@@ -6,10 +6,11 @@
 //   linear with GRADIENT_CORNERS and without PREINTEGRATION (trapezoidal composite, when the corner
 //            texture fits the GPU budget): the exact trilinear interpolant of the cell's 8 samples from 2
 //            fetches of u_corners (below), no filter weights involved: exact for R8 too, and 12-21 %
-//            faster than the filter on 8-bit data (docs/performance.md). Not with pre-integration: its
-//            table is exact at integer values, which llvmpipe's R8 filter returns, and exact non-integer
-//            values show the table's interpolation error on thin TF spikes (0.043 in alpha,
-//            tests/gl/test_preintegration.py's spike) instead of the filter's.
+//            faster than the filter on 8-bit data (docs/performance.md).
+//   linear with PREINTEGRATION and EXACT_VALUES (8-bit data): the same exact interpolant, from the
+//            corner texture when bound, else from 8 texelFetch: the pre-integrated segments resolve TF
+//            features of any width, so the R8 filter's error (0.07 data units on a 17-unit cell) showed
+//            as 2e-2 RMSE on 1-unit spikes (tests/gl/test_sharp_tf.py).
 // The gradient is always that of the trilinear reconstruction (the contract says so whatever the
 // interpolation), in WORLD units.
 
@@ -24,7 +25,10 @@ float value_nearest(vec3 p) {
     return to_data(texelFetch(u_volume, i, 0).r);
 }
 
+// Exact trilinear values (value_trilinear): the corner texture's trapezoidal composites, and the pre-
+// integrated composite of 8-bit data (EXACT_VALUES; from the corner texture when bound, else 8 fetches).
 #define VALUE_CORNERS (GRADIENT_CORNERS && !PREINTEGRATION && INTERPOLATION == INTERP_LINEAR)
+#define VALUE_EXACT (VALUE_CORNERS || (PREINTEGRATION && EXACT_VALUES && INTERPOLATION == INTERP_LINEAR))
 
 #if GRADIENT_CORNERS
 // The corner texture (server/render/textures.py): texel (i, j, k) holds the volume's texels (i, j, k),
@@ -67,7 +71,7 @@ float value_trilinear(vec3 p) {
 float sample_value(vec3 p) {
 #if INTERPOLATION == INTERP_NEAREST
     return value_nearest(p);
-#elif VALUE_CORNERS
+#elif VALUE_EXACT
     return value_trilinear(p);
 #else
     return value_linear(p);

@@ -90,5 +90,5 @@ def test_the_corner_texture_is_chosen_by_the_binding_when_it_fits(gl, renderer):
 
 def test_variant_names_are_unique():
     names = [variant_name(d) for d in all_variants()]
-    assert len(set(names)) == len(names) == 37
+    assert len(set(names)) == len(names) == 43
     assert "mip/linear" in names and "isosurface/linear/shaded/exact-values" in names

@@ -1,7 +1,7 @@
 """Pre-integrated composite (modes/composite.glsl, server/core/preintegration.py) on analytic scenes.
 
 The scenes are ramps v = G x along the viewing axis (orthographic rays along +x, so the trilinear field
-is exactly linear along every ray and the pre-integrated segment is exact up to the table). Expected
+is exactly linear along every ray and the pre-integrated segment is exact). Expected
 pixels are closed forms integrated in float64 with 1e6 steps, and the float64 reference renderer.
 """
 
@@ -46,7 +46,8 @@ SPIKE = {"color": [[0, *C]], "opacity": [[170, 0.0], [170.125, 0.9], [170.25, 0.
 
 def test_a_thin_spike_shows_as_a_layer_with_the_right_opacity(gl, renderer):
     """A TF spike 0.25 units wide, steps changing the value by 5 units: point samples miss it (or catch
-    it on some pixels: stripes); the pre-integrated table keeps its whole optical depth on every ray."""
+    it on some pixels: stripes); the segments integrated over the TF's pieces keep its whole optical
+    depth on every ray."""
     vol = ramp()
     want = expected_along(SPIKE, 10.0, 24.0)
     assert want[3] > 0.25  # a clearly visible layer
@@ -63,10 +64,8 @@ def test_a_thin_spike_shows_as_a_layer_with_the_right_opacity(gl, renderer):
 
 @pytest.mark.parametrize("d", [0.7, 0.9, 1.1, 2.3])
 def test_last_shorter_segment_uses_its_true_length(gl, renderer, d):
-    """Rays of length 24 with d not dividing it: the last segment (24 mod d = 0.2, 0.6, 0.9, 1.0) scales
-    the table's optical depth by len / d (exact for a linear ramp) and keeps the segment's mean colour.
-    Exit-face error measured <= 5e-8 in alpha and <= 1.8e-5 in colour (the colour ramps over the last
-    segment; the mean colour is kept); the trapezoid on the same rays: 7e-5 and 6e-3."""
+    """Rays of length 24 with d not dividing it: the last segment (24 mod d = 0.2, 0.6, 0.9, 1.0) is
+    integrated with its true length (the trapezoid on the same rays is off by 7e-5 and 6e-3)."""
     tf = {"color": [[0, 0, 0, 1], [240, 1, 0.5, 0]], "opacity": [[0, 0.0], [240, 0.2]]}
     vol = ramp()
     sc = scene(width=4, height=4, camera=ALONG_X, transfer_function=tf, background=BG, sample_distance=d,
@@ -78,8 +77,8 @@ def test_last_shorter_segment_uses_its_true_length(gl, renderer, d):
 
 
 def test_step_on_integer_data_is_exact_at_and_beside_it(gl, renderer):
-    """uint8 data: table nodes are the integers, so homogeneous material at the step value (the last
-    point's opacity), one below (the ramp's limit) and one above is exactly the corrected opacity."""
+    """Homogeneous material at the step value (the last point's opacity), one below (the ramp's
+    limit) and one above is exactly the corrected opacity."""
     values = [0, 99, 100, 101, 255]
     data = np.zeros((6, 2, 5), np.uint8)
     data[:] = np.array(values, np.uint8)  # column i (x = i) holds values[i]
@@ -99,9 +98,8 @@ def test_step_on_integer_data_is_exact_at_and_beside_it(gl, renderer):
 
 
 def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
-    """int16 data over [-1000, 1400] (table cells of 9.4 units, the step at 300 is no node): rays crossing
-    the step at every sub-cell phase. Measured 2.1e-4 (the point-sampled trapezoid: 6.4e-3); bound 1e-3
-    (bilinear blending of the cell holding the step, for the segments with an end in it)."""
+    """int16 data over [-1000, 1400]: rays crossing the step at 300 at every phase between samples
+    (the point-sampled trapezoid is off by 6.4e-3; the 256-node table that came before by 2.1e-4)."""
     n = 25
     i = np.arange(n, dtype=np.float64)
     # v = -1000 + 100 x + (y - 12) * 0.37: each row of pixels crosses 300 at another phase

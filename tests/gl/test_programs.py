@@ -50,8 +50,9 @@ def test_include_rules(tmp_path):
 
 
 def test_every_variant_is_compiled_once_and_cached(renderer):
-    assert len(all_variants()) == 37  # 20, 6 pre-integrated composites, 2 isosurfaces with exact values
-    # (8-bit data), the corner-texture twins of 6 shaded and 3 unshaded trapezoidal linear composites; the
+    assert len(all_variants()) == 43  # 20, 6 + 3 pre-integrated composites, 2 isosurfaces with exact values
+    # (8-bit data), the corner-texture twins of 6 shaded, 3 unshaded trapezoidal linear and 3 exact-valued
+    # pre-integrated composites; the
     # precomputed-gradient variants are not a service setting
     assert all(d in renderer.programs for d in all_variants())  # all built when the renderer started
     d = variant("mip", "emission", "nearest", True)  # fields that do not apply are normalised away
