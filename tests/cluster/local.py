@@ -147,6 +147,7 @@ class HAProxy:
         (self.port,) = free_ports(1)
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
+        self._ids: dict[str, int] = {}
 
     def config(self, servers: dict[str, int]) -> str:
         lines, out, skipping = HAPROXY_CFG.read_text().splitlines(), [], False
@@ -155,7 +156,9 @@ class HAProxy:
             if stripped == "# servers:begin":
                 skipping = True
                 out.append(line)
-                out += [f"    server {name} 127.0.0.1:{port}" for name, port in servers.items()]
+                for name, port in servers.items():  # a fixed id per name: the ring keeps its places
+                    self._ids.setdefault(name, len(self._ids) + 1)
+                    out.append(f"    server {name} 127.0.0.1:{port} id {self._ids[name]}")
             elif stripped == "# servers:end":
                 skipping = False
             if not skipping:
