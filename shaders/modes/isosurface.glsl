@@ -110,13 +110,17 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         s.masked_before = true;
         return true;
     }
-    if (s.masked_before) {  // the ray enters the domain here: above the level, that is the hit
-        s.masked_before = false;
-        if (value_iso(p, v) >= u_iso_value) {
-            s.p = mask_edge(s.p, p);
+    if (s.masked_before) {  // the ray entered the domain since the last sample: at or above the level there,
+        s.masked_before = false;  // that entry is the hit; else a crossing is bracketed from it
+        vec3 e = mask_edge(s.p, p);
+        float ve = value_iso(e);
+        if (ve >= u_iso_value) {
+            s.p = e;
             s.hit = true;
             return false;
         }
+        s.p = e;
+        s.v = ve;
     }
 #endif
     if (v >= u_iso_value - u_iso_margin) {

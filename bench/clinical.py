@@ -1,0 +1,138 @@
+"""voxcast-bench-clinical: what crop, clip planes, gradient opacity and segmentations cost, and their error.
+
+For each scene of the benchmark's volumes (bench/scenes.py: the CT phantom and the Colin27 MRI) with a
+v2 feature, the warm frame time with the feature against the SAME scene without it (the ratio the issue
+bounds by 1.3x), and the featured frame's error against the float64 reference renderer with the same
+feature (RMSE and max over RGBA in [0, 1]). Prints a table and writes results.json and results.md.
+
+    python -m bench.clinical [--size 128] [--repeats 5] [--ref-voxel-fraction 4] [--out bench-clinical]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench.run import GLBench, errors, load_bench
+from bench.scenes import MRI_PATH, scene_of
+from server.core.reference import render_reference
+from server.volumes.model import Geometry, Volume
+
+
+def mri_segmentation(mri: Volume) -> Volume:
+    """A label volume for the MRI in its own, coarser geometry (2x the spacing, every other sample):
+    1 = bright tissue (> 100) in the patient's right half, 2 = everything above z = 30 mm (a region to
+    hide), 0 elsewhere."""
+    data = np.asarray(mri.data)[::2, ::2, ::2]
+    g = mri.geometry
+    geom = Geometry(spacing=tuple(2 * s for s in g.spacing), origin=g.origin, direction=g.direction)
+    nz, ny, nx = data.shape
+    k, j, i = np.mgrid[0:nz, 0:ny, 0:nx]
+    world = geom.index_to_world(np.stack([i, j, k], -1).reshape(-1, 3).astype(float)).reshape(nz, ny, nx, 3)
+    lab = np.zeros(data.shape, np.uint8)
+    lab[(data > 100) & (world[..., 0] > 0)] = 1
+    lab[world[..., 2] > 30] = 2
+    return Volume("bench-mri-labels", "mri labels", lab, geom)
+
+
+def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, dict]]:
+    """(name, volume, base scene body, the fields added)."""
+    out = []
+    ct = volumes["ct_phantom"]
+    nx, ny, nz = ct.dims
+    centre = ct.geometry.index_to_world(np.array([nx - 1, ny - 1, nz - 1]) / 2.0).tolist()
+    crop = {"crop": {"min": [0, 0, 0], "max": [nx - 1, 0.7 * (ny - 1), nz - 1]}}  # the "headrest" side off
+    plane = {"clip_planes": [{"point": centre, "normal": [1, 1, 0.3]}]}
+    six = {"clip_planes": [{"point": centre, "normal": n} for n in
+                           ([1, 0.1, 0], [-1, 0.2, 0.3], [0.2, 1, 0], [0, -1, 0.1], [0.1, 0, 1], [0, 0.2, -1])]}
+    six["clip_planes"] = [{"point": (np.asarray(centre) - 30 * np.asarray(p["normal"])
+                                     / np.linalg.norm(p["normal"])).tolist(), "normal": p["normal"]}
+                          for p in six["clip_planes"]]
+    gop = {"gradient_opacity": [[0, 0], [20, 0.2], [150, 1]]}
+    for base, extra, tag in (("ct_composite", crop, "crop"), ("ct_composite", plane, "clip"),
+                             ("ct_composite", six, "clip6"), ("ct_composite_shaded", crop, "crop"),
+                             ("ct_composite", gop, "gradient_opacity"),
+                             ("ct_composite_shaded", gop, "gradient_opacity"), ("ct_iso_bone", plane, "clip")):
+        if base in scenes:
+            out.append((f"{base}+{tag}", "ct_phantom", scenes[base], extra))
+    if "mri_ch2" in volumes:
+        shown = {"labels": {"volume_id": "bench-mri-labels", "segments": [
+            {"label": 1, "color": [1.0, 0.3, 0.2], "opacity": 0.3}]}}
+        masked = {"labels": {"volume_id": "bench-mri-labels", "segments": [
+            {"label": 2, "color": [0, 0, 0], "opacity": 0}]}}
+        for base, extra, tag in (("mri_composite", shown, "segment"), ("mri_composite", masked, "mask"),
+                                 ("mri_composite_shaded", shown, "segment"), ("mri_iso_skin", masked, "mask")):
+            if base in scenes:
+                out.append((f"{base}+{tag}", "mri_ch2", scenes[base], extra))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="voxcast-bench-clinical", description=__doc__.split("\n\n")[0])
+    p.add_argument("--size", type=int, default=128, help="image width and height")
+    p.add_argument("--ct-size", type=int, default=96)
+    p.add_argument("--repeats", type=int, default=5, help="timed warm frames per point (median)")
+    p.add_argument("--ref-voxel-fraction", type=float, default=4.0, help="reference step = spacing / this")
+    p.add_argument("--scenes", default="", help="comma-separated names (default: all)")
+    p.add_argument("--mri", type=Path, default=MRI_PATH)
+    p.add_argument("--out", type=Path, default=Path("bench-clinical"))
+    args = p.parse_args(argv)
+
+    _, scenes, volumes = load_bench(args.ct_size, args.mri)
+    by_name = {s.name: s.scene for s in scenes}
+    labels = mri_segmentation(volumes["mri_ch2"]) if "mri_ch2" in volumes else None
+    rows = []
+    bench = GLBench()
+    try:
+        from server.render.plan import build_plan
+
+        for name, vol_name, base, extra in feature_scenes(by_name, volumes):
+            if args.scenes and name not in args.scenes.split(","):
+                continue
+            vol = volumes[vol_name]
+            size = {"width": args.size, "height": args.size}
+            plain, featured = scene_of({**base, **size}), scene_of({**base, **size, **extra})
+            lab = labels if featured.labels is not None else None
+            times = {}
+            for key, sc in (("base", plain), ("feature", featured)):
+                plan = build_plan(sc, vol, bench.settings, lab)
+                image, _, ms = bench.frames(vol, plan, args.repeats)
+                times[key] = statistics.median(ms)
+                if key == "feature":
+                    img = image.astype(np.float64)
+                    variant = bench.gl.call(lambda ctx, plan=plan: bench.renderer.draw(vol, plan).variant)
+            t = time.perf_counter()
+            step = min(vol.geometry.spacing) / args.ref_voxel_fraction
+            ref = render_reference(vol.data, vol.geometry, featured, step=step,
+                                   labels=(lab.data, lab.geometry) if lab is not None else None)
+            err = errors(img, ref)
+            row = {"scene": name, "variant": variant, "base_ms": times["base"], "feature_ms": times["feature"],
+                   "ratio": times["feature"] / times["base"], **err,
+                   "reference_s": time.perf_counter() - t}
+            rows.append(row)
+            print(f"{name:38s} {row['base_ms']:8.1f} ms {row['feature_ms']:8.1f} ms  x{row['ratio']:.2f}  "
+                  f"rmse {row['rmse']:.2e}  max {row['max_abs']:.2e}  ({variant})", flush=True)
+        device = bench.device
+    finally:
+        bench.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta = {"size": args.size, "ct_size": args.ct_size, "repeats": args.repeats, "device": device,
+            "ref_voxel_fraction": args.ref_voxel_fraction}
+    (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    lines = [f"{args.size}x{args.size} frames on {device}; median of {args.repeats} warm frames; error against "
+             f"the reference at spacing / {args.ref_voxel_fraction:g}", "",
+             "| scene | without | with | ratio | RMSE | max abs |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    lines += [f"| {r['scene']} | {r['base_ms']:.1f} ms | {r['feature_ms']:.1f} ms | {r['ratio']:.2f} | "
+              f"{r['rmse']:.1e} | {r['max_abs']:.1e} |" for r in rows]
+    (args.out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
