@@ -15,9 +15,10 @@ from importlib import resources
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from server import __version__
-from server.api import health, metrics, pick, render, volumes, web
+from server.api import health, metrics, openapi, pick, render, volumes, web
 from server.api.auth import protect
 from server.api.errors import install_handlers
 from server.config import Settings
@@ -42,6 +43,17 @@ def load_demo(store: VolumeStore) -> None:
     geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
     data = normalize_array(loaded.data)
     store.add("demo: Colin27 T1 head (ch2)", data, geometry, volume_id=hashlib.sha256(data.data).hexdigest()[:16])
+
+
+DESCRIPTION = """Volume rendering over HTTP: upload 3D (and 4-D) volumes, query them, render them by ray casting.
+
+Conventions: lengths are world units (mm for medical data), the world frame is RAS (+x patient right, +y
+anterior, +z superior), arrays are C-ordered (nz, ny, nx). Every error is JSON `{"detail": "<message>"}`
+with the status each operation lists: 400 damaged file, 401 missing bearer token (only when the service has
+one), 404 unknown volume id, 413 over a size limit, 415 unknown format, 422 a field out of range (the message
+names it and the allowed range), 503 renderer busy or unavailable (with Retry-After when busy), 507 the
+server's disk is full. docs/api.md in the repository is the full description.
+"""
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -72,9 +84,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store.close()
         gl.stop()  # releases the renderer's GL objects, then the context
 
-    app = FastAPI(title="voxcast", version=__version__, lifespan=lifespan,
-                  description="Volume rendering over HTTP: upload 3D volumes, render them by ray casting.")
+    # FastAPIOffline: /docs (Swagger UI 5) and /redoc load their scripts from the package, not a CDN, so they
+    # work on a machine without internet access; the files are served at /static-offline-docs
+    app = FastAPIOffline(title="voxcast", version=__version__, lifespan=lifespan, description=DESCRIPTION)
     install_handlers(app)
+    openapi.install(app)  # the document with voxcast's own 422 body
     app.state.metrics = metrics.Metrics()
     app.include_router(health.router)
     # the API and /metrics ask for VOXCAST_TOKEN when it is set; /healthz, the page and /docs stay open

@@ -42,7 +42,7 @@ class Crop(BaseModel):
 
 
 class ClipPlane(BaseModel):
-    point: Vec3
+    point: Vec3 = Field(description="a world point [x, y, z] on the plane")
     normal: Vec3 = Field(..., description="non-zero, any length; the kept side is (p - point) . normal >= 0")
 
     @model_validator(mode="after")
@@ -56,8 +56,9 @@ class ClipPlane(BaseModel):
 
 
 class Segment(BaseModel):
-    label: int
-    color: tuple[Unit, Unit, Unit] = (1.0, 1.0, 1.0)
+    label: int = Field(description="the integer label this segment applies to (distinct within the list)")
+    color: tuple[Unit, Unit, Unit] = Field((1.0, 1.0, 1.0), description="linear RGB in [0, 1]: replaces the TF "
+                                           "colour of the segment's points (composite, isosurface)")
     opacity: Unit = Field(1.0, description="0 masks the segment's points out of the domain")
 
     def to_core(self) -> core.Segment:
@@ -65,9 +66,12 @@ class Segment(BaseModel):
 
 
 class Labels(BaseModel):
-    volume_id: str
-    segments: list[Segment] = Field(..., min_length=1, max_length=MAX_SEGMENTS)
-    frame: Annotated[int, Field(ge=0)] = 0
+    volume_id: str = Field(description="the uploaded label volume (integer dtype), in its own geometry; 404 "
+                           "when unknown")
+    segments: list[Segment] = Field(..., min_length=1, max_length=MAX_SEGMENTS, description=(
+        f"1 to {MAX_SEGMENTS} segments with distinct labels; unlisted labels keep the transfer function"))
+    frame: Annotated[int, Field(ge=0)] = Field(0, description="a 4-D label volume's frame (default 0); 422 "
+                                               "outside [0, frames - 1]")
 
     @model_validator(mode="after")
     def _check(self):
@@ -94,12 +98,16 @@ def check_gradient_opacity(points) -> None:
 
 
 class PickResult(BaseModel):
-    hit: bool
-    world: Vec3 | None = None
-    distance: float | None = None
-    value: float | None = None
-    label: float | None = None
+    hit: bool = Field(description="whether the ray found a point (composite: 1 - T reaches 0.5; isosurface: the "
+                      "hit; mip / minip: the first point where v equals the extreme; average: never)")
+    world: Vec3 | None = Field(None, description="the point, world [x, y, z]; null when not hit")
+    distance: float | None = Field(None, description="world distance from the ray's origin (off by at most the "
+                                   "sample distance); null when not hit")
+    value: float | None = Field(None, description="the value there with the scene's interpolation; null when "
+                                "not hit")
+    label: float | None = Field(None, description="the label volume's raw value there when the scene has "
+                                "labels; else null")
 
 
 class Picks(BaseModel):
-    picks: list[PickResult]
+    picks: list[PickResult] = Field(description="one per asked image point, in order")

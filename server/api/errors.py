@@ -23,13 +23,18 @@ SPOOL_FULL = ("the server's disk is full while receiving the request body; nothi
 DISK_FULL_MESSAGE = "the server's disk is full; nothing was stored (free space or delete volumes)"
 
 
-def _disk_full(exc: BaseException | None) -> bool:
-    """Whether the exception is, or was caused by, a full disk (the body's spooling to a temporary file)."""
+def _caused_by(exc: BaseException | None, test) -> bool:
+    """Whether the exception, or one in its chain of causes, passes `test`."""
     while exc is not None:
-        if isinstance(exc, OSError) and exc.errno in DISK_FULL:
+        if test(exc):
             return True
         exc = exc.__cause__ or exc.__context__
     return False
+
+
+def _disk_full(exc: BaseException | None) -> bool:
+    """Whether the exception is, or was caused by, a full disk (the body's spooling to a temporary file)."""
+    return _caused_by(exc, lambda e: isinstance(e, OSError) and e.errno in DISK_FULL)
 
 log = logging.getLogger("voxcast")
 
@@ -85,6 +90,9 @@ def install_handlers(app: FastAPI) -> None:
     async def _http(_: Request, exc: StarletteHTTPException):
         if _disk_full(exc):  # FastAPI answers 400 for any failure parsing a form, a full disk included
             return error_response(InsufficientStorage(SPOOL_FULL))
+        if _caused_by(exc, lambda e: isinstance(e, UnicodeDecodeError)):
+            # a JSON body that is not even UTF-8: FastAPI says 400, the contract says 422 for invalid JSON
+            return JSONResponse({"detail": "the body is not valid JSON: it is not UTF-8 text"}, status_code=422)
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
 

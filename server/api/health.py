@@ -8,16 +8,39 @@ for a store outage it cannot fix).
 
 from __future__ import annotations
 
+from typing import Literal
+
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
 
 from server.api.deps import GLDep
 
 router = APIRouter(tags=["health"])
 
 
+class Healthy(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    status: Literal["ok"] = Field(description="the GL context is up")
+    gl_renderer: str = Field(description="GL_RENDERER of the context (llvmpipe, or the GPU's name)")
+    gl_version: str = Field(description="GL_VERSION of the context")
+    gl_restarts: int = Field(description="extension: GL contexts rebuilt after faults since start")
+    render_queue_size: int = Field(description="extension: renders a client may have in flight before 503s")
+
+
+class Unhealthy(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    status: Literal["degraded", "unavailable"] = Field(description="degraded: the GL context is being rebuilt "
+                                                       "after a fault; unavailable: there is none")
+    detail: str = Field(description="why")
+
+
 @router.get("/healthz", summary="Service health, the GL renderer in use and the store",
-            responses={503: {"description": "degraded or unavailable renderer; `detail` says why"}})
+            responses={200: {"model": Healthy, "description": "the renderer is up"},
+                       503: {"model": Unhealthy, "description": "degraded or unavailable renderer; `detail` "
+                             "says why"}})
 async def healthz(gl: GLDep, request: Request):
     status, store = gl.status, request.app.state.store.status()
     if status == "ok":

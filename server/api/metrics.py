@@ -14,6 +14,8 @@ from prometheus_client import (
     generate_latest,
 )
 
+from server.api.schemas import error_responses
+
 router = APIRouter(tags=["metrics"])
 
 
@@ -46,7 +48,8 @@ class Metrics:
 
 
 @router.get("/metrics", summary="Prometheus metrics", response_class=Response,
-            responses={200: {"content": {"text/plain": {}}}})
+            responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"},
+                       **error_responses(401)})
 async def metrics(request: Request):
     m: Metrics = request.app.state.metrics
     state = request.app.state

@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from server.api.deps import SettingsDep, StoreDep
 from server.api.domain_schemas import Picks
-from server.api.schemas import PickRequest
+from server.api.schemas import PickRequest, error_responses
 from server.core.domain import check_domain
 from server.core.pick import pick
 from server.render.plan import default_sample_distance
@@ -21,7 +21,8 @@ router = APIRouter(tags=["render"])
 
 
 @router.post("/volumes/{volume_id}/pick", response_model=Picks,
-             summary="The world point, value and label under image points of a scene (v2)")
+             summary="The world point, value and label under image points of a scene (v2)",
+             responses=error_responses(401, 404, 413, 422))
 async def pick_points(volume_id: str, body: PickRequest, store: StoreDep, settings: SettingsDep):
     scene = body.scene.to_core()
     volume = (await run_in_threadpool(store.get, volume_id)).at_frame(scene.frame)  # may fetch it (object store)

@@ -14,7 +14,7 @@ import time
 from fastapi import APIRouter, Request, Response
 
 from server.api.encode import encode
-from server.api.schemas import Scene
+from server.api.schemas import Scene, error_responses
 from server.core.domain import check_domain
 from server.errors import RendererUnavailable
 from server.render.plan import build_plan
@@ -33,6 +33,7 @@ router = APIRouter(tags=["render"])
             "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), ETag",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
+        **error_responses(401, 404, 413, 422, 503),
     },
 )
 async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:

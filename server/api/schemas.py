@@ -27,10 +27,39 @@ Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
+class ErrorBody(BaseModel):
+    """Every error answer's body."""
+
+    detail: str = Field(description="what was wrong, naming the field and the allowed range, so that a person "
+                        "can act on it")
+
+
+ERROR_MEANINGS = {
+    400: "the file is damaged, truncated or not the format its name says (or the multipart body is malformed)",
+    401: "the service has a token (VOXCAST_TOKEN) and the request lacks `Authorization: Bearer <token>`",
+    404: "no volume with that id (GET /volumes lists them)",
+    413: "over a size limit: the request body (VOXCAST_MAX_UPLOAD_BYTES), the stored volume "
+    "(VOXCAST_MAX_VOLUME_BYTES) or the GPU budget; the message names the limit",
+    415: "the file's extension names no supported format (and its content is not DICOM), or a DICOM "
+    "transfer syntax no installed decoder reads",
+    422: "a field is missing or out of range; the message names the field and the allowed range",
+    503: "the renderer is busy (the render queue is full; Retry-After says when to try again) or unavailable",
+    507: "the server's disk is full; nothing was stored",
+}
+
+
+def error_responses(*codes: int) -> dict[int, dict]:
+    """OpenAPI `responses` for the error statuses an operation can return, each with the real body."""
+    return {code: {"model": ErrorBody, "description": ERROR_MEANINGS[code]} for code in codes}
+
+
 class SegmentInfo(BaseModel):
-    label: int
-    name: str | None = None
-    color: tuple[float, float, float] | None = None
+    """One segment of a label volume."""
+
+    label: int = Field(description="the integer label value of the segment's samples")
+    name: str | None = Field(None, description="the name the file gives it (.seg.nrrd), else null")
+    color: tuple[float, float, float] | None = Field(None, description="the colour the file gives it (linear "
+                                                     "RGB in [0, 1]), else null")
 
 
 FrameField = Annotated[int, Field(ge=0, description="which frame of a 4-D volume (0 for 3-D volumes); 422 "
@@ -52,6 +81,11 @@ class VolumeInfo(BaseModel):
     frames: int = Field(1, description="frames of a 4-D volume (1 for a 3-D volume); `frame` picks one")
     frame_interval_s: float | None = Field(None, description="seconds between frames, null when the file "
                                            "does not say (and for 3-D volumes)")
+    gpu_resident: bool = Field(False, description="extension: whether a texture of the volume is on the GPU "
+                               "now; when false, the next render first uploads it (seconds for a large "
+                               "volume), so a client may say so while it waits")
+    gpu_frames: list[int] = Field([], description="extension: the frames whose textures are on the GPU now "
+                                  "(a frame not listed is uploaded by the render that asks for it)")
     is_labels: bool = Field(False, description="a label volume (segmentation): integer labels per sample")
     segments: list[SegmentInfo] | None = Field(
         None, description="a label volume's segments: those its file names (.seg.nrrd), else one per "
@@ -79,12 +113,19 @@ class ProbeResult(BaseModel):
 
 
 class Camera(BaseModel):
-    position: Vec3
-    target: Vec3
-    up: Vec3 = (0.0, 0.0, 1.0)
-    projection: Literal["perspective", "orthographic"] = "perspective"
-    fov_deg: Annotated[float, Field(gt=0.0, lt=180.0, allow_inf_nan=False)] = 30.0
-    ortho_height: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
+    """The camera: forward = normalize(target - position), right = normalize(forward x up), true_up = right x
+    forward; pixels are square, row 0 at the top."""
+
+    position: Vec3 = Field(description="the eye, world [x, y, z]; rays start here (no near clipping)")
+    target: Vec3 = Field(description="the point looked at, world [x, y, z]; must differ from position")
+    up: Vec3 = Field((0.0, 0.0, 1.0), description="the image's up direction, world; not parallel to "
+                     "target - position")
+    projection: Literal["perspective", "orthographic"] = Field("perspective", description="perspective rays "
+                                                               "from the eye, or parallel rays along forward")
+    fov_deg: Annotated[float, Field(gt=0.0, lt=180.0, allow_inf_nan=False)] = Field(
+        30.0, description="perspective: the vertical field of view in degrees, in (0, 180)")
+    ortho_height: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
+        None, description="orthographic (required there): the image's height in world units, > 0")
 
     @model_validator(mode="after")
     def _check(self):
@@ -113,9 +154,16 @@ def _check_sorted(points, name: str) -> None:
 
 
 class TransferFunction(BaseModel):
-    color: list[tuple[Finite, Unit, Unit, Unit]] = Field(..., min_length=1, max_length=4096)
-    opacity: list[tuple[Finite, Unit]] = Field(..., min_length=1, max_length=4096)
-    unit_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+    """Piecewise-linear colour and opacity over data values (constant beyond the end points; at a repeated
+    value a step, taking the last point's value there)."""
+
+    color: list[tuple[Finite, Unit, Unit, Unit]] = Field(..., min_length=1, max_length=4096, description=(
+        "1 to 4096 points [value, r, g, b] in non-decreasing value order; colours linear RGB in [0, 1]"))
+    opacity: list[tuple[Finite, Unit]] = Field(..., min_length=1, max_length=4096, description=(
+        "1 to 4096 points [value, alpha] in non-decreasing value order; alpha in [0, 1] is the opacity of a "
+        "path of length unit_distance through material of that value"))
+    unit_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = Field(
+        1.0, description="world length the alphas refer to, > 0: extinction = -ln(1 - alpha) / unit_distance")
 
     @model_validator(mode="after")
     def _check(self):
@@ -129,10 +177,14 @@ class TransferFunction(BaseModel):
 
 
 class Shading(BaseModel):
-    ambient: Unit = 0.2
-    diffuse: Unit = 0.7
-    specular: Unit = 0.2
-    shininess: Annotated[float, Field(ge=1.0, le=256.0, allow_inf_nan=False)] = 20.0
+    """Phong shading with a headlight (or `light`): min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess,
+    1) per channel; N = -grad v / |grad v| of the trilinear reconstruction."""
+
+    ambient: Unit = Field(0.2, description="in [0, 1]")
+    diffuse: Unit = Field(0.7, description="in [0, 1]")
+    specular: Unit = Field(0.2, description="in [0, 1] (white specular)")
+    shininess: Annotated[float, Field(ge=1.0, le=256.0, allow_inf_nan=False)] = Field(
+        20.0, description="the specular exponent, in [1, 256]")
 
     def to_core(self) -> core.Shading:
         return core.Shading(self.ambient, self.diffuse, self.specular, self.shininess)
@@ -143,21 +195,38 @@ ImageFormat = Literal["png", "jpeg", "webp", "npy"]
 
 
 class Scene(BaseModel):
+    """A render request: one frame of a volume (POST /volumes/{id}/render). Fields left out take the
+    defaults; extensions are marked as such."""
+
     model_config = ConfigDict(extra="ignore")
 
-    width: Annotated[int, Field(ge=1, le=4096)] = 512
-    height: Annotated[int, Field(ge=1, le=4096)] = 512
-    camera: Camera
-    transfer_function: TransferFunction
-    mode: Mode = "composite"
-    volume_model: VolumeModel = "emission_absorption"
-    interpolation: Interpolation = "linear"
-    sample_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
-    shading: Shading | None = None
-    iso_value: Finite | None = None
-    samples_per_pixel: Annotated[int, Field(ge=1, le=64)] = 1
-    background: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
-    format: ImageFormat = "png"
+    width: Annotated[int, Field(ge=1, le=4096)] = Field(512, description="image width in pixels, in [1, 4096] "
+                                                        "(and width * height <= VOXCAST_MAX_IMAGE_PIXELS)")
+    height: Annotated[int, Field(ge=1, le=4096)] = Field(512, description="image height in pixels, in [1, 4096]")
+    camera: Camera = Field(description="required: where the rays come from")
+    transfer_function: TransferFunction = Field(description="required: colour and opacity of data values")
+    mode: Mode = Field("composite", description="composite (emission-absorption integral), mip / minip "
+                       "(max / min along the ray), average (length-weighted mean) or isosurface (first point "
+                       "with v >= iso_value)")
+    volume_model: VolumeModel = Field("emission_absorption", description="composite only: emission_absorption, "
+                                      "emission (pixel = min(background + integral c sigma, 1)) or absorption "
+                                      "(pixel = T_end * background)")
+    interpolation: Interpolation = Field("linear", description="reconstruction between samples: trilinear, or "
+                                         "the nearest sample")
+    sample_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
+        None, description="world distance between samples along a ray, > 0; null = the service's default "
+        "(min(spacing) / 2); never changed by the service (422 when a ray would need too many)")
+    shading: Shading | None = Field(None, description="null (unshaded) or Phong shading of composite samples "
+                                    "and isosurface hits")
+    iso_value: Finite | None = Field(None, description="isosurface mode (required there): the data value of "
+                                     "the surface")
+    samples_per_pixel: Annotated[int, Field(ge=1, le=64)] = Field(
+        1, description="rays per pixel in [1, 64], in a deterministic pattern inside the pixel; the pixel is "
+        "their mean")
+    background: tuple[Unit, Unit, Unit] = Field((0.0, 0.0, 0.0), description="linear RGB in [0, 1] behind "
+                                                "the volume")
+    format: ImageFormat = Field("png", description="png (8-bit RGB), jpeg, webp, or npy: float32 (height, "
+                                "width, 4) linear RGB + alpha")
     jpeg_quality: Annotated[int, Field(ge=1, le=100, description="extension: jpeg/webp encoder quality")] = 90
     preintegration: bool | None = Field(
         default=None,
@@ -231,7 +300,7 @@ class Scene(BaseModel):
 
 
 class PickRequest(BaseModel):
-    scene: Scene
+    scene: Scene = Field(description="the scene whose rays are picked (its camera, TF, mode, domain, frame)")
     pixels: list[tuple[Finite, Finite]] = Field(
         ..., min_length=1, max_length=MAX_PICK_POINTS,
         description="image points [col, row] in pixel units; [0.5, 0.5] is the top-left pixel's centre")

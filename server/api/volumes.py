@@ -12,8 +12,8 @@ from fastapi import APIRouter, File, Form, Query, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
-from server.api.deps import SettingsDep, StoreDep
-from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo
+from server.api.deps import GLDep, SettingsDep, StoreDep
+from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo, error_responses
 from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
 from server.volumes import gradient, labels, queries, reslice
 from server.volumes.model import normalize_array, validate_geometry
@@ -78,7 +78,8 @@ MAX_FILE_PARTS = 20_000  # a DICOM folder sent as file parts (as many as a .zip 
 
 
 @router.post("", status_code=201, response_model=VolumeInfo, summary="Upload a volume",
-             form_limits={"max_files": MAX_FILE_PARTS})
+             form_limits={"max_files": MAX_FILE_PARTS},
+             responses=error_responses(400, 401, 413, 415, 422, 507))
 async def upload_volume(
     store: StoreDep,
     settings: SettingsDep,
@@ -87,7 +88,7 @@ async def upload_volume(
         f"(up to {MAX_FILE_PARTS}) are one DICOM series, such as a folder, whatever the files are named: DICOM "
         "is recognised by its content and other files among them are skipped. A single file whose extension "
         "names no format is read as DICOM when its content is DICOM."))],
-    name: FormStr = None,
+    name: Annotated[str | None, Form(description="the volume's name (default: from the file)")] = None,
     spacing: Annotated[str | None, Form(description="JSON [dx, dy, dz] (formats without geometry)")] = None,
     origin: Annotated[str | None, Form(description="JSON [x, y, z]")] = None,
     direction: Annotated[str | None, Form(description="JSON 3x3, rows; columns are the i, j, k axes")] = None,
@@ -111,28 +112,39 @@ async def upload_volume(
     return volume.info()
 
 
-@router.get("", response_model=list[VolumeInfo], summary="List stored volumes")
-async def list_volumes(store: StoreDep):
-    return await run_in_threadpool(store.infos)
+@router.get("", response_model=list[VolumeInfo], summary="List stored volumes (in upload order)",
+            responses=error_responses(401))
+async def list_volumes(store: StoreDep, gl: GLDep):
+    return [_with_gpu(info, gl) for info in await run_in_threadpool(store.infos)]
 
 
-@router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata")
-async def get_volume(volume_id: str, store: StoreDep):
-    return (await run_in_threadpool(store.get, volume_id)).info()
+@router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata",
+            responses=error_responses(401, 404))
+async def get_volume(volume_id: str, store: StoreDep, gl: GLDep):
+    return _with_gpu((await run_in_threadpool(store.get, volume_id)).info(), gl)
 
 
-@router.delete("/{volume_id}", status_code=204, summary="Delete a volume (memory, GPU and disk)")
+def _with_gpu(info: dict, gl) -> dict:
+    """The metadata, with which frames are on the GPU now (the renderer's thread-safe snapshot)."""
+    renderer = gl.state
+    frames = renderer.textures.resident_frames(info["id"]) if renderer is not None else []
+    return {**info, "gpu_resident": bool(frames), "gpu_frames": frames}
+
+
+@router.delete("/{volume_id}", status_code=204, summary="Delete a volume (memory, GPU and disk)",
+               responses={204: {"description": "deleted"}, **error_responses(401, 404)})
 async def delete_volume(volume_id: str, store: StoreDep):
     await run_in_threadpool(store.delete, volume_id)
     return Response(status_code=204)
 
 
 @router.get("/{volume_id}/histogram", response_model=Histogram,
-            summary="Histogram over the value range, or of the gradient magnitude (of=gradient)")
+            summary="Histogram over the value range, or of the gradient magnitude (of=gradient)",
+            responses=error_responses(401, 404, 422))
 async def get_histogram(
     volume_id: str,
     store: StoreDep,
-    bins: Annotated[int, Query(ge=1, le=65536)] = 256,
+    bins: Annotated[int, Query(ge=1, le=65536, description="number of bins, in [1, 65536]")] = 256,
     of: Annotated[Literal["value", "gradient"], Query(
         description="extension: 'gradient' histograms |grad v| (data units per world unit, the gradient of "
         "the trilinear reconstruction at every cell's centre) over [0, its maximum]")] = "value",
@@ -144,7 +156,8 @@ async def get_histogram(
     return await run_in_threadpool(queries.histogram, volume, bins)
 
 
-@router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points")
+@router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points",
+             responses=error_responses(401, 404, 413, 422))
 async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
     volume = (await run_in_threadpool(store.get, volume_id)).at_frame(body.frame)
     values = await run_in_threadpool(queries.probe, volume, body.points, body.interpolation)
@@ -155,12 +168,14 @@ async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
     "/{volume_id}/slice",
     summary="One index-aligned slice as PNG, with window/level",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}, "description": "8-bit PNG (grey, or RGB with a threshold)"}},
+    responses={200: {"content": {"image/png": {}}, "description": "8-bit PNG (grey, or RGB with a threshold)"},
+               **error_responses(401, 404, 422)},
 )
 async def get_slice(
     volume_id: str,
     store: StoreDep,
-    axis: Literal["i", "j", "k"] = "k",
+    axis: Annotated[Literal["i", "j", "k"], Query(description="the index axis the slice is normal to: k -> "
+                    "rows j, columns i; j -> rows k, columns i; i -> rows k, columns j; row 0 is index 0")] = "k",
     index: Annotated[int | None, Query(description="slice index; default the middle one")] = None,
     window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
     level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
@@ -202,7 +217,8 @@ RESLICE_HEADERS = {
     ),
     response_class=Response,
     responses={200: {"content": {"image/png": {}}, "headers": RESLICE_HEADERS,
-                     "description": "8-bit PNG (grey, or RGB with a threshold), row 0 at the top"}},
+                     "description": "8-bit PNG (grey, or RGB with a threshold), row 0 at the top"},
+               **error_responses(401, 404, 422)},
 )
 async def get_reslice(
     volume_id: str,

@@ -108,6 +108,8 @@ class TextureCache:
         self._lock = threading.Lock()  # only _pending is touched from other threads
         # (label volume id, frame, listed labels) -> (segment-index texture, bytes), least recent first
         self._segments: OrderedDict[tuple, tuple[moderngl.Texture3D, int]] = OrderedDict()
+        # what is resident, as a snapshot other threads may read (replaced whole, never mutated)
+        self.resident: frozenset[tuple[str, int]] = frozenset()
 
     @property
     def bytes_used(self) -> int:
@@ -145,7 +147,14 @@ class TextureCache:
 
     def __contains__(self, volume_id: str) -> bool:
         """Whether any frame of the volume is resident."""
-        return any(vid == volume_id for vid, _ in list(self._textures))
+        return any(vid == volume_id for vid, _ in self.resident)
+
+    def resident_frames(self, volume_id: str) -> list[int]:
+        """Thread-safe: the frames of the volume whose textures are on the GPU now."""
+        return sorted(f for vid, f in self.resident if vid == volume_id)
+
+    def _publish(self) -> None:
+        self.resident = frozenset(self._textures)
 
     def get(self, volume: Volume) -> VolumeTexture:
         self.drain_releases()
@@ -159,12 +168,14 @@ class TextureCache:
             self._evict_oldest("")
         tex = self._upload(volume)
         self._textures[key] = tex
+        self._publish()
         return tex
 
     def _evict_oldest(self, why: str) -> None:
         key = next(iter(self._textures))
         log.info("GPU budget: evicting volume %s frame %d%s", key[0], key[1], why)
         self._textures.pop(key).release()
+        self._publish()
 
     def bricks(self, volume: Volume) -> BrickSet:
         """The volume's brick grids (computed and uploaded once, on first use)."""
@@ -230,6 +241,7 @@ class TextureCache:
             self._textures.pop(key).release()
         for key in [k for k in self._segments if k[0] == volume_id]:
             self._segments.pop(key)[0].release()
+        self._publish()
 
     def schedule_release(self, volume_id: str) -> None:
         """Thread-safe: mark a volume's texture for release at the GL thread's next chance."""
@@ -247,6 +259,7 @@ class TextureCache:
             self._textures.popitem()[1].release()
         while self._segments:
             self._segments.popitem()[1][0].release()
+        self._publish()
 
 
 def corner_texels(slab: np.ndarray) -> np.ndarray:

@@ -123,3 +123,26 @@ def test_render_draws_the_frame_asked_for(client):
         assert np.abs(frames[a] - frames[b])[..., :3].max() > 0.2
     bad = client.post(f"/volumes/{vid}/render", json={**scene, "frame": FRAMES})
     assert bad.status_code == 422 and "frame" in bad.json()["detail"]
+
+
+@pytest.mark.gl
+def test_metadata_says_which_frames_are_on_the_gpu(settings):
+    """gpu_resident / gpu_frames: what a client reads to say "uploading to the GPU" before a slow first frame."""
+    settings = settings.model_copy(update={"gpu_budget_bytes": 1300})  # 2 frames of 480 bytes and their brick grids
+    scene = {"width": 4, "height": 4, "format": "npy", "mode": "mip",
+             "camera": {"position": [2.5, 2, 30], "target": [2.5, 2, 0], "up": [0, 1, 0],
+                        "projection": "orthographic", "ortho_height": 8.0},
+             "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 1]]}}  # fmt: skip
+    with TestClient(create_app(settings)) as client:
+        vid = upload_array(client, series().astype(np.float32)).json()["id"]
+        meta = client.get(f"/volumes/{vid}").json()
+        assert meta["gpu_resident"] is False and meta["gpu_frames"] == []
+        for f in (0, 2):
+            assert client.post(f"/volumes/{vid}/render", json={**scene, "frame": f}).status_code == 200
+        meta = client.get(f"/volumes/{vid}").json()
+        assert meta["gpu_resident"] is True and meta["gpu_frames"] == [0, 2]
+        assert [v["gpu_frames"] for v in client.get("/volumes").json()] == [[0, 2]]
+        for f in (1, 3):  # over the budget: the least recently used frames go
+            assert client.post(f"/volumes/{vid}/render", json={**scene, "frame": f}).status_code == 200
+        frames = client.get(f"/volumes/{vid}").json()["gpu_frames"]
+        assert 3 in frames and 0 not in frames

@@ -1,4 +1,5 @@
-"""Schemathesis against the service's own OpenAPI document: no input the schema admits gives a 5xx.
+"""Schemathesis against the service's own OpenAPI document: no input the schema admits gives a 5xx, and
+every answer is one the document lists for that operation, with its content type and body schema.
 
 Runs against a real `voxcast serve` process (the lifespan, the GL thread and the middleware included),
 seeded and bounded so that it takes well under two minutes on two cores.
@@ -11,7 +12,14 @@ import numpy as np
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
+from schemathesis.checks import (
+    content_type_conformance,
+    not_a_server_error,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
 from server.config import Settings
 from server.main import create_app
@@ -41,5 +49,5 @@ schema = schemathesis.openapi.from_dict(create_app(Settings(demo_volume=False)).
 def test_no_server_errors(case, service):
     if "volume_id" in (case.path_parameters or {}) and case.path_parameters["volume_id"].startswith("a"):
         case.path_parameters["volume_id"] = service.seed_id  # half the cases reach a real volume
-    case.call_and_validate(base_url=service.url, checks=[not_a_server_error], timeout=60)
+    case.call_and_validate(base_url=service.url, checks=CHECKS, timeout=60)
     assert httpx.get(service.url + "/healthz").json()["status"] == "ok"
