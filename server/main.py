@@ -88,7 +88,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # work on a machine without internet access; the files are served at /static-offline-docs
     app = FastAPIOffline(title="voxcast", version=__version__, lifespan=lifespan, description=DESCRIPTION)
     install_handlers(app)
-    openapi.install(app)  # the document with voxcast's own 422 body
+    openapi.install(app, token_required=bool(settings.token))  # voxcast's own 422 body; 401 with a token
     app.state.metrics = metrics.Metrics()
     app.include_router(health.router)
     # the API and /metrics ask for VOXCAST_TOKEN when it is set; /healthz, the page and /docs stay open

@@ -27,14 +27,28 @@ class Healthy(BaseModel):
     gl_version: str = Field(description="GL_VERSION of the context")
     gl_restarts: int = Field(description="extension: GL contexts rebuilt after faults since start")
     render_queue_size: int = Field(description="extension: renders a client may have in flight before 503s")
+    store: dict = Field(description="extension: the volume store's backend and whether it can be reached")
 
 
 class Unhealthy(BaseModel):
     model_config = ConfigDict(extra="allow")
 
-    status: Literal["degraded", "unavailable"] = Field(description="degraded: the GL context is being rebuilt "
-                                                       "after a fault; unavailable: there is none")
+    status: str = Field(description="degraded: the GL context is being rebuilt after a fault; unavailable: "
+                        "there is none")
     detail: str = Field(description="why")
+
+
+class Ready(BaseModel):
+    status: Literal["ready"] = Field(description="renderer up and store reachable")
+
+
+class NotReady(BaseModel):
+    status: Literal["not ready"] = Field(description="the service should get no traffic now")
+    detail: str = Field(description="which part is not ready, and why")
+
+
+class Alive(BaseModel):
+    status: Literal["alive"] = Field(description="the process answers")
 
 
 @router.get("/healthz", summary="Service health, the GL renderer in use and the store",
@@ -52,7 +66,9 @@ async def healthz(gl: GLDep, request: Request):
 
 
 @router.get("/readyz", summary="Ready for traffic: renderer up and store reachable",
-            responses={503: {"description": "not ready; `detail` says which part is not"}})
+            responses={200: {"model": Ready, "description": "ready"},
+                       503: {"model": NotReady, "description": "not ready (with Retry-After); `detail` says "
+                             "which part is not"}})
 async def readyz(gl: GLDep, request: Request):
     store = request.app.state.store.status()
     faults = []
@@ -66,6 +82,6 @@ async def readyz(gl: GLDep, request: Request):
     return {"status": "ready"}
 
 
-@router.get("/livez", summary="The process answers")
+@router.get("/livez", summary="The process answers", responses={200: {"model": Alive, "description": "alive"}})
 async def livez():
     return {"status": "alive"}

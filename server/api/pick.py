@@ -22,7 +22,7 @@ router = APIRouter(tags=["render"])
 
 @router.post("/volumes/{volume_id}/pick", response_model=Picks,
              summary="The world point, value and label under image points of a scene (v2)",
-             responses=error_responses(401, 404, 413, 422))
+             responses=error_responses(401, 404, 413, 422, 503))
 async def pick_points(volume_id: str, body: PickRequest, store: StoreDep, settings: SettingsDep):
     scene = body.scene.to_core()
     volume = (await run_in_threadpool(store.get, volume_id)).at_frame(scene.frame)  # may fetch it (object store)

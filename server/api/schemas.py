@@ -43,7 +43,8 @@ ERROR_MEANINGS = {
     415: "the file's extension names no supported format (and its content is not DICOM), or a DICOM "
     "transfer syntax no installed decoder reads",
     422: "a field is missing or out of range; the message names the field and the allowed range",
-    503: "the renderer is busy (the render queue is full; Retry-After says when to try again) or unavailable",
+    503: "the renderer is busy (the render queue is full; Retry-After says when to try again) or unavailable, "
+    "or the volume store (an object store shared by replicas) cannot be reached",
     507: "the server's disk is full; nothing was stored",
 }
 

@@ -79,7 +79,7 @@ MAX_FILE_PARTS = 20_000  # a DICOM folder sent as file parts (as many as a .zip 
 
 @router.post("", status_code=201, response_model=VolumeInfo, summary="Upload a volume",
              form_limits={"max_files": MAX_FILE_PARTS},
-             responses=error_responses(400, 401, 413, 415, 422, 507))
+             responses=error_responses(400, 401, 413, 415, 422, 503, 507))
 async def upload_volume(
     store: StoreDep,
     settings: SettingsDep,
@@ -113,13 +113,13 @@ async def upload_volume(
 
 
 @router.get("", response_model=list[VolumeInfo], summary="List stored volumes (in upload order)",
-            responses=error_responses(401))
+            responses=error_responses(401, 503))
 async def list_volumes(store: StoreDep, gl: GLDep):
     return [_with_gpu(info, gl) for info in await run_in_threadpool(store.infos)]
 
 
 @router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata",
-            responses=error_responses(401, 404))
+            responses=error_responses(401, 404, 503))
 async def get_volume(volume_id: str, store: StoreDep, gl: GLDep):
     return _with_gpu((await run_in_threadpool(store.get, volume_id)).info(), gl)
 
@@ -132,7 +132,7 @@ def _with_gpu(info: dict, gl) -> dict:
 
 
 @router.delete("/{volume_id}", status_code=204, summary="Delete a volume (memory, GPU and disk)",
-               responses={204: {"description": "deleted"}, **error_responses(401, 404)})
+               responses={204: {"description": "deleted"}, **error_responses(401, 404, 503)})
 async def delete_volume(volume_id: str, store: StoreDep):
     await run_in_threadpool(store.delete, volume_id)
     return Response(status_code=204)
@@ -140,7 +140,7 @@ async def delete_volume(volume_id: str, store: StoreDep):
 
 @router.get("/{volume_id}/histogram", response_model=Histogram,
             summary="Histogram over the value range, or of the gradient magnitude (of=gradient)",
-            responses=error_responses(401, 404, 422))
+            responses=error_responses(401, 404, 422, 503))
 async def get_histogram(
     volume_id: str,
     store: StoreDep,
@@ -157,7 +157,7 @@ async def get_histogram(
 
 
 @router.post("/{volume_id}/probe", response_model=ProbeResult, summary="Reconstructed values at world points",
-             responses=error_responses(401, 404, 413, 422))
+             responses=error_responses(401, 404, 413, 422, 503))
 async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
     volume = (await run_in_threadpool(store.get, volume_id)).at_frame(body.frame)
     values = await run_in_threadpool(queries.probe, volume, body.points, body.interpolation)
@@ -169,7 +169,7 @@ async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
     summary="One index-aligned slice as PNG, with window/level",
     response_class=Response,
     responses={200: {"content": {"image/png": {}}, "description": "8-bit PNG (grey, or RGB with a threshold)"},
-               **error_responses(401, 404, 422)},
+               **error_responses(401, 404, 422, 503)},
 )
 async def get_slice(
     volume_id: str,
@@ -218,7 +218,7 @@ RESLICE_HEADERS = {
     response_class=Response,
     responses={200: {"content": {"image/png": {}}, "headers": RESLICE_HEADERS,
                      "description": "8-bit PNG (grey, or RGB with a threshold), row 0 at the top"},
-               **error_responses(401, 404, 422)},
+               **error_responses(401, 404, 422, 503)},
 )
 async def get_reslice(
     volume_id: str,

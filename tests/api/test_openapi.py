@@ -6,24 +6,31 @@ import re
 
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
 
+from server.main import create_app
 from tests.conftest import upload_array
 
 # The statuses each operation can answer besides its success, as the service raises them.
+# The statuses each operation can answer besides its success, as the service raises them (401 only when the
+# service has a token; 503 on every /volumes operation: the store may be a remote object store).
 ERRORS = {
-    ("post", "/volumes"): {400, 401, 413, 415, 422, 507},
-    ("get", "/volumes"): {401},
-    ("get", "/volumes/{volume_id}"): {401, 404},
-    ("delete", "/volumes/{volume_id}"): {401, 404},
-    ("get", "/volumes/{volume_id}/histogram"): {401, 404, 422},
-    ("post", "/volumes/{volume_id}/probe"): {401, 404, 413, 422},
-    ("get", "/volumes/{volume_id}/slice"): {401, 404, 422},
-    ("get", "/volumes/{volume_id}/reslice"): {401, 404, 422},
+    ("post", "/volumes"): {400, 401, 413, 415, 422, 503, 507},
+    ("get", "/volumes"): {401, 503},
+    ("get", "/volumes/{volume_id}"): {401, 404, 503},
+    ("delete", "/volumes/{volume_id}"): {401, 404, 503},
+    ("get", "/volumes/{volume_id}/histogram"): {401, 404, 422, 503},
+    ("post", "/volumes/{volume_id}/probe"): {401, 404, 413, 422, 503},
+    ("get", "/volumes/{volume_id}/slice"): {401, 404, 422, 503},
+    ("get", "/volumes/{volume_id}/reslice"): {401, 404, 422, 503},
     ("post", "/volumes/{volume_id}/render"): {401, 404, 413, 422, 503},
-    ("post", "/volumes/{volume_id}/pick"): {401, 404, 413, 422},
+    ("post", "/volumes/{volume_id}/pick"): {401, 404, 413, 422, 503},
     ("get", "/metrics"): {401},
     ("get", "/healthz"): {503},
+    ("get", "/readyz"): {503},
+    ("get", "/livez"): set(),
 }
+HEALTH = ("/healthz", "/readyz", "/livez")
 
 
 @pytest.fixture
@@ -54,16 +61,21 @@ def test_swagger_ui_reads_openapi_3_1(client, doc):
     assert versions, "the bundled Swagger UI is not version 5"
 
 
-def test_every_operation_lists_its_errors_with_the_real_body(doc):
+@pytest.mark.parametrize("token", [None, "s3cret"])
+def test_every_operation_lists_its_errors_with_the_real_body(settings, token):
+    with TestClient(create_app(settings.model_copy(update={"token": token}))) as client:
+        doc = client.get("/openapi.json").json()
     seen = set()
     for path, ops in doc["paths"].items():
         for method, op in ops.items():
             seen.add((method, path))
             want = ERRORS.get((method, path))
             assert want is not None, f"{method} {path}: add it to ERRORS"
+            if token is None:
+                want = want - {401}
             listed = {int(c) for c in op["responses"] if c.isdigit() and int(c) >= 400}
             assert listed == want, (method, path, listed)
-            for code in want - {503} if path == "/healthz" else want:
+            for code in set() if path in HEALTH else want:
                 body = op["responses"][str(code)]["content"]["application/json"]["schema"]
                 assert body == {"$ref": "#/components/schemas/ErrorBody"}, (method, path, code)
                 assert op["responses"][str(code)]["description"], (method, path, code)

@@ -48,7 +48,7 @@ UPLOADS = {
     "My Series.zip": (lambda: zip_bytes(dicom_series(VOL.astype(np.uint16))), {}),
     "My Slices.zip": (lambda: zip_bytes({f"s{k}.png": png_bytes(VOL[k].astype(np.uint8)) for k in range(4)}), {}),
     "My Header.zip": (lambda: zip_bytes({"h.mhd": MHD.format("h.raw").encode(),
-                                         "h.raw": VOL.astype("<i2").tobytes()}), {}),  # fmt: skip
+                                         "h.raw": VOL.astype("<i2").tobytes()}), {}),
     "My Scan.dcm": (lambda: next(iter(dicom_series(VOL.astype(np.uint16)).values())), {}),
     "My Scan.seg.nrrd": (nrrd_bytes, {}),
 }
