@@ -217,3 +217,31 @@ def test_single_slice_dcm_is_refused(tmp_path):
     data = dicom_slice(np.zeros((4, 4), np.uint16), (0, 0, 0), (1, 0, 0, 0, 1, 0))
     with pytest.raises(Exception, match="single image"):
         load(tmp_path, {"x": data}, name="one.dcm")
+
+
+def test_temporal_positions_are_frames(tmp_path):
+    """A dynamic series (one file per slice and time point, TemporalPositionIdentifier 1..T) is 4-D."""
+    import pydicom
+
+    vols = [asymmetric_volume((4, 5, 6), np.uint16, seed=t) for t in range(3)]
+    files = {}
+    for t, vol in enumerate(vols):
+        for name, data in dicom_series(vol, dz=2.0, orientation=(1, 0, 0, 0, 1, 0)).items():
+            ds = pydicom.dcmread(io.BytesIO(data))
+            ds.TemporalPositionIdentifier = t + 1
+            ds.NumberOfTemporalPositions = 3
+            ds.TriggerTime = f"{250.0 * t:g}"
+            buf = io.BytesIO()
+            ds.save_as(buf, enforce_file_format=True)
+            files[f"{name}-t{t}"] = buf.getvalue()
+    shuffled = dict(sorted(files.items(), key=lambda kv: kv[0][::-1]))  # time points interleaved
+    loaded = load(tmp_path, shuffled)
+    assert loaded.data.shape == (3, 4, 5, 6)
+    for t, vol in enumerate(vols):
+        assert np.array_equal(loaded.data[t], vol)
+    assert loaded.frame_interval_s == pytest.approx(0.25)
+    assert loaded.spacing == pytest.approx([0.6, 0.8, 2.0])
+    # without the identifier, slices at one position are refused, naming what would make them frames
+    plain = {**dicom_series(vols[0], dz=2.0), **{f"b/{k}": v for k, v in dicom_series(vols[1], dz=2.0).items()}}
+    with pytest.raises(Exception, match="TemporalPositionIdentifier"):
+        load(tmp_path, plain)

@@ -1,4 +1,7 @@
-"""DICOM through pydicom: a series of slice files (in a .zip), or one multi-frame file (.dcm).
+"""DICOM through pydicom: a series of slice files (in a .zip, or several file parts), or one multi-frame file.
+
+A dynamic series whose files carry TemporalPositionIdentifier is 4-D: each temporal position is one frame,
+planned as below on its own and required to lie on the same grid; TriggerTime (ms) gives the frame interval.
 
 Geometry, per PS3.3 C.7.6.2 (Image Plane):
 - `ImageOrientationPatient` = [row direction, column direction]: the first triple is the direction in which
@@ -67,6 +70,8 @@ class Frame:
     pixel_spacing: np.ndarray  # [row spacing, column spacing]
     slope: float
     intercept: float
+    temporal: str | None = None  # TemporalPositionIdentifier: which frame of a 4-D series
+    trigger_ms: float | None = None  # TriggerTime, ms (the frame interval)
 
 
 def _dcmread(data: bytes, name: str, headers_only: bool):
@@ -124,9 +129,14 @@ def _frames(ds, name: str) -> list[Frame]:
     nframes = int(ds.get("NumberOfFrames", 1) or 1)
     if nframes == 1 and "ImagePositionPatient" in ds:
         slope, inter = _rescale(ds)
+        temporal = ds.get("TemporalPositionIdentifier")
+        try:
+            trigger = float(ds.get("TriggerTime")) if ds.get("TriggerTime") not in (None, "") else None
+        except (TypeError, ValueError):
+            trigger = None
         return [Frame(name, None, _floats(ds, "ImagePositionPatient", 3, name),
                       _floats(ds, "ImageOrientationPatient", 6, name), _floats(ds, "PixelSpacing", 2, name),
-                      slope, inter)]  # fmt: skip
+                      slope, inter, None if temporal in (None, "") else str(temporal), trigger)]  # fmt: skip
     shared = ds.get("SharedFunctionalGroupsSequence", [None])[0]
     per = ds.get("PerFrameFunctionalGroupsSequence")
     if per is None or len(per) != nframes:
@@ -200,8 +210,9 @@ def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[flo
     if np.any(gaps <= 1e-6 * max(abs(s[-1] - s[0]), 1.0)):
         k = int(np.argmin(gaps))
         raise InvalidRequest(f"two slices lie at the same position ({frames[k].source} and {frames[k + 1].source}, "
-                             f"{s[k]:.4f} mm along the normal): a series with several images per position (time, "
-                             f"echoes) is not one volume")  # fmt: skip
+                             f"{s[k]:.4f} mm along the normal): a series with several images per position is one "
+                             f"volume per time point only when its files say which (TemporalPositionIdentifier); "
+                             f"echoes or other repeats are not one volume")  # fmt: skip
     k_idx = np.arange(len(s))
     dz, s0 = np.polyfit(k_idx, s, 1)
     resid = s - (s0 + dz * k_idx)
@@ -290,8 +301,9 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
             "the series mixes several multi-frame files; upload one multi-frame file, or single-frame slices"
         )
 
-    frames: list[Frame] = [f for name, ds in items for f in _frames(ds, name)]
-    frames, spacing, origin, d = plan_series(frames)
+    found: list[Frame] = [f for name, ds in items for f in _frames(ds, name)]
+    times, spacing, origin, d = plan_frames(found)
+    frames = [f for stack in times for f in stack]
     dtype = _value_type(frames, first)
     ny, nx = int(first.Rows), int(first.Columns)
     check_claim(
@@ -302,9 +314,10 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
     )
     _check_decodable(first, items[0][0])
 
-    # pass 2: pixels, slice by slice, into the sorted grid
-    out = np.empty((len(frames), ny, nx), dtype=dtype)
-    slot = {(f.source, f.frame): k for k, f in enumerate(frames)}
+    # pass 2: pixels, slice by slice, into the sorted grid ((frames, nz, ny, nx) for a temporal series)
+    nz = len(times[0])
+    out = np.empty((len(times), nz, ny, nx), dtype=dtype)
+    slot = {(f.source, f.frame): (t, k) for t, stack in enumerate(times) for k, f in enumerate(stack)}
     for name, _ in items:
         ds = _dcmread(read(name), name, headers_only=False)
         try:
@@ -322,8 +335,9 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
                 f"the pixel data of {name} has shape {list(pixels.shape)}; its header says {ny}x{nx}"
             )
         for f_index, plane in enumerate(pixels):
-            k = slot.get((name, None), slot.get((name, f_index)))
-            f = frames[k]
+            t, k = slot.get((name, None), slot.get((name, f_index)))
+            f = times[t][k]
+            k = (t, k)
             if f.slope == 1 and f.intercept == 0:
                 out[k] = plane
             elif out.dtype.kind in "iu":  # an integral rescale (see _value_type): exact in int32
@@ -341,7 +355,48 @@ def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int
                 break
     origin, direction = lps_to_ras(origin, d)
     name = str(first.get("SeriesDescription", "")).strip() or None
-    return Loaded(out, spacing, origin, direction, name=name)
+    if len(times) == 1:
+        return Loaded(out[0], spacing, origin, direction, name=name)
+    return Loaded(out, spacing, origin, direction, name=name, frame_interval_s=_interval(times))
+
+
+def plan_frames(frames: list[Frame]) -> tuple[list[list[Frame]], list[float], list[float], np.ndarray]:
+    """plan_series for each temporal position of a 4-D series (TemporalPositionIdentifier), in its order;
+    a series without (or with one) temporal position is one stack. Every position must give the same grid."""
+    ids = {f.temporal for f in frames}
+    if len(ids) <= 1 or None in ids:
+        stack, spacing, origin, d = plan_series(frames)
+        return [stack], spacing, origin, d
+    order = sorted(ids, key=lambda v: (0, float(v), v) if _is_number(v) else (1, 0.0, v))
+    plans = [plan_series([f for f in frames if f.temporal == t]) for t in order]
+    _, spacing, origin, d = plans[0]
+    for t, (stack, sp, org, dd) in zip(order, plans, strict=True):
+        same = (len(stack) == len(plans[0][0]) and np.allclose(sp, spacing, rtol=1e-3)
+                and np.allclose(org, origin, atol=1e-3 * max(spacing)) and np.allclose(dd, d, atol=1e-4))
+        if not same:
+            raise InvalidRequest(
+                f"the temporal positions of the series lie on different grids (TemporalPositionIdentifier {t}: "
+                f"{len(stack)} slices from {np.round(org, 3).tolist()} vs {len(plans[0][0])} from "
+                f"{np.round(origin, 3).tolist()} at {order[0]}); every time point needs the same slices"
+            )
+    return [p[0] for p in plans], spacing, origin, d
+
+
+def _is_number(value: str) -> bool:
+    try:
+        float(value)
+    except ValueError:
+        return False
+    return True
+
+
+def _interval(times: list[list[Frame]]) -> float | None:
+    """Seconds between time points from TriggerTime (ms), when every slice has one; else None."""
+    if any(f.trigger_ms is None for stack in times for f in stack):
+        return None
+    means = np.array([np.mean([f.trigger_ms for f in stack]) for stack in times])
+    steps = np.diff(means)
+    return float(np.median(steps)) / 1e3 if np.all(steps > 0) else None
 
 
 @register(".dcm")
