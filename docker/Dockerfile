@@ -16,15 +16,14 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 RUN python -m venv /opt/venv && /opt/venv/bin/pip install --no-cache-dir pip==26.3
 WORKDIR /app
-# Dependencies first, in their own layer, so that a change to the code does not download them again.
-COPY pyproject.toml ./
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
-      > /tmp/requirements.txt \
- && /opt/venv/bin/pip install --no-cache-dir -r /tmp/requirements.txt
+# Dependencies first, in their own layer, so that a change to the code does not download them again: exactly
+# the versions and files of the lock (scripts/lock.sh makes it from pyproject.toml; pip checks every hash).
+COPY docker/requirements.lock ./
+RUN /opt/venv/bin/pip install --no-cache-dir --require-hashes --only-binary=:all: -r requirements.lock
 COPY . .
 # Installed as scripts/setup.sh installs it (editable, from pyproject.toml): shaders/ and web/ live beside the
 # package, not in it, and the code finds them relative to server/, so the tree stays at /app as it is in git.
-RUN /opt/venv/bin/pip install --no-cache-dir -e . \
+RUN /opt/venv/bin/pip install --no-cache-dir --no-deps -e . \
  && python -m compileall -q server
 
 # ---- runtime --------------------------------------------------------------------------------------------

@@ -101,12 +101,30 @@ def test_the_project_is_pip_installed_as_setup_sh_installs_it():
     runs = instructions("RUN")
     assert any(re.search(r"pip install\b[^&]*\s-e \.(\s|$)", r) for r in runs), "no editable install of ."
     assert any(a.split()[-1] == "." and a.split()[-2] == "." for a in instructions("COPY")), "no COPY . ."
-    # The dependency layer reads pyproject.toml's list; run that very command here.
-    layer = next(r for r in runs if "tomllib" in r)
-    cmd = re.search(r'python -c "([^"]*)"', layer).group(1)
-    out = subprocess.run([sys.executable, "-c", cmd], cwd=ROOT, capture_output=True, text=True, check=True)
-    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
-    assert out.stdout.splitlines() == deps
+    # The dependency layer installs the lock, hashes checked; the project itself adds nothing unpinned.
+    assert any("--require-hashes" in r and "-r requirements.lock" in r for r in runs), runs
+    assert any(re.search(r"pip install\b[^&]*--no-deps -e \.(\s|$)", r) for r in runs), "the -e . may pull deps"
+
+
+def test_the_lock_pins_every_dependency_within_pyproject_ranges():
+    """docker/requirements.lock (scripts/lock.sh) must agree with pyproject.toml: a dependency added, dropped
+    or narrowed there without a new lock fails here."""
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    lock_text = (DOCKER / "requirements.lock").read_text()
+    pins = {canonicalize_name(m.group(1)): m.group(2)
+            for m in re.finditer(r"^([A-Za-z0-9_.-]+)==(\S+) \\$", lock_text, re.MULTILINE)}
+    assert pins and all(f"{name}==" in lock_text for name in ("numpy", "moderngl"))
+    entries = re.findall(r"^[A-Za-z0-9_.-]+==\S+ \\\n((?:    --hash=sha256:[0-9a-f]{64}(?: \\)?\n)+)", lock_text,
+                         re.MULTILINE)
+    assert len(entries) == len(pins), "every pin carries its hashes"
+    deps = [Requirement(d) for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]]
+    for req in deps:
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} is in pyproject.toml but not in the lock: run scripts/lock.sh"
+        assert req.specifier.contains(pins[name], prereleases=True), (req, pins[name])
+    assert "uvloop" in pins and "httptools" in pins  # uvicorn[standard]'s extras are locked too
 
 
 def test_base_image_is_pinned_and_the_user_is_not_root():
