@@ -46,7 +46,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     core_scene = scene.to_core()  # the one conversion to core types
     label_volume = (await asyncio.to_thread(state.store.get, core_scene.labels.volume_id)
                     if core_scene.labels is not None else None)
-    check_domain(core_scene, volume.dims, label_volume)
+    # off the event loop: the first check of a float32 label volume scans it for integers (then cached)
+    await asyncio.to_thread(check_domain, core_scene, volume.dims, label_volume)
     if label_volume is not None:
         label_volume = label_volume.at_frame(core_scene.labels.frame)
     plan = build_plan(core_scene, volume, state.settings, label_volume)

@@ -76,8 +76,9 @@ export async function deleteVolume(id) {
   await request(`/volumes/${encodeURIComponent(id)}`, { method: "DELETE" });
 }
 
-export async function histogram(id, bins = 256) {
-  return (await request(`/volumes/${encodeURIComponent(id)}/histogram?bins=${bins}`)).json();
+export async function histogram(id, bins = 256, of = "value") {
+  const q = of === "value" ? "" : `&of=${of}`;
+  return (await request(`/volumes/${encodeURIComponent(id)}/histogram?bins=${bins}${q}`)).json();
 }
 
 function query(params) {
@@ -157,4 +158,9 @@ export function uploadVolume(files, fields = {}, onProgress = () => {}) {
     xhr.onerror = () => reject(new ApiError(0, "the upload failed: the service could not be reached"));
     xhr.send(form);
   });
+}
+
+/** What lies under image points [col, row] (pixel units) of a Scene: {picks: [{hit, world, distance, value, label}]}. */
+export async function pick(id, scene, pixels) {
+  return (await request(`/volumes/${encodeURIComponent(id)}/pick`, { method: "POST", json: { scene, pixels } })).json();
 }

@@ -14,6 +14,10 @@ import { SliceViews } from "./slices.js";
 import { applyView, captureView, parseView, STORAGE_KEY } from "./state.js";
 import { TFEditor } from "./tf-editor.js";
 import { Viewer } from "./viewer.js";
+import { ClipControls } from "./clip.js";
+import { GradientOpacity } from "./gradient-opacity.js";
+import { Picker } from "./pick.js";
+import { SegmentsPanel } from "./segments.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -28,7 +32,8 @@ const viewer = new Viewer(
     frameInfo: $("frame-info"), message: $("view-message") },
   {
     maxSize: Number(params.get("max")) || 640,
-    sceneOptions: () => ({ ...controls.sceneFields(), transfer_function: tf.getTF(),
+    sceneOptions: () => ({ ...controls.sceneFields(), ...clip.sceneFields(), ...segments.sceneFields(),
+      ...gradientOpacity.sceneFields(), transfer_function: tf.getTF(),
       ...(current?.frames > 1 ? { frame } : {}) }),
     onFrame: () => persist(),
   },
@@ -60,6 +65,22 @@ const slices = new SliceViews($("slices"), {
   },
   onError: (text) => setStatus(text, true),
 });
+// v2 domain and material controls (each its own module; they add Scene fields, the viewer renders)
+const clip = new ClipControls($("clip-card"), {
+  change: () => viewer.changed(),
+  camera: () => viewer.camera.toContract(),
+  frame: () => viewer.frameSize(),
+  slicePoint: () => { const w = slices.world(); return [w.x, w.y, w.z]; },
+});
+const segments = new SegmentsPanel($("segments-card"), { change: () => viewer.changed() });
+const gradientOpacity = new GradientOpacity($("gradient-opacity"), { change: () => viewer.changed() });
+new Picker($("viewport"), $("pick-readout"), {
+  scene: () => viewer.scene("still"),
+  volumeId: () => current?.id,
+  moveTo: (p) => slices.setWorld(p),
+  segmentName: (label) => segments.nameOf(label),
+});
+
 slices.onWindowLevel = (wl) => {
   $("window-preset").value = "";
   showWindowLevel(wl);
@@ -91,6 +112,7 @@ function showMeta(m) {
 /** Fill the volume list and open `selectId` (or the first); `saved` (a view) is restored if it is that volume's. */
 async function refreshVolumes(selectId, saved = null) {
   volumes = await api.listVolumes();
+  if (current) segments.setVolumes(volumes, current.id); // a new label volume is offered at once
   const sel = $("volume-select");
   sel.replaceChildren(...volumes.map((v) => new Option(`${v.name} (${v.dims.join("×")})`, v.id)));
   if (!volumes.length) {
@@ -120,6 +142,9 @@ async function selectVolume(id, view = null) {
   const preset = presets.find((p) => p.name === preferred);
   if (preset) applyPreset(preset, false);
   slices.setVolume(meta);
+  clip.setVolume(meta);
+  segments.setVolumes(volumes, meta.id);
+  gradientOpacity.setVolume(meta);
   $("window-preset").value = "";
   showWindowLevel(slices.wl);
   showFrames(meta);
