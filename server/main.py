@@ -24,8 +24,7 @@ from server.api.errors import install_handlers
 from server.config import Settings
 from server.errors import StoreUnavailable
 from server.middleware import AccessLog, BodyLimit, ReplicaHeader
-from server.render.gl_thread import GLThread
-from server.render.renderer import delete_hook, renderer_hooks
+from server.render.service import RenderService
 from server.volumes.store import VolumeStore, open_store
 
 log = logging.getLogger("voxcast")
@@ -67,22 +66,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 load_demo(store)
             except StoreUnavailable as exc:  # the service still starts; /readyz reports the store
                 log.error("demo volume not stored: %s", exc.message)
-        # the renderer is the GL thread's per-context state: built (every shader variant compiled) with the
-        # context, rebuilt with it after a GL fault
-        gl = GLThread(settings.render_queue_size, settings.gl_device, **renderer_hooks(settings))
+        # the render service owns the GL thread; its renderer is built (every shader variant compiled) with
+        # the context, and rebuilt with it after a GL fault
+        renderer = RenderService(settings)
         try:
-            gl.start()
+            renderer.start()
         except Exception as exc:  # /healthz reports it; the volume API keeps working
             log.error("renderer unavailable: %s", exc)
-            if "ShaderError" in (gl.error or ""):
+            if "ShaderError" in (renderer.error or ""):
                 raise  # a shader bug fails the boot, not a user's request
-        store.on_delete.append(delete_hook(gl))
-        app.state.settings, app.state.store, app.state.gl = settings, store, gl
+        store.on_delete.append(renderer.release)
+        app.state.settings, app.state.store, app.state.render = settings, store, renderer
         log.info("voxcast %s: %d volumes in %s; renderer %s", __version__, len(store), settings.data_dir,
-                 gl.info.get("gl_renderer", "unavailable"))
+                 renderer.info.get("gl_renderer", "unavailable"))
         yield
         store.close()
-        gl.stop()  # releases the renderer's GL objects, then the context
+        renderer.stop()  # releases the renderer's GL objects, then the context
 
     # FastAPIOffline: /docs (Swagger UI 5) and /redoc load their scripts from the package, not a CDN, so they
     # work on a machine without internet access; the files are served at /static-offline-docs

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 
 from server.config import Settings
-from server.render.gl_thread import GLThread
+from server.render.service import RenderService
 from server.volumes.store import VolumeStore
 
 
@@ -19,10 +19,10 @@ def _settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def _gl(request: Request) -> GLThread:
-    return request.app.state.gl
+def _render(request: Request) -> RenderService:
+    return request.app.state.render
 
 
 StoreDep = Annotated[VolumeStore, Depends(_store)]
 SettingsDep = Annotated[Settings, Depends(_settings)]
-GLDep = Annotated[GLThread, Depends(_gl)]
+RenderDep = Annotated[RenderService, Depends(_render)]

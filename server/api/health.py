@@ -14,7 +14,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.api.deps import GLDep
+from server.api.deps import RenderDep, SettingsDep
 
 router = APIRouter(tags=["health"])
 
@@ -55,25 +55,25 @@ class Alive(BaseModel):
             responses={200: {"model": Healthy, "description": "the renderer is up"},
                        503: {"model": Unhealthy, "description": "degraded or unavailable renderer; `detail` "
                              "says why"}})
-async def healthz(gl: GLDep, request: Request):
-    status, store = gl.status, request.app.state.store.status()
-    if status == "ok":
+async def healthz(renderer: RenderDep, settings: SettingsDep, request: Request):
+    stats, store = await renderer.stats(), request.app.state.store.status()  # the GL thread's last snapshot
+    if stats.status == "ok":
         # render_queue_size (an extension): how many renders a client may have in flight before 503s
-        return {"status": "ok", **gl.info, "gl_restarts": gl.restarts,
-                "render_queue_size": request.app.state.settings.render_queue_size, "store": store}
-    detail = gl.degraded if status == "degraded" else (gl.error or "GL context not up")
-    return JSONResponse({"status": status, "detail": detail, **gl.info, "store": store}, status_code=503)
+        return {"status": "ok", **stats.gl, "gl_restarts": stats.restarts,
+                "render_queue_size": settings.render_queue_size, "store": store}
+    return JSONResponse({"status": stats.status, "detail": stats.detail, **stats.gl, "store": store},
+                        status_code=503)
 
 
 @router.get("/readyz", summary="Ready for traffic: renderer up and store reachable",
             responses={200: {"model": Ready, "description": "ready"},
                        503: {"model": NotReady, "description": "not ready (with Retry-After); `detail` says "
                              "which part is not"}})
-async def readyz(gl: GLDep, request: Request):
-    store = request.app.state.store.status()
+async def readyz(renderer: RenderDep, request: Request):
+    stats, store = await renderer.stats(), request.app.state.store.status()
     faults = []
-    if gl.status != "ok":
-        faults.append(f"renderer {gl.status}: {gl.degraded or gl.error or 'GL context not up'}")
+    if stats.status != "ok":
+        faults.append(f"renderer {stats.status}: {stats.detail}")
     if not store["reachable"]:
         faults.append(f"store unreachable: {store.get('detail', '')}")
     if faults:

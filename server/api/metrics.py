@@ -36,6 +36,8 @@ class Metrics:
                                  registry=self.registry)
         self.gpu_bytes = Gauge("voxcast_gpu_texture_bytes", "GPU memory held by volume textures",
                                registry=self.registry)
+        self.gpu_volumes = Gauge("voxcast_gpu_volumes_resident", "volumes with textures on the GPU",
+                                 registry=self.registry)
         self.volumes = Gauge("voxcast_volumes_stored", "volumes in the store", registry=self.registry)
         self.volume_bytes = Gauge("voxcast_volume_bytes_stored", "bytes of stored volume data",
                                   registry=self.registry)
@@ -56,8 +58,8 @@ async def metrics(request: Request):
     infos = state.store.infos(fresh=False)  # what is known now: /metrics never waits on a remote store
     m.volumes.set(len(infos))
     m.volume_bytes.set(sum(i["bytes"] for i in infos))
-    m.queue_depth.set(state.gl.queue_depth)
-    renderer = state.gl.state  # the live renderer (rebuilt with the context after a GL fault)
-    if renderer is not None:
-        m.gpu_bytes.set(renderer.gpu_bytes)
+    stats = await state.render.stats()  # a snapshot the GL thread made: never its live dictionaries
+    m.queue_depth.set(stats.queue_depth)
+    m.gpu_bytes.set(stats.renderer.gpu_bytes)
+    m.gpu_volumes.set(len(stats.renderer.resident_volumes))
     return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)

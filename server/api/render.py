@@ -1,7 +1,8 @@
 """POST /volumes/{id}/render: a Scene in, an image out (docs/api.md, "Render").
 
-The flow keeps the GL thread busy only with GL: the plan (limits, camera, TF table) is made here, the
-frame is drawn on the GL thread (`await gl.run`), and encoding runs on a worker thread. The same request
+The flow keeps the GL thread busy only with GL and the event loop free: the request's scene becomes the
+core scene here (once), the render service (server/render/service.py) makes the plan on a worker thread
+and draws the frame on the GL thread, and encoding runs on a worker thread. The same request
 gives the same bytes, so the body's hash is the ETag (and If-None-Match answers 304).
 """
 
@@ -16,8 +17,6 @@ from fastapi import APIRouter, Request, Response
 from server.api.encode import encode
 from server.api.schemas import Scene, error_responses
 from server.core.domain import check_domain
-from server.errors import RendererUnavailable
-from server.render.plan import build_plan
 
 router = APIRouter(tags=["render"])
 
@@ -40,9 +39,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     state = request.app.state
     # off the event loop: with the object store this may fetch the volume
     volume = (await asyncio.to_thread(state.store.get, volume_id)).at_frame(scene.frame)
-    gl = state.gl
-    if gl.state is None:
-        raise RendererUnavailable(f"the renderer is not available: {gl.error or 'no GL context'}")
+    renderer = state.render
+    renderer.check_available()  # 503 before any work when there is no GL context
     core_scene = scene.to_core()  # the one conversion to core types
     label_volume = (await asyncio.to_thread(state.store.get, core_scene.labels.volume_id)
                     if core_scene.labels is not None else None)
@@ -50,15 +48,14 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     await asyncio.to_thread(check_domain, core_scene, volume.dims, label_volume)
     if label_volume is not None:
         label_volume = label_volume.at_frame(core_scene.labels.frame)
-    plan = build_plan(core_scene, volume, state.settings, label_volume)
-    # gl.state is read ON the GL thread: after a context rebuild it is the new renderer
+    plan = await renderer.plan(core_scene, volume, label_volume)  # off the event loop
     # a render still waiting when its client disconnects is dropped, never drawn
-    frame = await gl.run(lambda ctx: gl.state.draw(volume, plan), gone=request.is_disconnected)
+    frame = await renderer.render(volume, plan, gone=request.is_disconnected)
     render_ms = frame.ms
     state.metrics.renders.labels(scene.mode, scene.format).inc()
     state.metrics.render_seconds.labels(scene.mode).observe(render_ms / 1e3)
     if not state.store.known(volume_id):  # deleted while it rendered: do not keep its texture until eviction
-        gl.state.schedule_release(volume_id)
+        renderer.release(volume_id)
 
     t = time.perf_counter()
     body, media_type = await asyncio.to_thread(encode, frame.image, scene.format, scene.jpeg_quality)

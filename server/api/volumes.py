@@ -12,9 +12,10 @@ from fastapi import APIRouter, File, Form, Query, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
-from server.api.deps import GLDep, SettingsDep, StoreDep
+from server.api.deps import RenderDep, SettingsDep, StoreDep
 from server.api.schemas import Histogram, ProbeRequest, ProbeResult, VolumeInfo, error_responses
 from server.errors import BadRequest, InsufficientStorage, VolumeTooLarge
+from server.render.service import RendererSnapshot
 from server.volumes import gradient, labels, queries, reslice
 from server.volumes.model import normalize_array, validate_geometry
 from server.volumes.readers import read_files, suffix_of, supported_suffixes
@@ -114,20 +115,21 @@ async def upload_volume(
 
 @router.get("", response_model=list[VolumeInfo], summary="List stored volumes (in upload order)",
             responses=error_responses(401, 503))
-async def list_volumes(store: StoreDep, gl: GLDep):
-    return [_with_gpu(info, gl) for info in await run_in_threadpool(store.infos)]
+async def list_volumes(store: StoreDep, renderer: RenderDep):
+    gpu = (await renderer.stats()).renderer
+    return [_with_gpu(info, gpu) for info in await run_in_threadpool(store.infos)]
 
 
 @router.get("/{volume_id}", response_model=VolumeInfo, summary="A volume's metadata",
             responses=error_responses(401, 404, 503))
-async def get_volume(volume_id: str, store: StoreDep, gl: GLDep):
-    return _with_gpu((await run_in_threadpool(store.get, volume_id)).info(), gl)
+async def get_volume(volume_id: str, store: StoreDep, renderer: RenderDep):
+    info = (await run_in_threadpool(store.get, volume_id)).info()
+    return _with_gpu(info, (await renderer.stats()).renderer)
 
 
-def _with_gpu(info: dict, gl) -> dict:
-    """The metadata, with which frames are on the GPU now (the renderer's thread-safe snapshot)."""
-    renderer = gl.state
-    frames = renderer.textures.resident_frames(info["id"]) if renderer is not None else []
+def _with_gpu(info: dict, gpu: RendererSnapshot) -> dict:
+    """The metadata, with which frames are on the GPU (the snapshot the GL thread published last)."""
+    frames = list(gpu.resident_frames.get(info["id"], ()))
     return {**info, "gpu_resident": bool(frames), "gpu_frames": frames}
 
 

@@ -250,8 +250,8 @@ def tf_key(scene: Scene, volume: Volume) -> str:
 
 def build_plan(scene: Scene, volume: Volume, settings: Settings,
                label_volume: Volume | None = None) -> RenderPlan:
-    """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. May build a
-    pre-integrated table (~0.1 s, cached): call it off the event loop."""
+    """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. It builds the
+    TF (and label) tables and checks limits over the frame: call it off the event loop (RenderService.plan)."""
     given = scene.sample_distance is not None
     d = (
         float(scene.sample_distance)

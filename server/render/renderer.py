@@ -1,7 +1,7 @@
 """The renderer: owns every GL object (programs, volume textures, TF textures, the float framebuffer).
 
-Created ON the GL thread as its per-context state (`GLThread(**renderer_hooks(settings))`; the live one
-is `gl.state`) and only ever used there. A frame
+Created ON the GL thread as its per-context state (server/render/service.py makes it with each context)
+and only ever used there. A frame
 renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
 rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
 thread. What to draw was decided in plan.py, how in binding.py; this module owns the objects and draws.
@@ -144,28 +144,3 @@ class Renderer:
         """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
         frame = self.draw(volume, plan)
         return frame.image, frame.ms
-
-
-def renderer_hooks(settings: Settings) -> dict:
-    """GLThread(setup=..., teardown=...) arguments making the renderer the GL thread's per-context state:
-    created with the context (compiling every shader variant, so a shader bug fails at start), released
-    before it, and rebuilt with it after a GL fault. The live renderer is always `gl.state`."""
-    return {"setup": lambda ctx: Renderer(ctx, settings), "teardown": lambda renderer: renderer.release()}
-
-
-def delete_hook(gl):
-    """store.on_delete callback: mark the volume's texture for release and ask the GL thread to drop it
-    now. If the render queue is full, the release still happens: the next frame drains the marks first."""
-    from server.errors import RendererBusy, RendererUnavailable
-
-    def on_delete(volume_id: str) -> None:
-        renderer = gl.state
-        if renderer is None:
-            return
-        renderer.schedule_release(volume_id)
-        try:
-            gl.submit(lambda ctx: gl.state.release_pending() if gl.state is not None else None)
-        except (RendererBusy, RendererUnavailable):
-            pass
-
-    return on_delete

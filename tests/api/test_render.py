@@ -202,7 +202,7 @@ def test_busy_renderer_is_503_with_retry_after(client, constant_id, monkeypatch)
     def busy(fn):
         raise RendererBusy("the renderer is busy (8 renders waiting); retry shortly")
 
-    monkeypatch.setattr(client.app.state.gl, "submit", busy)
+    monkeypatch.setattr(client.app.state.render.gl, "submit", busy)
     r = post(client, constant_id)
     assert r.status_code == 503 and r.headers["retry-after"] == "1"
 
@@ -210,7 +210,7 @@ def test_busy_renderer_is_503_with_retry_after(client, constant_id, monkeypatch)
 def test_delete_releases_the_texture(client):
     vid = upload_array(client, np.ones((N, N, N), np.int16)).json()["id"]
     assert post(client, vid).status_code == 200
-    gl = client.app.state.gl
+    gl = client.app.state.render.gl
     renderer = gl.state
     assert gl.call(lambda ctx: vid in renderer.textures)
     assert client.delete(f"/volumes/{vid}").status_code == 204
@@ -244,7 +244,7 @@ def test_renders_continue_on_a_rebuilt_context_after_a_gl_fault(client, constant
     from server.errors import RendererUnavailable
     from server.render.gl_thread import GLFault
 
-    gl = client.app.state.gl
+    gl = client.app.state.render.gl
     before = gl.state
     assert post(client, constant_id).status_code == 200
 
