@@ -22,12 +22,11 @@ Runs on the GL thread (textures); the numpy functions are pure and tested on the
 
 from __future__ import annotations
 
-from collections import OrderedDict
-
 import moderngl
 import numpy as np
 
 from server.core.transfer import TransferTable, piecewise
+from server.render.lru import ReleasingLRU
 
 BRICK = 8  # cells per brick edge (16 measured: no difference beyond run-to-run noise, docs/performance.md)
 RANGE_MARGIN = 1e-4  # of the data's span, added to each side of a brick's range
@@ -127,7 +126,6 @@ class BrickSet:
     def __init__(self, ctx: moderngl.Context, data: np.ndarray, value_range: tuple[float, float]):
         self.ctx = ctx
         self.volume_dims = data.shape[::-1]  # (nx, ny, nz)
-        self._boxes: dict[str, tuple] = {}  # per occupancy key: the box of its visible bricks
         lo, hi = brick_ranges(data)
         self.margin = range_margin(value_range)
         self.lo, self.hi = widen(lo, hi, self.margin)  # for the occupancy grids
@@ -137,7 +135,8 @@ class BrickSet:
         # u_brick_margin before comparing with the level
         rg = np.ascontiguousarray(np.stack(widen(lo, hi, 0.0), axis=-1), dtype=np.float32)
         self.range_texture = self._texture(rg, 2, "f4")
-        self._occupancy: OrderedDict[str, moderngl.Texture3D] = OrderedDict()
+        # per TF key: (R8 grid texture, the box of its visible bricks), least recently used out first
+        self._occupancy: ReleasingLRU = ReleasingLRU(OCCUPANCY_KEPT, release=lambda entry: entry[0].release())
 
     def _texture(self, arr: np.ndarray, components: int, dtype: str) -> moderngl.Texture3D:
         tex = self.ctx.texture3d(self.dims, components, data=arr.tobytes(), dtype=dtype, alignment=1)
@@ -147,23 +146,17 @@ class BrickSet:
 
     def occupancy_texture(self, key: str, table: TransferTable, opacity=None) -> moderngl.Texture3D:
         """The per-TF grid (key: the plan's tf_key, which covers TF and data range)."""
-        tex = self._occupancy.get(key)
-        if tex is None:
+        entry = self._occupancy.get(key)
+        if entry is None:
             grid = occupancy(self.lo, self.hi, table, opacity)
             tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")  # R8: 1.0 = visible
-            self._occupancy[key] = tex
-            self._boxes[key] = grid_box(grid > 0, self.volume_dims)
-            while len(self._occupancy) > OCCUPANCY_KEPT:
-                old_key, old = self._occupancy.popitem(last=False)
-                old.release()
-                self._boxes.pop(old_key, None)
-        else:
-            self._occupancy.move_to_end(key)
-        return tex
+            entry = (tex, grid_box(grid > 0, self.volume_dims))
+            self._occupancy[key] = entry
+        return entry[0]
 
     def occupancy_box(self, key: str):
         """The box of the visible bricks of an occupancy grid made by occupancy_texture(key)."""
-        return self._boxes[key]
+        return self._occupancy[key][1]
 
     def iso_box(self, iso: float):
         """The box of the bricks an isosurface at `iso` can cross (max + margin >= iso)."""
@@ -179,6 +172,4 @@ class BrickSet:
 
     def release(self) -> None:
         self.range_texture.release()
-        for t in self._occupancy.values():
-            t.release()
-        self._occupancy.clear()
+        self._occupancy.clear()  # releases each grid

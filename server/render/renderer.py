@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import moderngl
@@ -19,6 +18,7 @@ import numpy as np
 
 from server.config import Settings
 from server.render.binding import bind
+from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
 from server.render.sync import gil_free_finish
@@ -44,7 +44,7 @@ class Renderer:
         self.settings = settings
         self.programs = ProgramCache(ctx)
         self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
-        self._tf: OrderedDict[str, moderngl.Texture] = OrderedDict()
+        self._tf: ReleasingLRU = ReleasingLRU(TF_TEXTURES_KEPT)  # key -> moderngl.Texture
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
         self._finish = gil_free_finish()
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
@@ -68,9 +68,7 @@ class Renderer:
 
     def release(self) -> None:
         self.textures.release_all()
-        for t in self._tf.values():
-            t.release()
-        self._tf.clear()
+        self._tf.clear()  # releases each texture
         if self._fbo:
             self._fbo[2].release()
             self._fbo[1].release()
@@ -89,11 +87,7 @@ class Renderer:
             tex = self.ctx.texture(size, 4, data=rgba, dtype="f4")
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
-            self._tf[key] = tex
-            while len(self._tf) > TF_TEXTURES_KEPT:
-                self._tf.popitem(last=False)[1].release()
-        else:
-            self._tf.move_to_end(key)
+            self._tf[key] = tex  # the least recently used one is released when over TF_TEXTURES_KEPT
         return tex
 
     def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
