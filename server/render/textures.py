@@ -27,7 +27,7 @@ the first such frame: texel (i, j, k) holds the four stored texels (i, j, k), (i
 (i + 1, j + 1, k) (clamped at the last sample) as RGBA of the volume's own format, so the exact trilinear
 gradient (common/volume.glsl) needs 2 texelFetch instead of 8 from the same numbers, and the exact linear
 value comes from the same 2: 24-37 % less time a shaded frame for 8-bit data and 10-22 % for 16-bit
-(docs/performance.md; shaders.corners_variant says which variants). It costs 4x the volume's bytes and
+(docs/performance.md; binding.corners_variant says which variants). It costs 4x the volume's bytes and
 is made only when it fits the budget beside what is already resident (it never evicts another volume;
 without it the 8-fetch gradient and the filtered value run).
 
@@ -78,7 +78,7 @@ class VolumeTexture:
     nbytes: int
     value_affine: tuple[float, float]
     bricks: BrickSet | None = None  # made on the first frame that skips
-    corners: moderngl.Texture3D | None = None  # RGBA corner texels (shaders.corners_variant), on first use
+    corners: moderngl.Texture3D | None = None  # RGBA corner texels (binding.corners_variant), on first use
 
     @property
     def total_bytes(self) -> int:
