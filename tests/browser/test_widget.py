@@ -104,6 +104,14 @@ def evaluate(kc: BlockingKernelClient, expr: str):
     return json.loads("".join(out))
 
 
+def wait_for_kernel(kc: BlockingKernelClient, expr: str, old, timeout: float = 20.0):
+    """`expr` in the kernel once it differs from `old` (the browser's write arrives asynchronously)."""
+    deadline = time.monotonic() + timeout
+    while (value := evaluate(kc, expr)) == old and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return value
+
+
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
     home = tmp_path_factory.mktemp("lab")
@@ -217,14 +225,32 @@ def test_viewer_in_jupyterlab_renders_orbits_and_syncs_the_scene(browser, lab):
         assert np.abs(turned - first).mean() > 3, "the drag did not change the frame"
         shown = json.loads(img.get_attribute("data-camera"))
 
-        deadline = time.monotonic() + 20
-        while (now := evaluate(kc, "viewer.scene.camera.position")) == start and time.monotonic() < deadline:
-            time.sleep(0.2)
+        now = wait_for_kernel(kc, "viewer.scene.camera.position", start)
         np.testing.assert_allclose(now, shown["position"], rtol=1e-9)  # the kernel has the frame's camera
         target = evaluate(kc, "viewer.scene.camera.target")
         r0, r1 = (np.linalg.norm(np.subtract(p, target)) for p in (start, now))
         assert r1 == pytest.approx(r0) and np.degrees(np.arccos(np.dot(
             np.subtract(start, target), np.subtract(now, target)) / r0 / r1)) == pytest.approx(40, abs=1)
+
+        before = frames(page)  # the wheel zooms: the eye moves towards the target
+        page.mouse.move(x, y)
+        page.mouse.wheel(0, -200)
+        wait_still(page, before)
+        zoomed = wait_for_kernel(kc, "viewer.scene.camera.position", now)
+        assert np.linalg.norm(np.subtract(zoomed, target)) < 0.9 * r1
+
+        before = frames(page)  # shift-drag pans: eye and target move together
+        page.keyboard.down("Shift")
+        page.mouse.down()
+        page.mouse.move(x + 30, y + 20, steps=5)
+        page.mouse.up()
+        page.keyboard.up("Shift")
+        wait_still(page, before)
+        moved = wait_for_kernel(kc, "viewer.scene.camera.target", target)
+        shift = np.subtract(moved, target)
+        np.testing.assert_allclose(np.subtract(evaluate(kc, "viewer.scene.camera.position"), zoomed), shift,
+                                   atol=1e-9)
+        assert np.linalg.norm(shift) > 1
 
         before = frames(page)  # the kernel changes the scene: the browser renders it
         evaluate(kc, "bool(setattr(viewer, 'scene', viewer.scene.with_(background=(0.0, 0.0, 1.0))))")

@@ -49,7 +49,9 @@ __all__ = [
 
 def __getattr__(name: str):
     if name == "Viewer":
-        from voxcast.client.widget import Viewer
-
+        try:
+            from voxcast.client.widget import Viewer
+        except ImportError as e:
+            raise ImportError(f"the Jupyter widget needs anywidget: pip install 'voxcast-client[widget]' ({e})") from e
         return Viewer
     raise AttributeError(f"module 'voxcast.client' has no attribute {name!r}")

@@ -54,13 +54,15 @@ class Viewer(anywidget.AnyWidget):
 
     def __init__(self, client: Client, volume: Volume | str, scene: Scene | dict | None = None, *,
                  preset: str | None = None, browser_url: str | None = None, **scene_fields: Any):
-        """`scene` defaults to `client.scene(volume, preset or "mr-default", **scene_fields)`."""
+        """`scene` defaults to `client.scene(volume, preset or "mr-default", **scene_fields)`; a given
+        scene gets `scene_fields` applied."""
         vol = volume if isinstance(volume, Volume) else client.get(volume)
         self._client, self._volume = client, vol
         if scene is None:
             scene = client.scene(vol, preset or "mr-default", **scene_fields)
-        elif isinstance(scene, dict):
-            scene = Scene.model_validate(scene)
+        else:
+            scene = Scene.model_validate(scene) if isinstance(scene, dict) else scene
+            scene = scene.with_(**scene_fields) if scene_fields else scene
         presets = [[p.key, p.name] for p in client.presets()]
         super().__init__(url=browser_url or client.url, token=client.token or "", volume_id=vol.id, scene=scene,
                          presets=presets, preset=preset or "")
