@@ -72,8 +72,25 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
     plt.close(fig)
 
 
+def estimate_table(rows: list[dict]) -> str:
+    """The error estimate (`estimate_error`) beside the true error, for the rows that have one."""
+    out = ["| scene | d (voxels) | true RMSE | estimate | ratio | true max | estimate | ratio |",
+           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        if "estimate_rmse" not in r:
+            continue
+        ratio = [f"{a / b:.2f}" if b > 0 else "-" for a, b in ((r["estimate_rmse"], r["rmse"]),
+                                                                (r["estimate_max"], r["max_abs"]))]
+        cells = [r["scene"], f"{r['sample_distance_voxels']:g}", f"{r['rmse']:.2e}",
+                 f"{r['estimate_rmse']:.2e}", ratio[0], f"{r['max_abs']:.2e}",
+                 f"{r['estimate_max']:.2e}", ratio[1]]
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
 def markdown_table(rows: list[dict]) -> str:
-    """The results as a Markdown table (docs/accuracy.md), the default rows in bold."""
+    """The results as Markdown tables (docs/accuracy.md): every row, the default rows in bold; then the
+    error estimate beside the true error."""
     flag = {None: "-", True: "on", False: "off"}
     out = ["| scene | d (voxels) | pre-int | jitter | spp | ms (median) | RMSE | max abs |",
            "| --- | ---: | :---: | :---: | ---: | ---: | ---: | ---: |"]
@@ -84,4 +101,4 @@ def markdown_table(rows: list[dict]) -> str:
         if r.get("default"):
             cells = [f"**{c}**" for c in cells]
         out.append("| " + " | ".join(cells) + " |")
-    return "\n".join(out) + "\n"
+    return "\n".join(out) + "\n\n" + estimate_table(rows)

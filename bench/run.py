@@ -15,7 +15,11 @@ time and is not in the frame time, its build time is reported separately in the 
 Error: the GL's float32 (H, W, 4) frame against server.core.reference.render_reference of the same scene
 (same sub-pixel pattern) at step = min(spacing) / `--ref-voxel-fraction`; RMSE and max abs over RGBA.
 The reference's own error is estimated once per scene as |ref(step) - ref(2 step)| (second order: the
-error of ref(step) is about a third of that).
+error of ref(step) is about a third of that). The linear field's scenes (spike TFs) have their exact frame
+instead (server/core/reference_linear.py).
+Error estimate: on every spp-1 row with the service's own choices at that step (composite: the default
+pre-integration and jitter), the frame's `estimate_error` estimate (its companion frame drawn as the
+service does, server/render/estimate.py) beside the true error: `estimate_rmse`, `estimate_max`.
 """
 
 from __future__ import annotations
@@ -29,8 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, mri_head, scene_of
+from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, linear_u16, mri_head, scene_of
+from server.core.error_estimate import error_model, estimate
 from server.core.reference import render_reference
+from server.core.reference_linear import render_linear
 from server.core.scene import Scene
 from server.render.plan import use_preintegration
 
@@ -46,7 +52,8 @@ def parse(argv):
     p.add_argument("--repeats", type=int, default=5, help="timed frames per point (median)")
     p.add_argument("--ref-voxel-fraction", type=float, default=8.0, help="reference step = spacing / this")
     p.add_argument("--distances", default="",
-                   help="comma-separated sample distances in voxels (default 2,1,0.5,0.25; --full adds 0.125)")
+                   help="comma-separated sample distances in voxels (default 2,1,0.5,0.25; --full adds "
+                        "0.125)")
     p.add_argument("--scenes", default="", help="comma-separated scene names (default: all)")
     p.add_argument("--out", type=Path, default=Path("bench-results"),
                    help="folder for results.json and the plot")
@@ -71,13 +78,15 @@ def parse(argv):
     return p.parse_args(argv)
 
 
-def load_bench(ct_size: int, mri: Path, names: str = ""):
-    """The benchmark's volumes and scenes: the CT phantom of width ct_size, the MRI when `mri` exists, and
-    the scenes on them (only the comma-separated `names`, when given). Returns (BenchVolume by name, the
-    scenes, the service's Volume by name)."""
+def load_bench(ct_size: int, mri: Path, names: str = "", spikes: bool = False):
+    """The benchmark's volumes and scenes: the CT phantom of width ct_size, the MRI when `mri` exists, with
+    `spikes` the linear uint16 field of the spike TF, and the scenes on them (only the comma-separated
+    `names`, when given). Returns (BenchVolume by name, the scenes, the service's Volume by name)."""
     from server.volumes.model import Volume
 
     vols: dict[str, BenchVolume] = {"ct_phantom": ct_phantom(ct_size)}
+    if spikes:
+        vols["linear_u16"] = linear_u16()
     if mri.exists():
         vols["mri_ch2"] = mri_head(mri)
     scenes = [s for s in bench_scenes({**vols, "mri_ch2": vols.get("mri_ch2", vols["ct_phantom"])})
@@ -123,6 +132,17 @@ class GLBench:
             times.append(ms)
         return image, first, times
 
+    def error_estimate(self, volume, scene: Scene, image: np.ndarray) -> dict:
+        """The service's estimate of this frame's error (`estimate_error`), as the API computes it."""
+        from server.render.estimate import companion_plan
+        from server.render.plan import build_plan
+
+        plan = build_plan(scene, volume, self.settings)
+        other_plan, ratio = companion_plan(scene, volume, self.settings, plan)
+        other, _ = self.gl.call(lambda ctx: self.renderer.render(volume, other_plan), timeout=600)
+        got = estimate(image, other, ratio, *error_model(plan.mode, plan.shading is not None))
+        return {"estimate_rmse": got.rmse, "estimate_max": got.max}
+
     def close(self):
         self.gl.call(lambda ctx: self.renderer.release())
         self.gl.stop()
@@ -160,6 +180,15 @@ def is_default(row: dict) -> bool:
     return same
 
 
+def service_choice(row: dict) -> bool:
+    """Whether the row's integrator and jitter are what the service picks for the scene at that step."""
+    from server.render.plan import DEFAULT_JITTER
+
+    if row["mode"] != "composite":
+        return True
+    return row["preintegration"] == row["default_preintegration"] and row["jitter"] == DEFAULT_JITTER
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     if args.fps:
@@ -186,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out / 'speed_vs_error.png'} and {args.out / 'results.md'}")
         return 0
     size = args.size or (512 if args.full else 48)
-    _, scenes, volumes = load_bench(192 if args.full else 96, args.mri, args.scenes)
+    bench_vols, scenes, volumes = load_bench(192 if args.full else 96, args.mri, args.scenes, spikes=True)
     if args.distances:
         distances = tuple(float(d) for d in args.distances.split(","))
     else:
@@ -206,10 +235,14 @@ def main(argv: list[str] | None = None) -> int:
             for spp in SPP:
                 base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": spp, "format": "npy"}
                 t = time.perf_counter()
-                ref = render_reference(vol.data, vol.geometry, scene_of(base), step=ref_step)
+                linear = bench_vols[bs.volume].linear
+                if linear is not None:  # exact
+                    ref = render_linear(*linear, vol.dims, vol.geometry, scene_of(base))
+                else:
+                    ref = render_reference(vol.data, vol.geometry, scene_of(base), step=ref_step)
                 ref_seconds = time.perf_counter() - t
                 ref_self = None
-                if spp == 1:
+                if spp == 1 and linear is None:
                     coarse = render_reference(vol.data, vol.geometry, scene_of(base),
                                               step=2 * ref_step)
                     ref_self = errors(coarse, ref)
@@ -227,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
                            **errors(img, ref), "reference_step": ref_step, "reference_seconds": ref_seconds,
                            "reference_self_error": ref_self, "default_preintegration": auto_pre}
                     row["default"] = is_default(row)
+                    if spp == 1 and service_choice(row):
+                        row.update(gl.error_estimate(vol, scene, img))
                     rows.append(row)
                     flag = lambda v: "-" if v is None else ("on" if v else "off")  # noqa: E731
                     print(f"{bs.name:22} {dv:6.3g} {flag(st['preintegration']):>4} {flag(st['jitter']):>4} "

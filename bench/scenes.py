@@ -1,7 +1,10 @@
-"""The benchmark's fixed scenes: the volumes (synthetic CT-like phantom, real MRI) and their renders.
+"""The benchmark's fixed scenes: the volumes (synthetic CT-like phantom, real MRI, a linear uint16 field)
+and their renders.
 
 Everything is deterministic: the phantom is analytic, the MRI is the service's embedded demo head
-(server/demo/ch2.nii.gz, the Colin27 T1 'ch2'), read byte for byte.
+(server/demo/ch2.nii.gz, the Colin27 T1 'ch2'), read byte for byte, and the linear field's exact frames
+are known (server/core/reference_linear.py): the truth for transfer functions of narrow spikes, which
+the sampling reference cannot resolve.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ class BenchVolume:
     name: str
     data: np.ndarray  # (nz, ny, nx)
     geometry: Geometry
+    linear: tuple[float, tuple[float, float, float]] | None = None  # (v0, g): sample (i, j, k) = v0 + g.ijk
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,16 @@ def mri_head(path: Path | None = None) -> BenchVolume:
     return BenchVolume("mri_ch2", np.ascontiguousarray(vol.transpose(2, 1, 0)), geometry)
 
 
+def linear_u16(n: int = 64) -> BenchVolume:
+    """uint16 samples 0 + g . (i, j, k) spanning 0 .. 64,770 of the 65,535 range (n x 0.75 n x 0.6 n)."""
+    dims = (n, int(n * 0.75), int(n * 0.6))
+    g = tuple(float(np.floor(65535 * f / (m - 1))) for f, m in zip((0.7, 0.2, 0.1), dims))
+    i, j, k = np.meshgrid(*(np.arange(m, dtype=np.float64) for m in dims), indexing="ij")
+    v = g[0] * i + g[1] * j + g[2] * k
+    data = np.ascontiguousarray(np.transpose(v, (2, 1, 0)).astype(np.uint16))
+    return BenchVolume("linear_u16", data, Geometry(spacing=(1.0, 1.0, 1.0)), (0.0, g))
+
+
 def camera_for(vol: BenchVolume, azimuth_deg: float = 35.0, elevation_deg: float = 20.0,
                distance: float = 2.2, fov_deg: float = 30.0) -> dict:
     nz, ny, nx = vol.data.shape
@@ -92,6 +106,16 @@ def camera_for(vol: BenchVolume, azimuth_deg: float = 35.0, elevation_deg: float
 
 
 SHADING = {"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 24}
+
+
+def spike_tf(widths=(1.0, 2.0, 5.0), centres=(20000.37, 33000.71, 46000.13), unit_distance=0.002) -> dict:
+    """Narrow opacity spikes (peak 0.9, `widths` data units wide, 0.0015 %-0.008 % of the range) under a
+    colour ramp: what a 256-node pre-integration table could not hold (issue 17)."""
+    opacity = []
+    for c, w in zip(centres, widths):
+        opacity += [[c - w / 2, 0], [c, 0.9], [c + w / 2, 0]]
+    return {"color": [[0, 0.2, 0.4, 1.0], [65535, 1.0, 0.8, 0.2]], "opacity": opacity,
+            "unit_distance": unit_distance}
 
 
 def bench_scenes(volumes: dict[str, BenchVolume]) -> list[BenchScene]:
@@ -117,4 +141,6 @@ def bench_scenes(volumes: dict[str, BenchVolume]) -> list[BenchScene]:
                    {"camera": cam_mri, "transfer_function": mri_tf, "shading": SHADING}),
         BenchScene("mri_iso_skin", "mri_ch2", {"camera": cam_mri, "transfer_function": iso_tf,
                                                "mode": "isosurface", "iso_value": 60.0, "shading": SHADING}),
-    ]
+    ] + ([BenchScene("u16_spikes", "linear_u16", {"camera": camera_for(volumes["linear_u16"], distance=1.6),
+                                                  "transfer_function": spike_tf()})]
+         if "linear_u16" in volumes else [])

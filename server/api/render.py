@@ -29,7 +29,8 @@ router = APIRouter(tags=["render"])
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
             "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, "
-            "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), ETag",
+            "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), "
+            "ETag; X-Error-Estimate (rmse=...; max=...) when the scene asks for estimate_error",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
         **error_responses(401, 404, 413, 422, 503),
@@ -57,6 +58,13 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     if not state.store.known(volume_id):  # deleted while it rendered: do not keep its texture until eviction
         renderer.release(volume_id)
 
+    estimated, estimate_ms = None, 0.0
+    if core_scene.estimate_error:  # a companion frame; this frame and its bytes stay as they are
+        t = time.perf_counter()
+        estimated = await renderer.error_estimate(core_scene, volume, plan, frame.image, label_volume,
+                                                  gone=request.is_disconnected)
+        estimate_ms = (time.perf_counter() - t) * 1e3
+
     t = time.perf_counter()
     body, media_type = await asyncio.to_thread(encode, frame.image, scene.format, scene.jpeg_quality)
     encode_ms = (time.perf_counter() - t) * 1e3
@@ -69,6 +77,9 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
         "ETag": etag,
         "Cache-Control": "no-cache",
     }
+    if estimated is not None:
+        headers["X-Error-Estimate"] = estimated.header()
+        headers["Server-Timing"] += f", estimate;dur={estimate_ms:.2f}"
     if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
         return Response(status_code=304, headers=headers)
     return Response(body, media_type=media_type, headers=headers)

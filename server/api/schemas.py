@@ -262,6 +262,11 @@ class Scene(BaseModel):
     gradient_opacity: GradientOpacity | None = Field(
         default=None, description="v2: [g, factor] points; composite opacity alpha(v) G(|grad v|)")
     labels: Labels | None = Field(default=None, description="v2: a label volume drawn with the volume")
+    estimate_error: bool = Field(
+        default=False,
+        description="v2: the response carries X-Error-Estimate: rmse=...; max=..., this frame's estimated "
+        "error against the exact frame (a second frame at half the step, Richardson-scaled; the image is "
+        "unchanged; docs/accuracy.md)")
 
     @model_validator(mode="after")
     def _check(self):
@@ -297,6 +302,7 @@ class Scene(BaseModel):
             gradient_opacity=(tuple(tuple(p) for p in self.gradient_opacity)
                               if self.gradient_opacity is not None else None),
             labels=self.labels.to_core() if self.labels is not None else None,
+            estimate_error=self.estimate_error,
         )
 
 

@@ -134,6 +134,7 @@ class Scene:
     clip_planes: tuple[ClipPlane, ...] = ()
     gradient_opacity: tuple[tuple[float, float], ...] | None = None  # [g, factor] points, g non-decreasing
     labels: Labels | None = None
+    estimate_error: bool = False  # v2: the response carries this frame's estimated error (error_estimate.py)
 
     @property
     def restricts_domain(self) -> bool:

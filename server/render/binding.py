@@ -217,6 +217,7 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         "u_offsets": offsets,
         "u_background": plan.background,
         "u_jitter": 1.0 if plan.jitter else 0.0,
+        "u_termination": plan.termination,
         "u_gradient_to_world": mat3(np.linalg.inv(m[:3, :3]).T),
         # in units of u_value_norm; u_gradient_scale (bind) adds the texel format's scale
         "u_gradient_epsilon": plan.gradient_epsilon * norm,

@@ -54,6 +54,11 @@ INTERACTIVE_STEP = 2.0
 # would force one for every null scene.
 DEFAULT_PREINTEGRATION: bool | None = None
 
+# Early ray termination (composite): the march stops once the transmittance is below this. What it drops
+# is at most EARLY_TERMINATION * max(colour, background) per channel (docs/accuracy.md). The error
+# estimate's companion frame runs with 0 (never), as the exact frame has no termination.
+EARLY_TERMINATION = 1e-4
+
 # Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (raycast.frag,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
@@ -173,6 +178,7 @@ class RenderPlan:
     preint_key: str | None = None  # the TF's pieces, when integrator == "preintegrated" (exact segments)
     preint_pieces: Pieces | None = None
     skip_empty_space: bool = True  # bricks; False only for tests that compare with the full march
+    termination: float = EARLY_TERMINATION  # composite: stop once T is below it (0: never)
     clip: Clip | None = None  # v2 crop and clip planes (None: the volume's whole box)
     gradient_opacity: TransferTable | None = None  # composite: G(|grad v|) in .a (None: off)
     gradient_opacity_key: str | None = None

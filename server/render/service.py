@@ -2,6 +2,7 @@
 
     plan  = await service.plan(scene, volume)     # off the event loop (TF and label tables, limits)
     frame = await service.render(volume, plan)    # on the GL thread; Frame(image, ms, variant)
+    est   = await service.error_estimate(scene, volume, plan, frame.image)  # Scene.estimate_error
     service.release(volume_id)                     # thread-safe: the volume's textures go at the next chance
     stats = await service.stats()                  # a snapshot taken ON the GL thread
 
@@ -20,9 +21,13 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from server.config import Settings
+from server.core.error_estimate import ErrorEstimate, error_model, estimate
 from server.core.scene import Scene
 from server.errors import RendererBusy, RendererUnavailable
+from server.render.estimate import companion_plan
 from server.render.gl_thread import GLThread
 from server.render.plan import RenderPlan, build_plan
 from server.render.renderer import Frame, Renderer
@@ -100,6 +105,17 @@ class RenderService:
         at once; a job still queued when `gone()` says the client left is dropped, never drawn."""
         self.check_available()
         return await self.gl.run(self._job(lambda renderer: renderer.draw(volume, plan)), gone=gone)
+
+    async def error_estimate(self, scene: Scene, volume: Volume, plan: RenderPlan, image: np.ndarray,
+                             labels: Volume | None = None,
+                             gone: Callable[[], Awaitable[bool]] | None = None) -> ErrorEstimate:
+        """The estimate of a drawn frame's error (`estimate_error`): its companion frame
+        (server/render/estimate.py) drawn, the difference Richardson-scaled (server/core/error_estimate.py).
+        The frame itself is not touched."""
+        other_plan, ratio = await asyncio.to_thread(companion_plan, scene, volume, self.settings, plan, labels)
+        other = await self.render(volume, other_plan, gone=gone)
+        order, smooth = error_model(plan.mode, plan.shading is not None)
+        return await asyncio.to_thread(estimate, image, other.image, ratio, order, smooth)
 
     def release(self, volume_id: str) -> None:
         """Drop a volume's GPU textures (thread-safe; the store's delete hook). The release is marked at

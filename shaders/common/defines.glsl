@@ -12,9 +12,9 @@
 #define INTERP_LINEAR 1
 #define INTERP_NEAREST 2
 
-// Early ray termination (composite): stop once the transmittance T < 1e-4. What is left of the ray can
-// add at most T * max(colour, background) <= 1e-4 per channel, and alpha = 1 - T is then >= 0.9999.
-#define ERT_TRANSMITTANCE 1e-4
+// Early ray termination (composite) is the uniform u_termination (common/uniforms.glsl; plan.py's
+// EARLY_TERMINATION, 1e-4): what is left of the ray after T < 1e-4 can add at most
+// T * max(colour, background) <= 1e-4 per channel, and alpha = 1 - T is then >= 0.9999.
 
 // Extinction used for alpha = 1 ("opaque at once"): exp(-SIGMA_OPAQUE * d) is 0 for any d > 1e-28.
 #define SIGMA_OPAQUE 1e30

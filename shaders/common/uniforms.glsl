@@ -26,6 +26,7 @@ uniform int u_max_steps;         // safety bound on segments per ray (the host r
 uniform int u_spp;               // rays per pixel
 uniform vec2 u_offsets[64];      // their offsets from the pixel's top-left corner, in pixels
 uniform vec3 u_background;
+uniform float u_termination;     // composite stops once T < this (1e-4; 0: never, for the error estimate)
 
 uniform mat3 u_gradient_to_world; // index-space gradient -> world gradient: D diag(1 / spacing)
 uniform float u_gradient_scale;   // texel differences -> data differences * u_value_norm

@@ -19,7 +19,7 @@
 //   emission_absorption: C += T c (1 - exp(-tau)), T *= exp(-tau); pixel = C + T background
 //   emission:            E += (c_a sigma_a + c_b sigma_b) / 2 len; pixel = min(background + E, 1)
 //   absorption:          pixel = T background
-// alpha = 1 - T in every model. Early termination at T < ERT_TRANSMITTANCE (see defines.glsl).
+// alpha = 1 - T in every model. Early termination at T < u_termination (see defines.glsl).
 
 #if PREINTEGRATION
 uniform sampler2D u_pieces;  // (P x 3) RGBA32F, preintegration.Pieces.texture: row 0 (lo, hi) of piece p
@@ -175,7 +175,7 @@ bool mode_segment(inout RayState s, float v_data, vec3 p, float len) {
     s.T -= s.T * a;
     s.v = v;
     s.p = p;
-    return s.T >= ERT_TRANSMITTANCE;
+    return s.T >= u_termination;
 }
 
 vec4 mode_end(RayState s, float ray_length) {
@@ -233,9 +233,9 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
     s.cs = cs;
     s.sigma = sigma;
 #if MODEL == MODEL_EMISSION
-    return !(s.T < ERT_TRANSMITTANCE && all(greaterThanEqual(s.color + u_background, vec3(1.0))));
+    return !(s.T < u_termination && all(greaterThanEqual(s.color + u_background, vec3(1.0))));
 #else
-    return s.T >= ERT_TRANSMITTANCE;
+    return s.T >= u_termination;
 #endif
 }
 
