@@ -112,7 +112,8 @@ class RenderService:
         """The estimate of a drawn frame's error (`estimate_error`): its companion frame
         (server/render/estimate.py) drawn, the difference Richardson-scaled (server/core/error_estimate.py).
         The frame itself is not touched."""
-        other_plan, ratio = await asyncio.to_thread(companion_plan, scene, volume, self.settings, plan, labels)
+        other_plan, ratio = await asyncio.to_thread(companion_plan, scene, volume, self.settings, plan,
+                                                    labels)
         other = await self.render(volume, other_plan, gone=gone)
         order, smooth = error_model(plan.mode, plan.shading is not None)
         return await asyncio.to_thread(estimate, image, other.image, ratio, order, smooth)
