@@ -36,12 +36,12 @@ class Settings(BaseSettings):
     # S3-compatible object store holds them (credentials from the standard AWS_* variables) and the data
     # directory is a bounded cache, so any number of replicas serve the same volumes.
     store_url: str | None = Field(None, pattern=r"^s3://[a-z0-9][a-z0-9.-]{1,61}[a-z0-9](/.*)?$",
-                                  description="s3://BUCKET/PREFIX of the shared store; unset = the data directory")
+                                  description="s3://BUCKET/PREFIX of the shared store; unset = data_dir")
     s3_endpoint_url: str | None = Field(None, description="S3 endpoint (MinIO, SeaweedFS, Ceph); unset = AWS")
-    cache_bytes: int = Field(20 << 30, ge=1, description="object store only: local cache size before LRU eviction")
+    cache_bytes: int = Field(20 << 30, ge=1, description="object store only: local cache before LRU eviction")
     cache_ttl_s: float = Field(1.0, gt=0, le=3600,
-                               description="object store only: a cached volume is revalidated at most this often")
-    replica_name: str | None = Field(None, description="X-Voxcast-Replica response header; unset = the host name")
+                               description="object store only: revalidate a cached volume at most this often")
+    replica_name: str | None = Field(None, description="X-Voxcast-Replica response header; unset = host name")
 
     # Security / access
     token: str | None = Field(None, description="bearer token required by the API when set")

@@ -41,7 +41,8 @@ def load_demo(store: VolumeStore) -> None:
         loaded = read_volume(Path(path), "ch2.nii.gz", {})
     geometry = validate_geometry(loaded.spacing, loaded.origin, loaded.direction)
     data = normalize_array(loaded.data)
-    store.add("demo: Colin27 T1 head (ch2)", data, geometry, volume_id=hashlib.sha256(data.data).hexdigest()[:16])
+    content_id = hashlib.sha256(data.data).hexdigest()[:16]
+    store.add("demo: Colin27 T1 head (ch2)", data, geometry, volume_id=content_id)
 
 
 DESCRIPTION = """Volume rendering over HTTP: upload 3D (and 4-D) volumes, query them, render them by ray casting.

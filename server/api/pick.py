@@ -25,7 +25,8 @@ router = APIRouter(tags=["render"])
              responses=error_responses(401, 404, 413, 422, 503))
 async def pick_points(volume_id: str, body: PickRequest, store: StoreDep, settings: SettingsDep):
     scene = body.scene.to_core()
-    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(scene.frame)  # may fetch it (object store)
+    # off the event loop: the object store may fetch the volume
+    volume = (await run_in_threadpool(store.get, volume_id)).at_frame(scene.frame)
     label_volume = (await run_in_threadpool(store.get, scene.labels.volume_id)
                     if scene.labels is not None else None)
     step = scene.sample_distance or default_sample_distance(volume, settings.max_samples_per_ray)

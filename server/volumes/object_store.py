@@ -12,13 +12,14 @@ upload that never completes is never an object), so a replica killed mid-upload 
 without its meta.json, which nobody lists, and which the next listing removes once it is an hour old.
 
 Every replica keeps what it fetched in the local cache (the local store's layout under the data directory),
-evicted least recently used first past VOXCAST_CACHE_BYTES. GET /volumes lists the bucket each time (one
-LIST, plus one GET per meta.json not seen before: metadata never changes). A cached volume is revalidated against the
-bucket at most once per VOXCAST_CACHE_TTL_S (a HEAD of its meta.json, or the listing a background thread
-makes every TTL): a volume deleted through another replica answers 404 here within one TTL, and its cache
-entry and GPU texture are freed (the on_delete callbacks) when the listing misses it. While the bucket
-cannot be reached, a copy confirmed within the TTL is still served; anything else is StoreUnavailable
-(503 + Retry-After), and the refresher keeps trying, so service resumes by itself when the store returns.
+evicted least recently used first past VOXCAST_CACHE_BYTES. GET /volumes lists the bucket each time
+(one LIST, plus one GET per meta.json not seen before: metadata never changes). A cached volume is
+revalidated against the bucket at most once per VOXCAST_CACHE_TTL_S (a HEAD of its meta.json, or the
+listing a background thread makes every TTL): a volume deleted through another replica answers 404 here
+within one TTL, and its cache entry and GPU texture are freed (the on_delete callbacks) when the listing
+misses it. While the bucket cannot be reached, a copy confirmed within the TTL is still served; anything
+else is StoreUnavailable (503 + Retry-After), and the refresher keeps trying, so service resumes by itself
+when the store returns.
 """
 
 from __future__ import annotations
@@ -120,7 +121,8 @@ class ObjectStore(VolumeStore):
 
     def _failed(self, detail: str):
         self._error = detail
-        raise StoreUnavailable(f"the volume store ({self.url}) cannot be reached; try again shortly ({detail})")
+        raise StoreUnavailable(f"the volume store ({self.url}) cannot be reached; try again shortly "
+                               f"({detail})")
 
     def refresh(self) -> None:
         """List the bucket once: learn new volumes, forget deleted ones (freeing cache and GPU texture)."""
@@ -147,7 +149,8 @@ class ObjectStore(VolumeStore):
                     continue
             elif not committed and data_age.get(volume_id, 0) > ORPHAN_AGE_S:
                 log.warning("removing %s: an upload that never committed", volume_id)
-                self._call("delete", self.s3.delete_object, Bucket=self.bucket, Key=self._key(volume_id, "data.npy"))
+                self._call("delete", self.s3.delete_object, Bucket=self.bucket,
+                           Key=self._key(volume_id, "data.npy"))
         with self._lock:
             gone = [v for v in set(self._catalogue) | set(self._volumes)
                     if not listed.get(v) and self._checked.get(v, float("-inf")) < started]
@@ -161,7 +164,8 @@ class ObjectStore(VolumeStore):
         import json
 
         try:
-            obj = self._call("get meta", self.s3.get_object, Bucket=self.bucket, Key=self._key(volume_id, "meta.json"))
+            obj = self._call("get meta", self.s3.get_object, Bucket=self.bucket,
+                             Key=self._key(volume_id, "meta.json"))
             return json.loads(self._call("read meta", obj["Body"].read))
         except ClientError:
             raise VolumeNotFound(volume_id) from None
@@ -249,7 +253,7 @@ class ObjectStore(VolumeStore):
         (folder / "meta.json").write_text(json.dumps(meta))
 
     def _evict(self, keep: str) -> None:
-        """Drop least recently used cache entries past the budget (their GPU textures stay: another budget)."""
+        """Drop least recently used cache entries past the budget (GPU textures stay: they have their own)."""
         while True:
             with self._lock:
                 if sum(self._lru.values()) <= self.cache_bytes or len(self._lru) <= 1:

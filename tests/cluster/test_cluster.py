@@ -65,7 +65,7 @@ def owners(client: httpx.Client, ids: list[str], repeats: int = 3) -> dict[str, 
     return {vid: {render_owner(client, vid) for _ in range(repeats)} for vid in ids}
 
 
-def wait_server_state(lb: HAProxy, client: httpx.Client, ids: list[str], dead: str, timeout: float = 20) -> None:
+def wait_marked_down(client: httpx.Client, ids: list[str], dead: str, timeout: float = 20) -> None:
     """Until the balancer has marked `dead` down (renders no longer answered by it, no retries needed)."""
     deadline = time.monotonic() + timeout
     while any(dead in s for s in owners(client, ids, 1).values()):
@@ -81,7 +81,8 @@ def test_local_cluster(cluster):
     # -- uploads through the balancer --------------------------------------------------------------------
     ids, upload_replicas = [], collections.Counter()
     for i in range(N_VOLUMES):
-        r = client.post("/volumes", files={"file": (f"v{i}.npy", npy_bytes(volume(i)))}, data={"name": f"v{i}"})
+        r = client.post("/volumes", files={"file": (f"v{i}.npy", npy_bytes(volume(i)))},
+                        data={"name": f"v{i}"})
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
         upload_replicas[r.headers["x-voxcast-replica"]] += 1
@@ -102,7 +103,7 @@ def test_local_cluster(cluster):
 
     # -- kill -9 of a replica under load ------------------------------------------------------------------
     victim = collections.Counter(placement.values()).most_common(1)[0][0]
-    outcomes: dict[str, collections.Counter] = {"render": collections.Counter(), "upload": collections.Counter()}
+    outcomes: dict[str, collections.Counter] = {k: collections.Counter() for k in ("render", "upload")}
     answered_by: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
     stop = threading.Event()
     lock = threading.Lock()
@@ -150,11 +151,13 @@ def test_local_cluster(cluster):
                         "renders": dict(outcomes["render"]), "uploads": dict(outcomes["upload"])}
     failed_renders = sum(n for k, n in outcomes["render"].items() if k != "200")
     report["kill_9"]["failed_renders"] = failed_renders
-    report["kill_9"]["failed_uploads"] = sum(n for k, n in outcomes["upload"].items() if not k.startswith("201"))
+    report["kill_9"]["failed_uploads"] = sum(n for k, n in outcomes["upload"].items()
+                                             if not k.startswith("201"))
     # bounded load (hash-balance-factor) sends some renders of a busy replica's volumes elsewhere: how many
     home = sum(c[placement[vid]] for vid, c in answered_by.items() if placement[vid] != victim)
     elsewhere = sum(sum(c.values()) for vid, c in answered_by.items() if placement[vid] != victim) - home
-    report["kill_9"]["renders_of_surviving_replicas_volumes"] = {"on_their_replica": home, "diverted": elsewhere}
+    report["kill_9"]["renders_of_surviving_replicas_volumes"] = {"on_their_replica": home,
+                                                                 "diverted": elsewhere}
     assert failed_renders == 0, report  # pure requests are retried on another replica
     assert outcomes["render"]["200"] > 0 and sum(outcomes["upload"].values()) > 0
     # whatever failed is an upload the killed replica held (at most one per upload worker): the balancer
@@ -165,7 +168,7 @@ def test_local_cluster(cluster):
 
     # the dead replica's volumes moved; every other volume stayed where it was (consistent hashing)
     alive = {name: svc for name, svc in replicas.items() if name != victim}
-    wait_server_state(lb, client, ids, victim)
+    wait_marked_down(client, ids, victim)
     after_kill = owners(client, ids)
     assert all(len(s) == 1 for s in after_kill.values()), after_kill
     moved = {vid for vid in ids if after_kill[vid] != {placement[vid]}}
@@ -182,8 +185,8 @@ def test_local_cluster(cluster):
     assert all(len(s) == 1 for s in with_r4.values()), with_r4
     moved = {vid for vid in ids if with_r4[vid] != {placement[vid]}}
     assert moved and all(with_r4[vid] == {"r4"} for vid in moved), with_r4
-    report["replica_added"] = {"volumes_taken_by_r4": len(moved),
-                               "volumes_by_replica": dict(collections.Counter(next(iter(s)) for s in with_r4.values()))}
+    by_replica = collections.Counter(next(iter(s)) for s in with_r4.values())
+    report["replica_added"] = {"volumes_taken_by_r4": len(moved), "volumes_by_replica": dict(by_replica)}
 
     # -- the store stopped and started again ---------------------------------------------------------------
     store.kill()

@@ -95,8 +95,9 @@ def test_store_down_is_503_with_retry_after_and_service_resumes(pair, s3):
     assert httpx.get(b.url + "/livez").status_code == 200
     health = httpx.get(b.url + "/healthz")
     assert health.status_code == 200 and health.json()["store"]["reachable"] is False
-    for method, path, body in [("GET", f"/volumes/{ids[0]}", None), ("POST", f"/volumes/{ids[0]}/render", SCENE),
-                               ("GET", "/volumes", None), ("DELETE", f"/volumes/{ids[1]}", None)]:
+    needs_store = [("GET", f"/volumes/{ids[0]}", None), ("POST", f"/volumes/{ids[0]}/render", SCENE),
+                   ("GET", "/volumes", None), ("DELETE", f"/volumes/{ids[1]}", None)]
+    for method, path, body in needs_store:
         r = httpx.request(method, b.url + path, json=body, timeout=30)
         assert r.status_code == 503, (method, path, r.status_code, r.text)
         assert r.headers["retry-after"].isdigit() and "store" in r.json()["detail"]
