@@ -25,9 +25,11 @@ if [ ! -x "$helm" ] || [ "$(cat "$helm.version" 2>/dev/null)" != "$HELM_VERSION"
   echo "$HELM_VERSION" >"$helm.version"
 fi
 check="$tools/bin/composecheck"
-if [ ! -x "$check" ] || [ deploy/composecheck/go.sum -nt "$check" ] || [ deploy/composecheck/main.go -nt "$check" ]; then
+sum=$(cat deploy/composecheck/go.mod deploy/composecheck/go.sum deploy/composecheck/main.go | sha256sum | cut -c1-16)
+if [ ! -x "$check" ] || [ "$(cat "$check.version" 2>/dev/null)" != "$sum" ]; then  # rebuilt when its source changes
   say "building composecheck (compose-go)"
   (cd deploy/composecheck && go build -o "$check" .)
+  echo "$sum" >"$check.version"
 fi
 venv="$tools/venv"
 if ! "$venv/bin/kubernetes-validate" --version 2>/dev/null | grep -q "1.37.0"; then
