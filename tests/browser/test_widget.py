@@ -43,13 +43,27 @@ class Lab:
 
     def start(self, timeout: float = 90.0) -> Lab:
         home = self.root.parent
-        env = {"JUPYTER_RUNTIME_DIR": str(self.runtime), "JUPYTER_CONFIG_DIR": str(home / "config"),
-               "JUPYTER_PLATFORM_DIRS": "1", "JUPYTERLAB_SETTINGS_DIR": str(home / "settings"),
-               "JUPYTERLAB_WORKSPACES_DIR": str(home / "workspaces")}
-        cmd = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
-               f"--ServerApp.port={self.port}", "--ServerApp.port_retries=0", f"--IdentityProvider.token={LAB_TOKEN}",
-               f"--ServerApp.root_dir={self.root}", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
-               "--LabApp.news_url=None", "--allow-root"]  # CI runs as root
+        env = {
+            "JUPYTER_RUNTIME_DIR": str(self.runtime),
+            "JUPYTER_CONFIG_DIR": str(home / "config"),
+            "JUPYTER_PLATFORM_DIRS": "1",
+            "JUPYTERLAB_SETTINGS_DIR": str(home / "settings"),
+            "JUPYTERLAB_WORKSPACES_DIR": str(home / "workspaces"),
+        }
+        cmd = [
+            sys.executable,
+            "-m",
+            "jupyterlab",
+            "--no-browser",
+            "--ServerApp.ip=127.0.0.1",
+            f"--ServerApp.port={self.port}",
+            "--ServerApp.port_retries=0",
+            f"--IdentityProvider.token={LAB_TOKEN}",
+            f"--ServerApp.root_dir={self.root}",
+            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+            "--LabApp.news_url=None",
+            "--allow-root",
+        ]  # CI runs as root
         settings = {  # no "get notified of Jupyter news?" toast, no "Select Kernel" dialog
             "apputils-extension/notification": {"fetchNews": "false"},
             "notebook-extension/tracker": {"autoStartDefaultKernel": True},
@@ -59,13 +73,18 @@ class Lab:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(value))
         self._log = open(self.log, "ab")
-        self.proc = subprocess.Popen(cmd, env={**os.environ, **env}, stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            cmd, env={**os.environ, **env}, stdout=self._log, stderr=subprocess.STDOUT
+        )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"jupyter lab exited: {self.log.read_text()[-3000:]}")
             try:
-                if httpx.get(f"{self.url}/api/status", params={"token": LAB_TOKEN}, timeout=1).status_code == 200:
+                if (
+                    httpx.get(f"{self.url}/api/status", params={"token": LAB_TOKEN}, timeout=1).status_code
+                    == 200
+                ):
                     return self
             except httpx.HTTPError:
                 pass
@@ -98,8 +117,11 @@ class Lab:
 def evaluate(kc: BlockingKernelClient, expr: str):
     """The JSON value of `expr` in the notebook's namespace."""
     out = []
-    reply = kc.execute_interactive(f"import json as _j; print(_j.dumps({expr}))", timeout=30,
-                                   output_hook=lambda m: out.append(m["content"].get("text", "")))
+    reply = kc.execute_interactive(
+        f"import json as _j; print(_j.dumps({expr}))",
+        timeout=30,
+        output_hook=lambda m: out.append(m["content"].get("text", "")),
+    )
     assert reply["content"]["status"] == "ok", reply["content"]
     return json.loads("".join(out))
 
@@ -123,12 +145,15 @@ def lab(tmp_path_factory):
     svc = Service(home / "data", env=env).start()  # with the demo head
     nb = nbformat.v4.new_notebook()
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    nb.cells = [nbformat.v4.new_code_cell(
-        "from voxcast.client import Client, Viewer\n"
-        f"client = Client({svc.url!r}, token={SERVICE_TOKEN!r})\n"
-        "(head,) = client.volumes()\n"
-        f"viewer = Viewer(client, head, preset='mr-default', width={SIZE}, height={SIZE})\n"
-        "viewer")]
+    nb.cells = [
+        nbformat.v4.new_code_cell(
+            "from voxcast.client import Client, Viewer\n"
+            f"client = Client({svc.url!r}, token={SERVICE_TOKEN!r})\n"
+            "(head,) = client.volumes()\n"
+            f"viewer = Viewer(client, head, preset='mr-default', width={SIZE}, height={SIZE})\n"
+            "viewer"
+        )
+    ]
     nbformat.write(nb, root / "viewer.ipynb")
     try:
         lab.start()
@@ -148,8 +173,11 @@ def wait_still(page, frames_after: int, timeout_ms: int = 60_000) -> None:
     """Until more than `frames_after` frames were shown, the last one still, and nothing is in flight."""
     page.wait_for_function(
         """n => { const i = document.querySelector('img.voxcast-frame');
-                  return i && Number(i.dataset.frames) > n && i.dataset.quality === 'still' && !i.dataset.busy; }""",
-        arg=frames_after, timeout=timeout_ms)
+                  return i && Number(i.dataset.frames) > n && i.dataset.quality === 'still'
+                         && !i.dataset.busy; }""",
+        arg=frames_after,
+        timeout=timeout_ms,
+    )
 
 
 def run_first_cell(page, tries: int = 4) -> None:
@@ -163,8 +191,9 @@ def run_first_cell(page, tries: int = 4) -> None:
         cell.locator(".cm-content").click()
         page.keyboard.press("Shift+Enter")
         try:
-            page.wait_for_function("p => /\\[(\\*|\\d+)\\]/.test(p.textContent)", arg=prompt.element_handle(),
-                                   timeout=15_000)
+            page.wait_for_function(
+                "p => /\\[(\\*|\\d+)\\]/.test(p.textContent)", arg=prompt.element_handle(), timeout=15_000
+            )
             return
         except PlaywrightTimeout:
             continue
@@ -229,8 +258,9 @@ def test_viewer_in_jupyterlab_renders_orbits_and_syncs_the_scene(browser, lab):
         np.testing.assert_allclose(now, shown["position"], rtol=1e-9)  # the kernel has the frame's camera
         target = evaluate(kc, "viewer.scene.camera.target")
         r0, r1 = (np.linalg.norm(np.subtract(p, target)) for p in (start, now))
-        assert r1 == pytest.approx(r0) and np.degrees(np.arccos(np.dot(
-            np.subtract(start, target), np.subtract(now, target)) / r0 / r1)) == pytest.approx(40, abs=1)
+        assert r1 == pytest.approx(r0) and np.degrees(
+            np.arccos(np.dot(np.subtract(start, target), np.subtract(now, target)) / r0 / r1)
+        ) == pytest.approx(40, abs=1)
 
         before = frames(page)  # the wheel zooms: the eye moves towards the target
         page.mouse.move(x, y)
@@ -248,8 +278,9 @@ def test_viewer_in_jupyterlab_renders_orbits_and_syncs_the_scene(browser, lab):
         wait_still(page, before)
         moved = wait_for_kernel(kc, "viewer.scene.camera.target", target)
         shift = np.subtract(moved, target)
-        np.testing.assert_allclose(np.subtract(evaluate(kc, "viewer.scene.camera.position"), zoomed), shift,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            np.subtract(evaluate(kc, "viewer.scene.camera.position"), zoomed), shift, atol=1e-9
+        )
         assert np.linalg.norm(shift) > 1
 
         before = frames(page)  # the kernel changes the scene: the browser renders it

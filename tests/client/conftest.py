@@ -18,8 +18,12 @@ MAX_VOLUME_BYTES = 4 << 20
 
 @pytest.fixture(scope="package")
 def service(tmp_path_factory):
-    env = {"VOXCAST_DEMO_VOLUME": "false", "VOXCAST_TOKEN": TOKEN, "VOXCAST_RENDER_QUEUE_SIZE": "1",
-           "VOXCAST_MAX_VOLUME_BYTES": str(MAX_VOLUME_BYTES)}
+    env = {
+        "VOXCAST_DEMO_VOLUME": "false",
+        "VOXCAST_TOKEN": TOKEN,
+        "VOXCAST_RENDER_QUEUE_SIZE": "1",
+        "VOXCAST_MAX_VOLUME_BYTES": str(MAX_VOLUME_BYTES),
+    }
     svc = Service(tmp_path_factory.mktemp("client") / "data", env=env).start()
     try:
         assert httpx.get(svc.url + "/healthz", timeout=5.0).json()["status"] == "ok"

@@ -39,7 +39,7 @@ ROT = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
 
 
 def test_upload_array_with_geometry_then_list_get_probe_delete(client):
-    arr = (np.arange(4 * 5 * 6, dtype=np.int16).reshape(4, 5, 6) - 50)  # (nz, ny, nx)
+    arr = np.arange(4 * 5 * 6, dtype=np.int16).reshape(4, 5, 6) - 50  # (nz, ny, nx)
     vol = client.upload(arr, name="ramp", spacing=[0.5, 2.0, 3.0], origin=[10, 20, 30], direction=ROT)
     assert isinstance(vol, Volume)
     assert (vol.name, vol.dims, vol.dtype) == ("ramp", [6, 5, 4], "int16")
@@ -84,7 +84,9 @@ def test_histogram_probe_and_slice(client):
     vol = client.upload(arr, name="ball")
     h = client.histogram(vol, bins=4)
     assert len(h.edges) == 5 and h.edges[0] == 20.0 and h.edges[-1] == 200.0
-    assert sum(h.counts) == arr.size and h.counts[0] == np.sum(arr == 20) and h.counts[-1] == np.sum(arr == 200)
+    assert (
+        sum(h.counts) == arr.size and h.counts[0] == np.sum(arr == 20) and h.counts[-1] == np.sum(arr == 200)
+    )
 
     # linear interpolation halfway between two samples (index space = world space here)
     np.testing.assert_allclose(client.probe(vol, np.array([[7.5, 7.5, 7.5]])), [200.0])
@@ -176,18 +178,30 @@ def test_errors_carry_the_services_detail(client, service, tmp_path):
 
 def _render_503s(service) -> float:
     text = httpx.get(service.url + "/metrics", headers={"Authorization": f"Bearer {TOKEN}"}).text
-    return sum(float(line.split()[-1]) for line in text.splitlines()
-               if line.startswith("voxcast_http_requests_total{") and 'status="503"' in line and "render" in line)
+    return sum(
+        float(line.split()[-1])
+        for line in text.splitlines()
+        if line.startswith("voxcast_http_requests_total{") and 'status="503"' in line and "render" in line
+    )
 
 
 def test_503_is_retried_after_retry_after(service):
     """Queue of 1: of 6 concurrent slow renders some meet a full queue. Without retries they raise
     ServiceUnavailable carrying Retry-After; with them every render comes back."""
     noise = np.random.default_rng(1).integers(0, 255, (32, 32, 32), dtype=np.uint8)
-    with Client(service.url, token=TOKEN, retries=0) as impatient, Client(service.url, token=TOKEN) as patient:
+    with (
+        Client(service.url, token=TOKEN, retries=0) as impatient,
+        Client(service.url, token=TOKEN) as patient,
+    ):
         vol = patient.upload(noise, name="noise")
-        slow = Scene(width=96, height=96, camera=orbit_camera(vol), sample_distance=0.02, format="npy",
-                     transfer_function=TransferFunction(color=[(0, 1, 1, 1)], opacity=[(0, 0.001), (255, 0.002)]))
+        slow = Scene(
+            width=96,
+            height=96,
+            camera=orbit_camera(vol),
+            sample_distance=0.02,
+            format="npy",
+            transfer_function=TransferFunction(color=[(0, 1, 1, 1)], opacity=[(0, 0.001), (255, 0.002)]),
+        )
         with cf.ThreadPoolExecutor(6) as pool:
             outcomes = list(pool.map(lambda _: _outcome(impatient, vol, slow), range(6)))
         busy = [o for o in outcomes if isinstance(o, ServiceUnavailable)]
@@ -223,8 +237,12 @@ def test_async_client_covers_the_same_api(service, tmp_path):
             np.testing.assert_array_equal(await c.probe(vol, [[8, 8, 8], [-1, 0, 0]]), [200.0, np.nan])
             assert (await c.slice(vol, "i", 3)).size == (16, 16)
             scene = await c.scene(vol, "ct-bone", width=24, height=24)
-            frames = await asyncio.gather(*(c.render(vol, scene.with_(format="npy", camera=orbit_camera(vol, az)))
-                                            for az in (0, 90, 180, 270)))  # past the queue of 1: retried
+            frames = await asyncio.gather(
+                *(
+                    c.render(vol, scene.with_(format="npy", camera=orbit_camera(vol, az)))
+                    for az in (0, 90, 180, 270)
+                )
+            )  # past the queue of 1: retried
             assert len({f.tobytes() for f in frames}) == 4
             (hit, miss) = await c.pick(vol, scene.with_(mode="mip"), [[12, 12], [0, 0]])
             assert hit.hit and hit.value == pytest.approx(200) and not miss.hit
@@ -240,22 +258,38 @@ def test_async_client_covers_the_same_api(service, tmp_path):
 def test_client_scene_json_is_accepted_by_the_service_as_sent(client):
     """A camera/TF built from plain Python values round-trips: what the client sends is a contract body."""
     vol = client.upload(ball(8), name="json")
-    scene = Scene(camera=Camera(position=(3.5, 40, 3.5), target=(3.5, 3.5, 3.5), projection="orthographic",
-                                ortho_height=12), width=8, height=8, mode="isosurface", iso_value=100,
-                  transfer_function=TransferFunction(color=[(0, 1, 0.5, 0.25)], opacity=[(0, 1)]), format="npy")
+    scene = Scene(
+        camera=Camera(
+            position=(3.5, 40, 3.5), target=(3.5, 3.5, 3.5), projection="orthographic", ortho_height=12
+        ),
+        width=8,
+        height=8,
+        mode="isosurface",
+        iso_value=100,
+        transfer_function=TransferFunction(color=[(0, 1, 0.5, 0.25)], opacity=[(0, 1)]),
+        format="npy",
+    )
     body = scene.to_json()
     assert "sample_distance" not in body and "crop" not in body  # None fields are the service's defaults
-    r = httpx.post(f"{client.url}/volumes/{vol.id}/render", json=body, headers={"Authorization": f"Bearer {TOKEN}"})
+    r = httpx.post(
+        f"{client.url}/volumes/{vol.id}/render", json=body, headers={"Authorization": f"Bearer {TOKEN}"}
+    )
     np.testing.assert_array_equal(np.load(io.BytesIO(r.content)), client.render(vol, scene))
     client.delete(vol)
 
 
 def test_pick_finds_the_surface_under_a_pixel(client):
     vol = client.upload(ball(24), name="pick")  # ball semi-axes 8, 5.3, 8 around (11.5, 11.5, 11.5)
-    scene = Scene(width=24, height=24, mode="isosurface", iso_value=110,
-                  camera=Camera(position=(11.5, 100, 11.5), target=(11.5, 11.5, 11.5), projection="orthographic",
-                                ortho_height=24),
-                  transfer_function=TransferFunction(color=[(0, 1, 1, 1)], opacity=[(0, 1)]))
+    scene = Scene(
+        width=24,
+        height=24,
+        mode="isosurface",
+        iso_value=110,
+        camera=Camera(
+            position=(11.5, 100, 11.5), target=(11.5, 11.5, 11.5), projection="orthographic", ortho_height=24
+        ),
+        transfer_function=TransferFunction(color=[(0, 1, 1, 1)], opacity=[(0, 1)]),
+    )
     centre, corner = client.pick(vol, scene, [[12, 12], [0.5, 0.5]])
     assert centre.hit and not corner.hit and corner.world is None and corner.value is None
     x, y, z = centre.world
@@ -268,5 +302,7 @@ def test_pick_finds_the_surface_under_a_pixel(client):
     with pytest.raises(ValueError, match="pixels"):
         client.pick(vol, scene, [])
     with pytest.raises(NotFound):  # a label volume that does not exist
-        client.pick(vol, scene.with_(labels={"volume_id": "0123456789abcdef", "segments": [{"label": 1}]}), [[1, 1]])
+        client.pick(
+            vol, scene.with_(labels={"volume_id": "0123456789abcdef", "segments": [{"label": 1}]}), [[1, 1]]
+        )
     client.delete(vol)

@@ -24,7 +24,9 @@ def test_turntable_notebook_runs_and_writes_the_movie(service, tmp_path, monkeyp
     monkeypatch.setenv("VOXCAST_NOTEBOOK_OUT", str(tmp_path))
     monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    ).execute()
 
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
@@ -43,7 +45,9 @@ def test_readme_python_example_runs_as_written(service, tmp_path):
     assert len(example.splitlines()) == 10
     script = example.replace('Client("http://127.0.0.1:8000")', f"Client({service.url!r}, token={TOKEN!r})")
     assert script != example
-    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert Image.open(tmp_path / "frame.png").size == (256, 256)
     assert np.stack(list(iio.imiter(tmp_path / "spin.mp4"))).shape == (36, 256, 256, 3)

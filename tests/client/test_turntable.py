@@ -32,8 +32,10 @@ def test_gif_turntable_frames_are_the_renders_of_one_turn(client, volume, tmp_pa
         want = np.asarray(client.render(volume, scene.with_(camera=cams[n])).convert("RGB"), dtype=int)
         got = np.asarray(gif.convert("RGB"), dtype=int)
         assert np.abs(got - want).mean() < 4
-    np.testing.assert_allclose(np.linalg.norm(np.subtract(cams[3].position, cams[3].target)),
-                               np.linalg.norm(np.subtract(scene.camera.position, scene.camera.target)))
+    np.testing.assert_allclose(
+        np.linalg.norm(np.subtract(cams[3].position, cams[3].target)),
+        np.linalg.norm(np.subtract(scene.camera.position, scene.camera.target)),
+    )
     gif.seek(0)
     first = np.asarray(gif.convert("RGB"), dtype=int)
     gif.seek(2)  # a quarter turn later: the flattened ball shows its other side
@@ -52,7 +54,11 @@ def test_async_mp4_turntable_with_odd_sides(service, volume, tmp_path):
     assert frames.shape == (6, 26, 34, 3)  # padded to even sides for H.264's yuv420p
     # H.264 is lossy: the first frame is the first camera's still, up to the codec's error
     diff = np.abs(frames[0, :25, :33].astype(int) - np.asarray(still.convert("RGB"), dtype=int))
-    assert np.asarray(still).max() > 100 and diff.mean() < 6 and np.abs(frames[1].astype(int) - frames[0]).mean() > 1
+    assert (
+        np.asarray(still).max() > 100
+        and diff.mean() < 6
+        and np.abs(frames[1].astype(int) - frames[0]).mean() > 1
+    )
 
 
 def test_turntable_refuses_other_extensions(client, volume, tmp_path):

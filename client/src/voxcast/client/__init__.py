@@ -40,10 +40,34 @@ from voxcast.client.scene import (
 from voxcast.client.volume import Volume, orbit_camera, orbit_path
 
 __all__ = [
-    "AsyncClient", "BadRequest", "Camera", "Client", "ClipPlane", "Crop", "Histogram", "InsufficientStorage",
-    "InvalidRequest", "Labels", "Light", "NotFound", "PayloadTooLarge", "Pick", "Preset", "Scene", "Segment",
-    "ServerError", "ServiceUnavailable", "Shading", "TransferFunction", "Unauthorized", "UnsupportedFormat",
-    "Viewer", "Volume", "VoxcastError", "orbit_camera", "orbit_path",
+    "AsyncClient",
+    "BadRequest",
+    "Camera",
+    "Client",
+    "ClipPlane",
+    "Crop",
+    "Histogram",
+    "InsufficientStorage",
+    "InvalidRequest",
+    "Labels",
+    "Light",
+    "NotFound",
+    "PayloadTooLarge",
+    "Pick",
+    "Preset",
+    "Scene",
+    "Segment",
+    "ServerError",
+    "ServiceUnavailable",
+    "Shading",
+    "TransferFunction",
+    "Unauthorized",
+    "UnsupportedFormat",
+    "Viewer",
+    "Volume",
+    "VoxcastError",
+    "orbit_camera",
+    "orbit_path",
 ]
 
 
@@ -52,6 +76,8 @@ def __getattr__(name: str):
         try:
             from voxcast.client.widget import Viewer
         except ImportError as e:
-            raise ImportError(f"the Jupyter widget needs anywidget: pip install 'voxcast-client[widget]' ({e})") from e
+            raise ImportError(
+                f"the Jupyter widget needs anywidget: pip install 'voxcast-client[widget]' ({e})"
+            ) from e
         return Viewer
     raise AttributeError(f"module 'voxcast.client' has no attribute {name!r}")

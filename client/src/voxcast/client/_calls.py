@@ -77,8 +77,10 @@ def _image(content: bytes):
     try:
         from PIL import Image
     except ImportError as e:  # pragma: no cover - depends on the extras installed
-        raise ImportError("decoding images needs Pillow: pip install 'voxcast-client[image]' "
-                          "(or pass raw=True for the encoded bytes)") from e
+        raise ImportError(
+            "decoding images needs Pillow: pip install 'voxcast-client[image]' "
+            "(or pass raw=True for the encoded bytes)"
+        ) from e
     img = Image.open(io.BytesIO(content))
     img.load()
     return img
@@ -110,13 +112,19 @@ def delete(volume: VolumeRef) -> Call:
 
 def histogram(volume: VolumeRef, bins: int, frame: int | None) -> Call:
     params = {"bins": bins} | ({"frame": frame} if frame is not None else {})
-    return Call("GET", f"/volumes/{volume_id(volume)}/histogram", lambda r: Histogram.model_validate(r.json()),
-                params=params)
+    return Call(
+        "GET",
+        f"/volumes/{volume_id(volume)}/histogram",
+        lambda r: Histogram.model_validate(r.json()),
+        params=params,
+    )
 
 
 def probe(volume: VolumeRef, points, interpolation: str, frame: int | None) -> Call:
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    body = {"points": pts.tolist(), "interpolation": interpolation} | ({"frame": frame} if frame is not None else {})
+    body = {"points": pts.tolist(), "interpolation": interpolation} | (
+        {"frame": frame} if frame is not None else {}
+    )
 
     def parse(r: httpx.Response) -> np.ndarray:  # null (outside the volume) -> NaN
         return np.array([np.nan if v is None else v for v in r.json()["values"]], dtype=np.float64)
@@ -124,12 +132,29 @@ def probe(volume: VolumeRef, points, interpolation: str, frame: int | None) -> C
     return Call("POST", f"/volumes/{volume_id(volume)}/probe", parse, json=body)
 
 
-def slice_(volume: VolumeRef, axis: str, index: int | None, window: float | None, level: float | None,
-           threshold: float | None, frame: int | None, raw: bool) -> Call:
-    params = {k: v for k, v in dict(axis=axis, index=index, window=window, level=level, threshold=threshold,
-                                    frame=frame).items() if v is not None}
-    return Call("GET", f"/volumes/{volume_id(volume)}/slice",
-                lambda r: r.content if raw else _image(r.content), params=params)
+def slice_(
+    volume: VolumeRef,
+    axis: str,
+    index: int | None,
+    window: float | None,
+    level: float | None,
+    threshold: float | None,
+    frame: int | None,
+    raw: bool,
+) -> Call:
+    params = {
+        k: v
+        for k, v in dict(
+            axis=axis, index=index, window=window, level=level, threshold=threshold, frame=frame
+        ).items()
+        if v is not None
+    }
+    return Call(
+        "GET",
+        f"/volumes/{volume_id(volume)}/slice",
+        lambda r: r.content if raw else _image(r.content),
+        params=params,
+    )
 
 
 def render(volume: VolumeRef, scene: Scene | dict, raw: bool) -> Call:
@@ -148,8 +173,12 @@ def pick(volume: VolumeRef, scene: Scene | dict, pixels) -> Call:
     if not 1 <= len(px) <= MAX_PICK_PIXELS or not np.all(np.isfinite(px)):
         raise ValueError(f"pixels: 1 to {MAX_PICK_PIXELS} finite [col, row] points, got {len(px)}")
     body = {"scene": as_scene(scene).to_json(), "pixels": px.tolist()}
-    return Call("POST", f"/volumes/{volume_id(volume)}/pick",
-                lambda r: [Pick.model_validate(p) for p in r.json()["picks"]], json=body)
+    return Call(
+        "POST",
+        f"/volumes/{volume_id(volume)}/pick",
+        lambda r: [Pick.model_validate(p) for p in r.json()["picks"]],
+        json=body,
+    )
 
 
 def presets() -> Call:
@@ -162,9 +191,11 @@ def preset_file(name: str) -> Call:
 
 
 def _form(fields: dict[str, Any]) -> dict[str, str]:
-    return {k: (json.dumps(v) if isinstance(v, (list, tuple, np.ndarray)) and not isinstance(v, str)
-                else str(v))
-            for k, v in fields.items() if v is not None}
+    return {
+        k: (json.dumps(v) if isinstance(v, (list, tuple, np.ndarray)) and not isinstance(v, str) else str(v))
+        for k, v in fields.items()
+        if v is not None
+    }
 
 
 def _listify(v):
@@ -183,8 +214,14 @@ def _nifti_bytes(img) -> bytes:
     return gzip.compress(img.to_bytes(), compresslevel=1)
 
 
-def upload(data, name: str | None, spacing: Sequence[float] | None, origin: Sequence[float] | None,
-           direction: Sequence[Sequence[float]] | None, fields: dict[str, Any]) -> Call:
+def upload(
+    data,
+    name: str | None,
+    spacing: Sequence[float] | None,
+    origin: Sequence[float] | None,
+    direction: Sequence[Sequence[float]] | None,
+    fields: dict[str, Any],
+) -> Call:
     """`data`: a NumPy array of shape (nz, ny, nx) (or (frames, nz, ny, nx)), a nibabel image, or a path to
     any file the service reads (the format follows from its extension)."""
     geometry = {"spacing": _listify(spacing), "origin": _listify(origin), "direction": _listify(direction)}
@@ -194,8 +231,10 @@ def upload(data, name: str | None, spacing: Sequence[float] | None, origin: Sequ
         filename, content = f"{name or 'array'}.npy", buf.getvalue()
     elif _is_nibabel(data):
         if any(v is not None for v in geometry.values()):
-            raise ValueError("a nibabel image carries its own geometry (its affine): "
-                             "leave spacing, origin and direction out")
+            raise ValueError(
+                "a nibabel image carries its own geometry (its affine): "
+                "leave spacing, origin and direction out"
+            )
         filename, content = f"{name or 'image'}.nii.gz", _nifti_bytes(data)
     elif isinstance(data, (str, Path)):
         path = Path(data)

@@ -47,8 +47,15 @@ class _Base:
             return None
         return min(retry_after_s(r) or 1.0, self.max_retry_wait)
 
-    def _scene(self, volume: Volume, preset: Preset | None, azimuth: float, elevation: float, zoom: float,
-               fields: dict[str, Any]) -> Scene:
+    def _scene(
+        self,
+        volume: Volume,
+        preset: Preset | None,
+        azimuth: float,
+        elevation: float,
+        zoom: float,
+        fields: dict[str, Any],
+    ) -> Scene:
         camera = orbit_camera(volume, azimuth, elevation, zoom)
         base: dict[str, Any] = {"camera": camera}
         if preset is not None:
@@ -56,9 +63,11 @@ class _Base:
             base |= {"transfer_function": tf, "shading": shading} | ({"mode": mode} if mode else {})
         else:
             lo, hi = volume.range
-            base["transfer_function"] = TransferFunction(color=[(lo, 0, 0, 0), (hi, 1, 1, 1)],
-                                                         opacity=[(lo, 0), (hi, 0.5)],
-                                                         unit_distance=min(volume.spacing))
+            base["transfer_function"] = TransferFunction(
+                color=[(lo, 0, 0, 0), (hi, 1, 1, 1)],
+                opacity=[(lo, 0), (hi, 0.5)],
+                unit_distance=min(volume.spacing),
+            )
         return Scene.model_validate(base | fields)
 
     @staticmethod
@@ -76,8 +85,15 @@ class Client(_Base):
     Thread-safe: one client can serve several threads (turntable does so).
     """
 
-    def __init__(self, url: str = "http://127.0.0.1:8000", token: str | None = None, *, retries: int = 10,
-                 max_retry_wait: float = 30.0, timeout: httpx.Timeout | float = DEFAULT_TIMEOUT):
+    def __init__(
+        self,
+        url: str = "http://127.0.0.1:8000",
+        token: str | None = None,
+        *,
+        retries: int = 10,
+        max_retry_wait: float = 30.0,
+        timeout: httpx.Timeout | float = DEFAULT_TIMEOUT,
+    ):
         super().__init__(url, token, retries, max_retry_wait)
         self._http = httpx.Client(base_url=self.url, headers=self._headers(), timeout=timeout)
 
@@ -106,9 +122,16 @@ class Client(_Base):
         """`/healthz`: status, the GL renderer, and the service's limits it reports."""
         return self._send(calls.health())
 
-    def upload(self, data, *, name: str | None = None, spacing: Sequence[float] | None = None,
-               origin: Sequence[float] | None = None, direction: Sequence[Sequence[float]] | None = None,
-               **fields) -> Volume:
+    def upload(
+        self,
+        data,
+        *,
+        name: str | None = None,
+        spacing: Sequence[float] | None = None,
+        origin: Sequence[float] | None = None,
+        direction: Sequence[Sequence[float]] | None = None,
+        **fields,
+    ) -> Volume:
         """Upload a NumPy array (shape (nz, ny, nx), i fastest), a nibabel image or a file path.
 
         Geometry (arrays and other formats without it): `spacing` [dx, dy, dz], `origin` [x, y, z],
@@ -129,14 +152,24 @@ class Client(_Base):
     def histogram(self, volume: VolumeRef, bins: int = 256, *, frame: int | None = None) -> Histogram:
         return self._send(calls.histogram(volume, bins, frame))
 
-    def probe(self, volume: VolumeRef, points, interpolation: str = "linear", *,
-              frame: int | None = None) -> np.ndarray:
+    def probe(
+        self, volume: VolumeRef, points, interpolation: str = "linear", *, frame: int | None = None
+    ) -> np.ndarray:
         """Reconstructed values at world points (N, 3); NaN where a point is outside the volume."""
         return self._send(calls.probe(volume, points, interpolation, frame))
 
-    def slice(self, volume: VolumeRef, axis: str = "k", index: int | None = None, *, window: float | None = None,
-              level: float | None = None, threshold: float | None = None, frame: int | None = None,
-              raw: bool = False):
+    def slice(
+        self,
+        volume: VolumeRef,
+        axis: str = "k",
+        index: int | None = None,
+        *,
+        window: float | None = None,
+        level: float | None = None,
+        threshold: float | None = None,
+        frame: int | None = None,
+        raw: bool = False,
+    ):
         """One index-aligned slice as a PIL image (`raw=True`: the PNG bytes)."""
         return self._send(calls.slice_(volume, axis, index, window, level, threshold, frame, raw))
 
@@ -160,15 +193,32 @@ class Client(_Base):
         """A preset by its file name (`"ct-bone"`) or display name (`"CT bone"`)."""
         return find(self.presets(), name)
 
-    def scene(self, volume: Volume, preset: str | None = None, *, azimuth: float = 90.0, elevation: float = 0.0,
-              zoom: float = 1.0, **fields) -> Scene:
+    def scene(
+        self,
+        volume: Volume,
+        preset: str | None = None,
+        *,
+        azimuth: float = 90.0,
+        elevation: float = 0.0,
+        zoom: float = 1.0,
+        **fields,
+    ) -> Scene:
         """A ready scene for `volume`: an orbit camera framing it, the named preset's transfer function,
         mode and shading (or a grey ramp over the value range), and any other Scene fields given."""
         return self._scene(volume, self.preset(preset) if preset else None, azimuth, elevation, zoom, fields)
 
-    def turntable(self, volume: VolumeRef, scene: Scene | dict, frames: int = 36, path: str | Path = "spin.mp4", *,
-                  fps: float = 12.0, degrees: float = 360.0, concurrency: int | None = None,
-                  progress: bool = True) -> Path:
+    def turntable(
+        self,
+        volume: VolumeRef,
+        scene: Scene | dict,
+        frames: int = 36,
+        path: str | Path = "spin.mp4",
+        *,
+        fps: float = 12.0,
+        degrees: float = 360.0,
+        concurrency: int | None = None,
+        progress: bool = True,
+    ) -> Path:
         """Render `frames` PNG frames turning the camera about its target around its up axis and write
         them to `path` (.mp4 or .gif). At most `concurrency` renders are in flight (default: the
         service's render-queue size); 503s are retried after Retry-After. Returns the path."""
@@ -197,8 +247,15 @@ class Client(_Base):
 class AsyncClient(_Base):
     """The same API, awaited: `async with AsyncClient(url) as c: v = await c.upload(arr)`."""
 
-    def __init__(self, url: str = "http://127.0.0.1:8000", token: str | None = None, *, retries: int = 10,
-                 max_retry_wait: float = 30.0, timeout: httpx.Timeout | float = DEFAULT_TIMEOUT):
+    def __init__(
+        self,
+        url: str = "http://127.0.0.1:8000",
+        token: str | None = None,
+        *,
+        retries: int = 10,
+        max_retry_wait: float = 30.0,
+        timeout: httpx.Timeout | float = DEFAULT_TIMEOUT,
+    ):
         super().__init__(url, token, retries, max_retry_wait)
         self._http = httpx.AsyncClient(base_url=self.url, headers=self._headers(), timeout=timeout)
 
@@ -226,9 +283,16 @@ class AsyncClient(_Base):
     async def health(self) -> dict:
         return await self._send(calls.health())
 
-    async def upload(self, data, *, name: str | None = None, spacing: Sequence[float] | None = None,
-                     origin: Sequence[float] | None = None, direction: Sequence[Sequence[float]] | None = None,
-                     **fields) -> Volume:
+    async def upload(
+        self,
+        data,
+        *,
+        name: str | None = None,
+        spacing: Sequence[float] | None = None,
+        origin: Sequence[float] | None = None,
+        direction: Sequence[Sequence[float]] | None = None,
+        **fields,
+    ) -> Volume:
         return await self._send(calls.upload(data, name, spacing, origin, direction, fields))
 
     async def volumes(self) -> list[Volume]:
@@ -243,13 +307,23 @@ class AsyncClient(_Base):
     async def histogram(self, volume: VolumeRef, bins: int = 256, *, frame: int | None = None) -> Histogram:
         return await self._send(calls.histogram(volume, bins, frame))
 
-    async def probe(self, volume: VolumeRef, points, interpolation: str = "linear", *,
-                    frame: int | None = None) -> np.ndarray:
+    async def probe(
+        self, volume: VolumeRef, points, interpolation: str = "linear", *, frame: int | None = None
+    ) -> np.ndarray:
         return await self._send(calls.probe(volume, points, interpolation, frame))
 
-    async def slice(self, volume: VolumeRef, axis: str = "k", index: int | None = None, *,
-                    window: float | None = None, level: float | None = None, threshold: float | None = None,
-                    frame: int | None = None, raw: bool = False):
+    async def slice(
+        self,
+        volume: VolumeRef,
+        axis: str = "k",
+        index: int | None = None,
+        *,
+        window: float | None = None,
+        level: float | None = None,
+        threshold: float | None = None,
+        frame: int | None = None,
+        raw: bool = False,
+    ):
         return await self._send(calls.slice_(volume, axis, index, window, level, threshold, frame, raw))
 
     async def render(self, volume: VolumeRef, scene: Scene | dict, *, raw: bool = False):
@@ -267,14 +341,31 @@ class AsyncClient(_Base):
     async def preset(self, name: str) -> Preset:
         return find(await self.presets(), name)
 
-    async def scene(self, volume: Volume, preset: str | None = None, *, azimuth: float = 90.0,
-                    elevation: float = 0.0, zoom: float = 1.0, **fields) -> Scene:
+    async def scene(
+        self,
+        volume: Volume,
+        preset: str | None = None,
+        *,
+        azimuth: float = 90.0,
+        elevation: float = 0.0,
+        zoom: float = 1.0,
+        **fields,
+    ) -> Scene:
         p = await self.preset(preset) if preset else None
         return self._scene(volume, p, azimuth, elevation, zoom, fields)
 
-    async def turntable(self, volume: VolumeRef, scene: Scene | dict, frames: int = 36,
-                        path: str | Path = "spin.mp4", *, fps: float = 12.0, degrees: float = 360.0,
-                        concurrency: int | None = None, progress: bool = True) -> Path:
+    async def turntable(
+        self,
+        volume: VolumeRef,
+        scene: Scene | dict,
+        frames: int = 36,
+        path: str | Path = "spin.mp4",
+        *,
+        fps: float = 12.0,
+        degrees: float = 360.0,
+        concurrency: int | None = None,
+        progress: bool = True,
+    ) -> Path:
         path = movie.check_path(path)
         scenes = movie.turntable_scenes(calls.as_scene(scene), frames, degrees)
         gate = asyncio.Semaphore(self._concurrency(await self.health(), concurrency))

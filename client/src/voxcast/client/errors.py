@@ -61,8 +61,14 @@ class ServerError(VoxcastError):
 
 
 BY_STATUS: dict[int, type[VoxcastError]] = {
-    400: BadRequest, 401: Unauthorized, 404: NotFound, 413: PayloadTooLarge, 415: UnsupportedFormat,
-    422: InvalidRequest, 503: ServiceUnavailable, 507: InsufficientStorage,
+    400: BadRequest,
+    401: Unauthorized,
+    404: NotFound,
+    413: PayloadTooLarge,
+    415: UnsupportedFormat,
+    422: InvalidRequest,
+    503: ServiceUnavailable,
+    507: InsufficientStorage,
 }
 
 

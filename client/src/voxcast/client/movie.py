@@ -45,8 +45,15 @@ class MovieWriter:
         if self.path.suffix.lower() == ".gif":
             self._gif = []
         else:
-            self._mp4 = imageio.get_writer(self.path, format="FFMPEG", fps=fps, codec="libx264",
-                                           pixelformat="yuv420p", macro_block_size=1, quality=8)
+            self._mp4 = imageio.get_writer(
+                self.path,
+                format="FFMPEG",
+                fps=fps,
+                codec="libx264",
+                pixelformat="yuv420p",
+                macro_block_size=1,
+                quality=8,
+            )
 
     def append(self, frame: np.ndarray) -> None:
         frame = np.asarray(frame)[..., :3]
@@ -61,8 +68,9 @@ class MovieWriter:
             from PIL import Image
 
             first, *rest = (Image.fromarray(f) for f in self._gif)
-            first.save(self.path, save_all=True, append_images=rest, loop=0,
-                       duration=max(20, round(1000 / self.fps)))
+            first.save(
+                self.path, save_all=True, append_images=rest, loop=0, duration=max(20, round(1000 / self.fps))
+            )
         else:
             self._mp4.close()
 

@@ -44,9 +44,11 @@ class Preset(BaseModel):
         lo, hi = volume.range
         hi = hi if hi > lo else lo + 1
         if self.units == "relative":
+
             def value(t: float) -> float:
                 return lo + t * (hi - lo)
         elif lo <= -500 and hi >= 500:  # CT in Hounsfield units: the preset's values as they are
+
             def value(t: float) -> float:
                 return t
         else:
@@ -54,6 +56,7 @@ class Preset(BaseModel):
 
             def value(t: float) -> float:
                 return lo + (t - r0) / (r1 - r0) * (hi - lo)
+
         tf = TransferFunction(
             color=[(value(v), r, g, b) for v, r, g, b in self.color],
             opacity=[(value(v), a) for v, a in self.opacity],

@@ -39,9 +39,11 @@ class Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     def with_(self, **changes: Any):
-        """A copy with `changes` applied, validated like a new object (nested models may be given as dicts)."""
+        """A copy with `changes` applied, validated like a new object (nested models may be dicts)."""
         data = self.model_dump(mode="python")
-        data.update({k: (v.model_dump(mode="python") if isinstance(v, BaseModel) else v) for k, v in changes.items()})
+        data.update(
+            {k: (v.model_dump(mode="python") if isinstance(v, BaseModel) else v) for k, v in changes.items()}
+        )
         return type(self).model_validate(data)
 
     def to_json(self) -> dict:
@@ -65,7 +67,9 @@ class Camera(Model):
             raise ValueError("camera.position must differ from camera.target")
         fwd = fwd / np.linalg.norm(fwd)
         if not np.any(up != 0.0) or np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up):
-            raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
+            raise ValueError(
+                "camera.up must not be parallel to the view direction (target - position) or zero"
+            )
         if self.projection == "orthographic" and self.ortho_height is None:
             raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
         return self
@@ -195,7 +199,11 @@ class Scene(Model):
             raise ValueError("iso_value is required when mode is 'isosurface'")
         if self.gradient_opacity is not None:
             _check_sorted(self.gradient_opacity, "gradient_opacity")
-        if self.light is not None and self.light.shadows and self.shading is None \
-                and self.mode in ("composite", "isosurface"):
+        if (
+            self.light is not None
+            and self.light.shadows
+            and self.shading is None
+            and self.mode in ("composite", "isosurface")
+        ):
             raise ValueError("light.shadows needs shading in composite and isosurface modes")
         return self

@@ -61,14 +61,20 @@ class Volume(BaseModel):
         return float(np.max(np.linalg.norm(self.world_corners() - self.center, axis=1))) or 1.0
 
 
-def orbit_camera(volume: Volume, azimuth: float = 90.0, elevation: float = 0.0, zoom: float = 1.0,
-                 fov_deg: float = 30.0, projection: str = "perspective") -> Camera:
+def orbit_camera(
+    volume: Volume,
+    azimuth: float = 90.0,
+    elevation: float = 0.0,
+    zoom: float = 1.0,
+    fov_deg: float = 30.0,
+    projection: str = "perspective",
+) -> Camera:
     """A camera on a sphere around the volume's centre, looking at it, up = +z.
 
     azimuth: degrees from +x towards +y (90 = the eye on the anterior side); elevation: degrees above the
     xy plane, inside (-90, 90); zoom > 1 moves closer. At zoom 1 the bounding sphere spans about 93 % of the
-    image height (the field of view is vertical). An orthographic camera gets the same framing (its height is the perspective view's
-    height at the centre).
+    image height (the field of view is vertical). An orthographic camera gets the same framing (its height
+    is the perspective view's height at the centre).
     """
     if not -90.0 < elevation < 90.0:
         raise ValueError(f"elevation must be inside (-90, 90) degrees so that up = +z works, got {elevation}")
@@ -80,8 +86,14 @@ def orbit_camera(volume: Volume, azimuth: float = 90.0, elevation: float = 0.0, 
     eye = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     centre = volume.center
     ortho = 2 * distance * math.tan(half) if projection == "orthographic" else None
-    return Camera(position=tuple(centre + distance * eye), target=tuple(centre), up=(0.0, 0.0, 1.0),
-                  fov_deg=fov_deg, projection=projection, ortho_height=ortho)
+    return Camera(
+        position=tuple(centre + distance * eye),
+        target=tuple(centre),
+        up=(0.0, 0.0, 1.0),
+        fov_deg=fov_deg,
+        projection=projection,
+        ortho_height=ortho,
+    )
 
 
 def rotate_about(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
@@ -99,5 +111,7 @@ def orbit_path(camera: Camera, frames: int, degrees: float = 360.0) -> list[Came
     offset = np.asarray(camera.position, dtype=np.float64) - target
     axis = np.asarray(camera.up, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
-    return [camera.with_(position=tuple(target + rotate_about(offset, axis, degrees * n / frames)))
-            for n in range(frames)]
+    return [
+        camera.with_(position=tuple(target + rotate_about(offset, axis, degrees * n / frames)))
+        for n in range(frames)
+    ]

@@ -52,8 +52,16 @@ class Viewer(anywidget.AnyWidget):
     interactive_format = traitlets.Enum(["jpeg", "webp", "png"], "jpeg").tag(sync=True)
     status = traitlets.Unicode("").tag(sync=True)  # the browser's last render: timing or the service's error
 
-    def __init__(self, client: Client, volume: Volume | str, scene: Scene | dict | None = None, *,
-                 preset: str | None = None, browser_url: str | None = None, **scene_fields: Any):
+    def __init__(
+        self,
+        client: Client,
+        volume: Volume | str,
+        scene: Scene | dict | None = None,
+        *,
+        preset: str | None = None,
+        browser_url: str | None = None,
+        **scene_fields: Any,
+    ):
         """`scene` defaults to `client.scene(volume, preset or "mr-default", **scene_fields)`; a given
         scene gets `scene_fields` applied."""
         vol = volume if isinstance(volume, Volume) else client.get(volume)
@@ -64,8 +72,14 @@ class Viewer(anywidget.AnyWidget):
             scene = Scene.model_validate(scene) if isinstance(scene, dict) else scene
             scene = scene.with_(**scene_fields) if scene_fields else scene
         presets = [[p.key, p.name] for p in client.presets()]
-        super().__init__(url=browser_url or client.url, token=client.token or "", volume_id=vol.id, scene=scene,
-                         presets=presets, preset=preset or "")
+        super().__init__(
+            url=browser_url or client.url,
+            token=client.token or "",
+            volume_id=vol.id,
+            scene=scene,
+            presets=presets,
+            preset=preset or "",
+        )
 
     @property
     def volume(self) -> Volume:
@@ -76,4 +90,6 @@ class Viewer(anywidget.AnyWidget):
         if not change["new"]:
             return
         tf, mode, shading = self._client.preset(change["new"]).build(self._volume)
-        self.scene = self.scene.with_(transfer_function=tf, shading=shading, **({"mode": mode} if mode else {}))
+        self.scene = self.scene.with_(
+            transfer_function=tf, shading=shading, **({"mode": mode} if mode else {})
+        )
