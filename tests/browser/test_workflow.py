@@ -32,7 +32,8 @@ def object_ras() -> np.ndarray:
 
 
 def storages(a: np.ndarray) -> dict[str, tuple[np.ndarray, dict]]:
-    """The same world object stored axially (RAS), LPS (i and j reversed) and coronally (k runs along y)."""
+    """The same world object stored axially (RAS), LPS (i and j reversed), coronally (k runs along y) and
+    sagittally (k runs along x)."""
     _, ny, nx = a.shape
     return {
         "axial": (a, {"direction": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "origin": [0, 0, 0]}),
@@ -44,6 +45,11 @@ def storages(a: np.ndarray) -> dict[str, tuple[np.ndarray, dict]]:
         "coronal": (
             a.transpose(1, 0, 2),
             {"direction": [[1, 0, 0], [0, 0, 1], [0, 1, 0]], "origin": [0, 0, 0]},
+        ),
+        # index i -> +y, j -> +z, k -> +x: the array (k, j, i) = (x, z, y)
+        "sagittal": (
+            a.transpose(2, 0, 1),
+            {"direction": [[0, 0, 1], [1, 0, 0], [0, 1, 0]], "origin": [0, 0, 0]},
         ),
     }
 
@@ -101,7 +107,7 @@ def test_slice_panels_show_the_anatomy_whatever_the_storage(page, service):
             assert letters(page, "axial") == {"left": "R", "right": "L", "top": "A", "bottom": "P"}
             assert letters(page, "coronal") == {"left": "R", "right": "L", "top": "S", "bottom": "I"}
             assert letters(page, "sagittal") == {"left": "A", "right": "P", "top": "S", "bottom": "I"}
-        for kind in ("lps", "coronal"):
+        for kind in ("lps", "coronal", "sagittal"):
             for plane in ("axial", "coronal", "sagittal"):
                 assert np.array_equal(images[kind][plane], images["axial"][plane]), (kind, plane)
         # the marker sits towards the patient's right (high x): the left of a radiological axial image,
