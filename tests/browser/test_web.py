@@ -220,6 +220,16 @@ def test_moving_a_slice_and_window_level(page):
     ]
     z = min(p[2] for p in corners) + 93
     assert any("plane=axial" in u and f"position={z:g}&" in u for u in urls), (z, urls)
+    # the ends of the box are valid planes too (the page keeps them a hair inside the service's box)
+    for key, first in (("End", "180 /"), ("Home", "0 /")):
+        slider.press(key)
+        page.wait_for_function(
+            """(first) => { const s = window.voxcast.slices; const v = s.views[0];
+                 return v.el.querySelector('.slice-pos').textContent.startsWith(first)
+                   && !v.scheduler.current && s.nextJob(v) === null && v.failedKey === null; }""",
+            arg=first,
+        )
+    assert page.locator("#upload-status.error").count() == 0
     canvas = page.locator("[data-testid=slice-coronal] canvas")
     b = canvas.bounding_box()
     drag(page, b["x"] + b["width"] * 0.3, b["y"] + b["height"] / 2, 60, -20, steps=6)
@@ -386,7 +396,8 @@ def test_page_tf_evaluation_matches_the_renderer_at_steps(page, service):
 
 
 def test_interactive_resolution_scale_adapts_towards_the_frame_time_target(page):
-    """The page's one policy knob: resolution_scale follows sqrt(target / time), 25 % at most per frame."""
+    """The page's one policy knob: resolution_scale follows sqrt(target / time), x1.25 up or x0.8 down at
+    most per frame."""
     got = page.evaluate(
         """async () => { const v = await import('/js/viewer.js');
              return [v.nextScale(0.5, 100), v.nextScale(0.5, 400), v.nextScale(0.5, 64), v.nextScale(0.5, 10),

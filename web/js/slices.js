@@ -112,10 +112,12 @@ export class SliceViews {
     this.onPlanes(this.world());
   }
 
-  /** The world coordinate (mm) of grid point n on axis a, kept inside the box (float rounding). */
+  /** The world coordinate (mm) of grid point n on axis a, kept a hair inside the box: the service computes
+   * the box's ends in its own order of float operations, and a position an ulp outside would be a 422. */
   coord(a, n) {
     const { lo, hi, ps } = this.grid;
-    return Math.max(lo[a], Math.min(hi[a], lo[a] + n * ps));
+    const eps = 1e-9 * Math.max(1, hi[a] - lo[a]);
+    return Math.max(lo[a] + eps, Math.min(hi[a] - eps, lo[a] + n * ps));
   }
 
   /** The crosshair as a world point {x, y, z}. */

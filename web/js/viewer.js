@@ -32,8 +32,8 @@ const START_SCALE = 0.5;
 const PLANE_COLOURS = { z: "#e0554f", y: "#5fbf6a", x: "#e8c547" };
 
 /** The next interactive resolution scale after a frame that took `ms` at `scale`: the ray count (scale
- * squared) goes with the time, so scale by sqrt(target / ms), at most 25 % per frame (one slow frame, say
- * a texture upload, should not throw the size away), within the Scene's bounds. */
+ * squared) goes with the time, so scale by sqrt(target / ms), by at most x1.25 up or x0.8 down per frame
+ * (one slow frame, say a texture upload, should not throw the size away), within the Scene's bounds. */
 export function nextScale(scale, ms) {
   if (!(ms > 0)) return scale;
   const f = Math.max(0.8, Math.min(1.25, Math.sqrt(INTERACTIVE_TARGET_MS / ms)));
