@@ -241,23 +241,28 @@ def test_the_view_survives_a_reload_and_a_file(page, tmp_path):
     assert loaded["transfer_function"] == before["transfer_function"]
     assert page.input_value("[data-testid=slice-convention]") == "neurological"
 
-    # Scene fields the page has no control for (a script's light) render, reload and save whole.
+    # A script's crop goes to the crop box; fields no control shows (its light) render, reload and save whole.
     log = RenderLog(page)
-    extra = {"light": {"direction": [1, -1, -1], "shadows": False}}
+    crop = {"min": [20, 30, 40], "max": [150, 190, 120]}
+    extra = {"light": {"direction": [1, -1, -1], "shadows": False}, "crop": crop}
     saved["scene"] = {**saved["scene"], **extra, "mode": "composite", "shading": {"ambient": 0.3}}
     path.write_text(json.dumps(saved))
     page.set_input_files("[data-testid=scene-load]", str(path))
     wait_current_still(page)
     assert page.inner_text("[data-testid=carried]").startswith("from the loaded scene: light")
-    assert log.bodies[-1]["light"] == extra["light"]
+    assert log.bodies[-1]["light"] == extra["light"] and log.bodies[-1]["crop"] == crop
+    assert page.input_value("[data-testid=crop-j-min]") == "30"
+    assert page.input_value("[data-testid=crop-k-max]") == "120"
     page.wait_for_timeout(500)
     page.reload()
     log = RenderLog(page)
     wait_current_still(page)
-    assert log.bodies[-1]["light"] == extra["light"]
+    assert log.bodies[-1]["light"] == extra["light"] and log.bodies[-1]["crop"] == crop
+    assert page.input_value("[data-testid=crop-j-min]") == "30"
     page.click("#carried-clear")
+    page.click("[data-testid=crop-reset]")
     wait_current_still(page)
-    assert "light" not in log.bodies[-1]
+    assert "light" not in log.bodies[-1] and "crop" not in log.bodies[-1]
     assert page.errors == []
 
 

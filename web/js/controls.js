@@ -2,14 +2,16 @@
 // background, projection) read into the Scene fields of the contract. Only the fields a control sets are
 // produced; the viewer adds camera, size and format.
 //
-// Scene fields the page has no control for yet (crop, clip planes, light, gradient opacity, labels) are
-// carried through from a loaded view (`apply`), so a scene made by a script renders, reloads and saves
-// whole; they are shown as a note with a button to drop them, and dropped when another volume opens.
+// Scene fields of a loaded view that no control shows as they are (free clip planes, light, gradient
+// opacity, labels; main.js hands `crop` to the crop box) are carried through (`apply`), so a scene made
+// by a script renders, reloads and saves whole; they are shown as a note with a button to drop them, and
+// dropped when another volume opens. A control that sets the same field (clip.js, segments.js,
+// gradient-opacity.js) overrides the carried value.
 
 import { hexOf, rgbOf } from "./tf.js";
 
 const $ = (id) => document.getElementById(id);
-export const CARRIED_FIELDS = ["crop", "clip_planes", "light", "gradient_opacity", "labels"];
+export const CARRIED_FIELDS = ["clip_planes", "light", "gradient_opacity", "labels"];
 
 export class Controls {
   /** hooks: {change(), projection(projection, fovDeg)} */

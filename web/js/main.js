@@ -419,7 +419,11 @@ function restore(view) {
   showThreshold();
   if (view.slices?.convention) $("slice-convention").value = view.slices.convention;
   $("preset").value = "";
-  applyView({ viewer, tf, controls, slices, setFrame }, view);
+  // The crop box has its control (clip.js): it takes the crop, so "Reset crop" undoes it. The fields no
+  // control can show as they are (free clip planes, light, labels, gradient opacity) are carried through.
+  const { crop, ...scene } = view.scene;
+  if (crop) clip.setCrop(crop);
+  applyView({ viewer, tf, controls, slices, setFrame }, { ...view, scene });
   showWindowLevel(slices.wl);
 }
 

@@ -4,9 +4,9 @@
 // The object ("voxcast view", version 1):
 //   {voxcast_view: 1, volume: {id, name}, scene: <the still frame's Scene, POSTable as it is>,
 //    slices: {convention, crosshair: [x, y, z] (world mm), window, level, threshold}}
-// `scene` carries the camera, transfer function, mode and every render control, the fields the page has
-// no control for yet (crop, clip planes, light, gradient opacity, labels: controls.js carries them
-// through), and `frame` for 4-D volumes. A copied render request ({method, path, volume, scene}) or a bare Scene loads too: whatever
+// `scene` carries the camera, transfer function, mode and every render control, the crop box, clip planes,
+// segments, gradient opacity and light (those no control can show are carried through: controls.js), and
+// `frame` for 4-D volumes. A copied render request ({method, path, volume, scene}) or a bare Scene loads too: whatever
 // fields it has are applied.
 
 export const STORAGE_KEY = "voxcast.view";
