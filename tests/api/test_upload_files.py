@@ -122,3 +122,25 @@ def test_disk_full_while_the_body_is_spooled_is_507(client, settings, monkeypatc
     # a small body that fits the spool still goes through
     r = client.post("/volumes", files={"file": ("small.npy", npy_bytes(np.zeros((8, 8, 8), np.uint8)))})
     assert r.status_code == 201
+
+
+def test_a_dynamic_dicom_folder_is_4d(client):
+    import pydicom
+
+    vols = [asymmetric_volume((3, 4, 5), np.uint16, seed=t) for t in range(2)]
+    parts = []
+    for t, vol in enumerate(vols):
+        for n, data in enumerate(dicom_series(vol, dz=2.0, orientation=(1, 0, 0, 0, 1, 0)).values()):
+            ds = pydicom.dcmread(io.BytesIO(data))
+            ds.TemporalPositionIdentifier, ds.TriggerTime = t + 1, f"{1500 * t}"
+            buf = io.BytesIO()
+            ds.save_as(buf, enforce_file_format=True)
+            parts.append((f"IM_{t}_{n}", buf.getvalue()))
+    r = post_files(client, parts[::-1])
+    assert r.status_code == 201, r.text
+    meta = r.json()
+    assert meta["frames"] == 2 and meta["frame_interval_s"] == pytest.approx(1.5) and meta["dims"] == [5, 4, 3]
+    # sample (i, j, k) = (4, 3, 2) of frame 1: LPS (10 + 4 * 0.6, -20 + 3 * 0.8, 30 + 2 * 2) -> RAS
+    point = [-(10 + 4 * 0.6), -(-20 + 3 * 0.8), 30 + 2 * 2.0]
+    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": [point], "frame": 1, "interpolation": "nearest"})
+    assert got.json()["values"] == [float(vols[1][2, 3, 4])]
