@@ -40,7 +40,7 @@ def test_swagger_ui_renders_offline(offline_page, service):
     pg.locator(".opblock-summary-path", has_text="reslice").first.click()
     pg.wait_for_selector(".responses-table", timeout=10_000)
     codes = pg.locator(".response-col_status").all_inner_texts()
-    assert {"200", "401", "404", "422"} <= {c.strip() for c in codes}, codes
+    assert {"200", "404", "422", "503"} <= {c.strip() for c in codes}, codes  # (401 only with a token)
     assert pg.outside == []  # nothing was even asked of the internet
 
 
