@@ -79,7 +79,10 @@ class SeaweedFS:
             [weed_binary(), "server", f"-dir={self.root / 'data'}", "-ip=127.0.0.1", "-ip.bind=127.0.0.1",
              f"-master.port={self.master}", f"-volume.port={self.volume}",
              "-filer", f"-filer.port={self.filer}",
-             "-s3", f"-s3.port={self.s3_port}", "-volume.max=0"],
+             "-s3", f"-s3.port={self.s3_port}", "-volume.max=0",
+             # weed 4.x also opens an Iceberg catalog (8181) and a Lance namespace (9101) on FIXED ports:
+             # two stores at once (or one not yet gone after a kill) then die on bind; neither is used here
+             "-s3.port.iceberg=0", "-s3.port.lance=0"],
             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         log.close()
         deadline = time.monotonic() + timeout
