@@ -34,6 +34,9 @@
 #ifndef SKIP
 #define SKIP 1
 #endif
+#ifndef LIGHT
+#define LIGHT 0  // 1: a v2 directional light (H differs from L), common/transfer.glsl
+#endif
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl
 #endif

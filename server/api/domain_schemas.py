@@ -24,6 +24,22 @@ MAX_SEGMENTS = 256
 MAX_PICK_POINTS = 10_000
 
 
+class Light(BaseModel):
+    direction: Vec3 = Field(..., description="world direction the light travels along, non-zero; "
+                            "L = -normalize(direction)")
+    shadows: bool = Field(False, description="composite and isosurface (needs shading): diffuse and specular "
+                          "times the light's transmittance (composite) or visibility (isosurface)")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not any(self.direction):
+            raise ValueError("light.direction must be non-zero")
+        return self
+
+    def to_core(self) -> core.Light:
+        return core.Light(tuple(float(c) for c in self.direction), bool(self.shadows))
+
+
 class Crop(BaseModel):
     min: tuple[NonNegative, NonNegative, NonNegative] = Field(
         ..., description="continuous index [i, j, k] of the kept box's low corner, >= 0")

@@ -18,6 +18,7 @@ from server.api.domain_schemas import (
     Crop,
     GradientOpacity,
     Labels,
+    Light,
     check_gradient_opacity,
 )
 from server.core import scene as core
@@ -262,6 +263,8 @@ class Scene(BaseModel):
     gradient_opacity: GradientOpacity | None = Field(
         default=None, description="v2: [g, factor] points; composite opacity alpha(v) G(|grad v|)")
     labels: Labels | None = Field(default=None, description="v2: a label volume drawn with the volume")
+    light: Light | None = Field(default=None, description="v2: null (the headlight) or a directional light "
+                                "{direction, shadows}")
     estimate_error: bool = Field(
         default=False,
         description="v2: the response carries X-Error-Estimate: rmse=...; max=..., this frame's estimated "
@@ -274,6 +277,9 @@ class Scene(BaseModel):
             raise ValueError("iso_value is required when mode is 'isosurface'")
         if self.gradient_opacity is not None:
             check_gradient_opacity(self.gradient_opacity)
+        if (self.light is not None and self.light.shadows and self.shading is None
+                and self.mode in ("composite", "isosurface")):
+            raise ValueError("light.shadows needs shading in composite and isosurface modes; shading is null")
         return self
 
     def to_core(self) -> core.Scene:
@@ -302,6 +308,7 @@ class Scene(BaseModel):
             gradient_opacity=(tuple(tuple(p) for p in self.gradient_opacity)
                               if self.gradient_opacity is not None else None),
             labels=self.labels.to_core() if self.labels is not None else None,
+            light=self.light.to_core() if self.light is not None else None,
             estimate_error=self.estimate_error,
         )
 

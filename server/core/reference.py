@@ -34,7 +34,8 @@ follows the render semantics of docs/api.md ("Render") sentence by sentence and 
   entering above the level hitting at its start: a cut face or the end of a masked stretch). A segment
   with opacity > 0 replaces the TF's colour and alpha on its pieces; gradient opacity multiplies alpha
   by G(|grad v|) at each sample. Scenes without these fields take the v1 path, unchanged.
-* Shading: see reference_tf.shade (headlight L = -camera forward, gradient of the trilinear field).
+* Shading: see reference_tf.shade (the headlight L = V = H = -camera forward, or v2 `light`:
+  L = -normalize(direction), H = normalize(L + V); gradient of the trilinear field).
 
 Output: float64 (H, W, 4), RGB as the contract defines the pixel, alpha per the contract; rays missing the
 domain give the background with alpha 0. The mean over `samples_per_pixel` rays is taken for all channels.
@@ -47,7 +48,14 @@ import math
 import numpy as np
 
 from server.core.domain import LabelField, Pieces, clip_region, domain_pieces
-from server.core.reference_tf import FieldRef, PiecewiseLinear, TransferFunctionRef, alpha_to_sigma, shade
+from server.core.reference_tf import (
+    FieldRef,
+    PiecewiseLinear,
+    TransferFunctionRef,
+    alpha_to_sigma,
+    light_vectors,
+    shade,
+)
 from server.core.scene import Camera, Scene
 from server.volumes.model import Geometry
 
@@ -180,17 +188,17 @@ def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, 
         return rgba
     sel = np.flatnonzero(hit)
     ray = _Rays(o[sel], d[sel], t0[sel], t1[sel], step)
-    fwd = camera_basis(scene.camera)[0]
+    light = light_vectors(scene, camera_basis(scene.camera)[0])
     mode = scene.mode
     if mode == "composite":
-        rgba[sel] = _composite(field, tf, scene, ray, -fwd, bg)
+        rgba[sel] = _composite(field, tf, scene, ray, light, bg)
     elif mode in ("mip", "minip", "average"):
         m = _extreme(field, scene, ray, mode)[0] if mode != "average" else _average(field, scene, ray)
         a = tf.alpha(m)
         rgba[sel, :3] = a[:, None] * tf.color(m) + (1.0 - a[:, None]) * bg
         rgba[sel, 3] = a
     elif mode == "isosurface":
-        rgba[sel] = _isosurface(field, tf, scene, ray, -fwd, bg)
+        rgba[sel] = _isosurface(field, tf, scene, ray, light, bg)
     else:
         raise ValueError(f"unknown mode {mode!r}")
     return rgba
@@ -253,7 +261,7 @@ def _trace_domain(field, geometry, tf, scene, o_world, d_world, step, label_fiel
     if ray is None:
         return rgba
     look = Look(scene, pieces.segment)
-    light = -camera_basis(scene.camera)[0]
+    light = light_vectors(scene, camera_basis(scene.camera)[0])
     mode, r = scene.mode, pieces.ray
     if mode == "composite":
         col, tau = _composite_sums(field, tf, scene, ray, light, look)

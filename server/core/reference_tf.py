@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.core.scene import Shading, TransferFunction
+from server.core.scene import Scene, Shading, TransferFunction
 from server.volumes.model import Geometry
 
 GRADIENT_EPSILON_REL = 1e-6  # restated from the service's documentation, see FieldRef.gradient_threshold
@@ -163,18 +163,37 @@ class FieldRef:
         return GRADIENT_EPSILON_REL * max(abs(self.vmin), abs(self.vmax)) / float(self.spacing.max())
 
 
-def shade(color: np.ndarray, grad: np.ndarray, light: np.ndarray, shading: Shading, threshold: float) -> np.ndarray:
-    """Two-sided headlight Blinn-Phong per the contract: L = V = H = light (= -forward).
+def light_vectors(scene: Scene, forward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(L, H) of the contract's shading: the headlight L = H = -forward, or with `light`
+    L = -normalize(direction), V = -forward, H = normalize(L + V). Where L = -V exactly (a light shining
+    straight at the camera) H is undefined; it is taken as L (the two-sided |N.H| = |N.L| = |N.V| there)."""
+    v = -np.asarray(forward, dtype=np.float64)
+    if scene.light is None:
+        return v, v
+    d = np.asarray(scene.light.direction, dtype=np.float64)
+    light = -d / np.linalg.norm(d)
+    h = light + v
+    norm = float(np.linalg.norm(h))
+    return light, (h / norm if norm > 1e-12 else light)
 
-    `min(c (a + d |N.L|) + s |N.H|^p, 1)` with N = -grad/|grad|;
-    where |grad| <= threshold: `min(c (a + d), 1)`.
+
+def shade(color: np.ndarray, grad: np.ndarray, light, shading: Shading, threshold: float,
+          shadow: np.ndarray | None = None) -> np.ndarray:
+    """Two-sided Blinn-Phong per the contract; `light` is (L, H) (light_vectors) or one vector for both
+    (the headlight, L = V = H = -forward); `shadow` the light's transmittance T_L per point (None: 1).
+
+    `min(c (a + d T_L |N.L|) + s T_L |N.H|^p, 1)` with N = -grad/|grad|;
+    where |grad| <= threshold: `min(c (a + d T_L), 1)`.
     """
+    lvec, hvec = light if isinstance(light, tuple) else (light, light)
     a, d, s, p = (float(shading.ambient), float(shading.diffuse), float(shading.specular),
                   float(shading.shininess))
     norm = np.sqrt(np.sum(grad * grad, axis=-1))
     ok = norm > threshold
-    cos = np.abs(grad @ light) / np.where(ok, norm, 1.0)
-    cos = np.minimum(cos, 1.0)
-    lit = color * (a + d * cos)[..., None] + (s * cos**p)[..., None]
-    flat = color * (a + d)
+    safe = np.where(ok, norm, 1.0)
+    cos = np.minimum(np.abs(grad @ lvec) / safe, 1.0)
+    cos_h = np.minimum(np.abs(grad @ hvec) / safe, 1.0)
+    t_l = np.ones(norm.shape) if shadow is None else np.asarray(shadow, dtype=np.float64)
+    lit = color * (a + d * t_l * cos)[..., None] + (s * t_l * cos_h**p)[..., None]
+    flat = color * (a + d * t_l)[..., None]
     return np.minimum(np.where(ok[..., None], lit, flat), 1.0)

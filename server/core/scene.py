@@ -13,6 +13,7 @@ same first, with the field named, so a request never reaches these with a bad va
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -67,6 +68,19 @@ class Shading:
     diffuse: float = 0.7
     specular: float = 0.2
     shininess: float = 20.0
+
+
+@dataclass(frozen=True)
+class Light:
+    """A directional light travelling along `direction` (world, non-zero; v2 `light`); `shadows` multiplies
+    the diffuse and specular terms by the light's transmittance (composite) or visibility (isosurface)."""
+
+    direction: Vec3
+    shadows: bool = False
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(c) for c in self.direction) or not any(self.direction):
+            raise ValueError("light.direction must be a finite, non-zero world vector [x, y, z]")
 
 
 @dataclass(frozen=True)
@@ -134,6 +148,7 @@ class Scene:
     clip_planes: tuple[ClipPlane, ...] = ()
     gradient_opacity: tuple[tuple[float, float], ...] | None = None  # [g, factor] points, g non-decreasing
     labels: Labels | None = None
+    light: Light | None = None  # v2: a directional light (None: the v1 headlight L = V = H = -forward)
     estimate_error: bool = False  # v2: the response carries this frame's estimated error (error_estimate.py)
 
     @property
@@ -156,6 +171,9 @@ class Scene:
             or any(b[0] < a[0] for a, b in zip(self.gradient_opacity, self.gradient_opacity[1:]))
         ):
             raise ValueError("gradient_opacity needs 1 or more [g, factor] points in non-decreasing g order")
+        if (self.light is not None and self.light.shadows and self.shading is None
+                and self.mode in ("composite", "isosurface")):
+            raise ValueError("light.shadows needs shading in composite and isosurface modes; shading is null")
         if len(self.clip_planes) > 6 or any(not any(p.normal) for p in self.clip_planes):
             raise ValueError("clip_planes: at most 6 planes, each with a non-zero normal")
         if self.width < 1 or self.height < 1 or self.samples_per_pixel < 1:

@@ -132,7 +132,8 @@ def variant_name(defines: Defines) -> str:
     parts.append(next(k for k, v in INTERPOLATIONS.items() if v == defines["INTERPOLATION"]))
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
-                         ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels")):
+                         ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels"),
+                         ("LIGHT", "light")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -150,6 +151,8 @@ def plan_variant(plan: RenderPlan) -> Defines:
         d["CLIP"] = 1
     if plan.gradient_opacity is not None and plan.mode == "composite":
         d["GRADIENT_OPACITY"] = 1
+    if plan.light is not None:
+        d["LIGHT"] = 1  # a directional light: H differs from L (the headlight's programs stay as they are)
     if plan.labels is not None:
         d["LABELS"] = 1
         if plan.mode == "composite" and plan.labels.any_shown:
@@ -221,7 +224,7 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         "u_gradient_to_world": mat3(np.linalg.inv(m[:3, :3]).T),
         # in units of u_value_norm; u_gradient_scale (bind) adds the texel format's scale
         "u_gradient_epsilon": plan.gradient_epsilon * norm,
-        "u_light": tuple(-cam.forward),  # the headlight
+        "u_light": plan.light[0] if plan.light is not None else tuple(-cam.forward),  # L; headlight -forward
         "u_ambient": shading.ambient if shading else 0.0,
         "u_diffuse": shading.diffuse if shading else 0.0,
         "u_specular": shading.specular if shading else 0.0,
@@ -235,6 +238,8 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
     if plan.gradient_opacity is not None:
         a, b = plan.gradient_opacity.coord_affine()
         uniforms["u_gop_affine"] = split_affine(a / norm, b)  # the shader's |g| is times u_value_norm
+    if plan.light is not None:
+        uniforms["u_half"] = plan.light[1]
     if plan.clip is not None:
         planes = np.zeros((6, 4))
         if plan.clip.planes:

@@ -19,15 +19,24 @@ float one_minus_exp(float x) {
 }
 
 #if SHADING  // only shaded variants hold gradient code
+#if LIGHT
+uniform vec3 u_half;  // v2 directional light: H = normalize(L + V), WORLD (L is u_light)
+#endif
 // The contract's light at p as (ambient + diffuse |N.L|, specular |N.H|^shininess), N = -grad v / |grad v|,
-// L = V = H; a vanishing gradient gives (ambient + diffuse, 0). shade() applies it to a colour; the
-// pre-integrated composite applies it to a segment's premultiplied colour.
+// the headlight's L = V = H, or (LIGHT) a directional light's L and H; a vanishing gradient gives
+// (ambient + diffuse, 0). shade() applies it to a colour; the pre-integrated composite applies it to a
+// segment's premultiplied colour.
 vec2 lighting(vec3 p) {
     vec3 g = gradient_world(p);
     float len = length(g);
     if (!(len > u_gradient_epsilon)) return vec2(u_ambient + u_diffuse, 0.0);
     float nl = abs(dot(-g / len, u_light));
-    return vec2(u_ambient + u_diffuse * nl, u_specular * pow(nl, u_shininess));
+#if LIGHT
+    float nh = min(abs(dot(-g / len, u_half)), 1.0);
+#else
+    float nh = nl;
+#endif
+    return vec2(u_ambient + u_diffuse * nl, u_specular * pow(nh, u_shininess));
 }
 
 // min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess, 1)

@@ -292,3 +292,39 @@ def test_a_cropped_render_draws_the_clip_variant_and_removes_what_is_outside(cli
     a_whole = np.load(io.BytesIO(whole.content))[..., 3]
     a_crop = np.load(io.BytesIO(cropped.content))[..., 3]
     assert (a_crop > 0).sum() < (a_whole > 0).sum()  # the columns outside the crop are gone
+
+
+def test_a_lit_render_draws_the_light_variant_and_moves_the_highlight(client):
+    k, j, i = np.mgrid[0:8, 0:8, 0:8]
+    vid = upload_array(client, (20 * i + 10 * k).astype(np.uint8)).json()["id"]  # a plane-like field
+    cam = {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20}
+    base = {"width": 16, "height": 16, "format": "npy", "shading": {"specular": 0.8, "shininess": 4},
+            "camera": cam, "transfer_function": {"color": [[0, 0.5, 0.5, 0.5]], "opacity": [[0, 0.5]]}}
+    head = client.post(f"/volumes/{vid}/render", json=base)
+    lit = client.post(f"/volumes/{vid}/render", json={**base, "light": {"direction": [-1, 0, 0.2]}})
+    assert lit.status_code == 200, lit.text
+    assert "light" in lit.headers["x-render-variant"] and "light" not in head.headers["x-render-variant"]
+    assert np.abs(np.load(io.BytesIO(lit.content)) - np.load(io.BytesIO(head.content))).max() > 0.05
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"light": {"direction": [0, 0, 0]}}, ["light.direction", "non-zero"]),
+        ({"light": {"direction": [1, 0]}}, ["light", "direction"]),
+        ({"light": {"direction": [1, 0, 0], "shadows": True}}, ["light.shadows", "shading"]),
+        ({"light": {"direction": [1, 0, 0], "shadows": True}, "mode": "isosurface", "iso_value": 1},
+         ["light.shadows", "shading"]),
+    ],
+)
+def test_bad_lights_are_422_naming_the_field(client, constant_id, change, words):
+    r = post(client, constant_id, **change)
+    assert r.status_code == 422, r.text
+    detail = str(r.json()["detail"])
+    for w in words:
+        assert w in detail, (w, detail)
+
+
+def test_a_light_with_shadows_is_ignored_in_modes_without_shading(client, constant_id):
+    r = post(client, constant_id, mode="mip", light={"direction": [1, 0, 0], "shadows": True})
+    assert r.status_code == 200, r.text
