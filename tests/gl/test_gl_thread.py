@@ -125,21 +125,28 @@ def test_a_render_does_not_hold_the_gil(renderer, gl):
         "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.001], [1, 0.002]]},
     }).to_core()
     plan = build_plan(scene, vol, renderer.settings)
-    ticks, stop = [0], threading.Event()
+    ticks: list[float] = []
+    stop = threading.Event()
 
     def spin():
         while not stop.is_set():
-            ticks[0] += 1
+            ticks.append(time.perf_counter())
             time.sleep(0.001)
 
     th = threading.Thread(target=spin)
-    th.start()
     t0 = time.perf_counter()
+    th.start()
     gl.call(lambda ctx: renderer.render(vol, plan), timeout=300)
-    elapsed = time.perf_counter() - t0
+    t1 = time.perf_counter()
     stop.set()
     th.join()
     gl.call(lambda ctx: renderer.textures.release("gil-test"))
+    elapsed = t1 - t0
     assert elapsed > 0.2, "the frame was too quick to tell"
-    # a GIL held through the frame gives a handful of ticks; released, ~1 per ms (half, on a busy machine)
-    assert ticks[0] > 0.3 * elapsed * 1000, (ticks[0], elapsed)
+    # A GIL held through the frame stalls every other thread for the frame's whole length (the spinner
+    # then ticks a handful of times in seconds). Released, the longest stall is the OS scheduler's, which
+    # on a loaded machine reaches tens of milliseconds, never a large part of the frame. The longest gap
+    # between ticks is that stall, independent of how many ticks the machine's load allows.
+    stamps = [t0, *[t for t in ticks if t <= t1], t1]
+    longest = max(b - a for a, b in zip(stamps, stamps[1:]))
+    assert longest < min(0.5, elapsed / 4), (longest, elapsed, len(ticks))
