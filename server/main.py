@@ -102,7 +102,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag", "X-Render-Size",
-                                                          "X-Render-Variant",
+                                                          "X-Render-Variant", "X-Error-Estimate",
                                                           "X-Pixel-Size", "X-Slice-Corner", "X-Slice-Axes",
                                                           "X-Orientation", "X-Voxcast-Replica"])
     app.add_middleware(AccessLog, observe=app.state.metrics.observe_request)

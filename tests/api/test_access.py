@@ -105,6 +105,9 @@ def test_cors_allow_list(tmp_path):
     with TestClient(create_app(s)) as c:
         r = c.get("/volumes", headers={"Origin": "https://viewer.example"})
         assert r.headers["access-control-allow-origin"] == "https://viewer.example"
+        # a page on another origin reads the render headers it shows (the error estimate among them)
+        exposed = {h.strip().lower() for h in r.headers["access-control-expose-headers"].split(",")}
+        assert {"server-timing", "x-render-size", "x-error-estimate"} <= exposed
         r = c.get("/volumes", headers={"Origin": "https://evil.example"})
         assert "access-control-allow-origin" not in r.headers
 
