@@ -98,10 +98,16 @@ export async function reslice(id, params, signal) {
   return (await request(`/volumes/${encodeURIComponent(id)}/reslice?${query(params)}`, { signal })).blob();
 }
 
+/** Server-Timing's duration of the metric `name`, in ms, or null: "render;dur=12.3, estimate;dur=80" -> 80
+ * for "estimate". */
+export function timingDuration(header, name) {
+  const m = new RegExp(`(?:^|,)\\s*${name}\\s*;[^,]*?dur=([\\d.]+)`).exec(header || "");
+  return m ? parseFloat(m[1]) : null;
+}
+
 /** Server-Timing "render;dur=12.3" -> 12.3 (ms), or null. */
 export function renderDuration(header) {
-  const m = /(?:^|,)\s*render\s*;[^,]*?dur=([\d.]+)/.exec(header || "");
-  return m ? parseFloat(m[1]) : null;
+  return timingDuration(header, "render");
 }
 
 /** "X-Render-Size: 160x120" (the rays the service cast) -> [160, 120], or null. */
@@ -110,9 +116,21 @@ export function renderSize(header) {
   return m ? [Number(m[1]), Number(m[2])] : null;
 }
 
+/** "X-Error-Estimate: rmse=0.0012; max=0.034" (a Scene with estimate_error) -> {rmse, max}, or null.
+ * The service writes Python floats, so "inf" and "nan" read as Infinity and NaN. */
+export function errorEstimate(header) {
+  const fields = {};
+  for (const part of (header || "").split(";")) {
+    const [k, v] = part.split("=").map((t) => t.trim());
+    if (k && v !== undefined) fields[k] = Number(v.replace(/^([-+]?)inf$/i, "$1Infinity"));
+  }
+  return "rmse" in fields && "max" in fields ? { rmse: fields.rmse, max: fields.max } : null;
+}
+
 /**
  * POST a Scene; resolves to {blob, renderMs, sampleDistance, renderSize ([w, h] of the rays cast, or null),
- * bytes, format, width, height, wallMs}.
+ * errorEstimate ({rmse, max} when the Scene asked for estimate_error, else null), estimateMs (the time the
+ * estimate's companion frame took, or null), bytes, format, width, height, wallMs}.
  * Rejects with ApiError, or an AbortError when `signal` fires.
  */
 export async function render(id, scene, signal) {
@@ -125,6 +143,8 @@ export async function render(id, scene, signal) {
     renderMs: renderDuration(resp.headers.get("Server-Timing")),
     sampleDistance: sd === null ? null : parseFloat(sd),
     renderSize: renderSize(resp.headers.get("X-Render-Size")),
+    errorEstimate: errorEstimate(resp.headers.get("X-Error-Estimate")),
+    estimateMs: timingDuration(resp.headers.get("Server-Timing"), "estimate"),
     bytes: blob.size,
     format: scene.format,
     width: scene.width,

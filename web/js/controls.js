@@ -1,6 +1,7 @@
 // controls.js: the render controls (mode, iso value, volume model, shading, interpolation, quality,
-// background, projection) read into the Scene fields of the contract. Only the fields a control sets are
-// produced; the viewer adds camera, size and format.
+// background, projection, error estimate) read into the Scene fields of the contract. Only the fields a
+// control sets are produced; the viewer adds camera, size and format (and leaves `estimate_error` out of
+// interactive frames: the estimate costs a second, finer frame).
 //
 // Scene fields of a loaded view that no control shows as they are (free clip planes, light, gradient
 // opacity, labels; main.js hands `crop` to the crop box) are carried through (`apply`), so a scene made
@@ -26,7 +27,7 @@ export class Controls {
       this.hooks.change();
     });
     const ids = ["mode", "volume-model", "shading", "interpolation", "quality", "background",
-      "sh-ambient", "sh-diffuse", "sh-specular", "sh-shininess"];
+      "sh-ambient", "sh-diffuse", "sh-specular", "sh-shininess", "estimate-error"];
     for (const id of ids) $(id).addEventListener("input", () => this.changed());
     $("iso").addEventListener("input", () => this.changed());
     $("projection").addEventListener("input", () => this.projectionChanged());
@@ -108,6 +109,7 @@ export class Controls {
     }
     if (Array.isArray(f.background)) $("background").value = hexOf(...f.background);
     set("iso", f.iso_value);
+    if ("estimate_error" in f) $("estimate-error").checked = f.estimate_error === true;
     if (f.projection) $("projection").value = f.projection;
     if (f.fov_deg) $("fov").value = String(Math.round(f.fov_deg));
     this.carried = {};
@@ -140,6 +142,8 @@ export class Controls {
       };
     }
     if (mode === "isosurface") fields.iso_value = Number($("iso").value);
+    // only when asked: a v1 service knows no such field, and false is the contract's default
+    if ($("estimate-error").checked) fields.estimate_error = true;
     return { ...fields, ...structuredClone(this.carried) };
   }
 }

@@ -29,7 +29,7 @@ let frame = 0; // the time point shown (4-D volumes)
 
 const viewer = new Viewer(
   { container: $("viewport"), frame: $("frame"), overlay: $("overlay"), renderTime: $("render-time"),
-    frameInfo: $("frame-info"), message: $("view-message") },
+    errorEstimate: $("error-estimate"), frameInfo: $("frame-info"), message: $("view-message") },
   {
     maxSize: Number(params.get("max")) || 640,
     sceneOptions: () => ({ ...controls.sceneFields(), ...clip.sceneFields(), ...segments.sceneFields(),

@@ -5,9 +5,9 @@
 //   {voxcast_view: 1, volume: {id, name}, scene: <the still frame's Scene, POSTable as it is>,
 //    slices: {convention, crosshair: [x, y, z] (world mm), window, level, threshold}}
 // `scene` carries the camera, transfer function, mode and every render control, the crop box, clip planes,
-// segments, gradient opacity and light (those no control can show are carried through: controls.js), and
-// `frame` for 4-D volumes. A copied render request ({method, path, volume, scene}) or a bare Scene loads too: whatever
-// fields it has are applied.
+// segments, gradient opacity and light (those no control can show are carried through: controls.js),
+// `estimate_error` (whether stills ask for the error estimate) and `frame` for 4-D volumes. A copied render
+// request ({method, path, volume, scene}) or a bare Scene loads too: whatever fields it has are applied.
 
 export const STORAGE_KEY = "voxcast.view";
 
@@ -17,7 +17,8 @@ export function captureView({ volume, viewer, slices }) {
   return {
     voxcast_view: 1,
     volume: { id: volume.id, name: volume.name },
-    scene: viewer.scene("still"),
+    // estimate_error written out either way, so loading the file sets the control as it was saved
+    scene: { estimate_error: false, ...viewer.scene("still") },
     slices: { convention: slices.convention, crosshair: [w.x, w.y, w.z], window: slices.wl.window,
       level: slices.wl.level, threshold: slices.threshold },
   };

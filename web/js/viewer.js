@@ -8,7 +8,9 @@
 //   coarser default step, fewer rays upscaled on the server); the page only picks `resolution_scale`,
 //   adaptively, so interactive frames take about INTERACTIVE_TARGET_MS. The frame keeps its size: the
 //   response's X-Render-Size says how many rays were cast. JPEG while interacting.
-// * Once things are quiet, one "still" frame (the exact frame, PNG) follows.
+// * Once things are quiet, one "still" frame (the exact frame, PNG) follows. Only a still carries the
+//   controls' `estimate_error` (the service draws a second, finer frame for it); its X-Error-Estimate shows
+//   beside the render time, and nothing shows there for a frame that did not ask.
 // * A still request in flight is aborted as soon as the next change arrives: it is stale, and waiting for
 //   it would stall the interactive frames.
 // The overlay canvas draws the slice planes, projected with the camera of the frame on screen (not the
@@ -40,9 +42,15 @@ export function nextScale(scale, ms) {
   return +Math.max(MIN_SCALE, Math.min(MAX_SCALE, scale * f)).toFixed(3);
 }
 
+/** An error estimate for the read-out: three significant digits, exponent form below 1e-3. */
+export function formatError(x) {
+  if (!Number.isFinite(x)) return String(x);
+  return x !== 0 && Math.abs(x) < 1e-3 ? x.toExponential(2) : String(+x.toPrecision(3));
+}
+
 export class Viewer {
   /**
-   * els: {container, frame (img), overlay (canvas), renderTime, frameInfo, message}
+   * els: {container, frame (img), overlay (canvas), renderTime, errorEstimate, frameInfo, message}
    * options: {sceneOptions() -> the scene fields besides camera/size/format, maxSize, onFrame(result)}
    */
   constructor(els, { sceneOptions, maxSize = 768, onFrame = () => {} }) {
@@ -160,6 +168,7 @@ export class Viewer {
     if (quality === "interactive") {
       scene.quality = "interactive";
       scene.resolution_scale = this.resolutionScale;
+      delete scene.estimate_error; // it would double the cost of a frame that is replaced in 100 ms
     }
     return scene;
   }
@@ -192,6 +201,7 @@ export class Viewer {
       if (scene.resolution_scale === this.resolutionScale) this.resolutionScale = nextScale(this.resolutionScale, ms);
     }
     this.els.renderTime.textContent = result.renderMs === null ? "–" : `${result.renderMs.toFixed(0)} ms`;
+    this.showErrorEstimate(result.errorEstimate, result.estimateMs);
     const rays = cast[0] !== result.width ? ` (${cast[0]}×${cast[1]} rays)` : "";
     this.els.frameInfo.textContent = `${result.width}×${result.height}${rays} ${result.format} · ${(result.bytes / 1024).toFixed(1)} kB`
       + (result.sampleDistance ? ` · step ${+result.sampleDistance.toPrecision(3)}` : "")
@@ -199,6 +209,21 @@ export class Viewer {
     this.message("");
     this.drawOverlay();
     this.onFrame(result, quality);
+  }
+
+  /** The frame's X-Error-Estimate beside the render time (data-rmse / data-max: the numbers as read);
+   * hidden for a frame that did not ask for one. */
+  showErrorEstimate(est, ms) {
+    const el = this.els.errorEstimate;
+    el.hidden = !est;
+    el.textContent = est ? `RMSE ${formatError(est.rmse)}, max ${formatError(est.max)}` : "";
+    const cost = ms === null ? "" : ` (its second frame took ${ms.toFixed(0)} ms)`;
+    el.title = est ? `estimated error against the converged frame${cost}` : "";
+    if (est) Object.assign(el.dataset, { rmse: String(est.rmse), max: String(est.max) });
+    else {
+      delete el.dataset.rmse;
+      delete el.dataset.max;
+    }
   }
 
   /** A line over the view: kind "error" (a refusal) or "info" (a wait); empty text hides it. */
