@@ -55,6 +55,7 @@ spec:
             - {name: VOXCAST_DATA_DIR, value: /data}
             - {name: VOXCAST_CACHE_BYTES, value: {{ .Values.cache.bytes | int64 | quote }}}
             - {name: VOXCAST_CACHE_TTL_S, value: {{ .Values.cache.ttlSeconds | quote }}}
+            - {name: MESA_SHADER_CACHE_DIR, value: /tmp/mesa-shader-cache}   # the root filesystem is read-only
             - name: VOXCAST_REPLICA_NAME           # X-Voxcast-Replica: the pod's name
               valueFrom: {fieldRef: {fieldPath: metadata.name}}
             {{- if .Values.gpu.enabled }}
