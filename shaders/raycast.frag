@@ -37,6 +37,9 @@
 #ifndef LIGHT
 #define LIGHT 0  // 1: a v2 directional light (H differs from L), common/transfer.glsl
 #endif
+#ifndef SHADOWS
+#define SHADOWS 0  // 1: the light's transmittance scales diffuse and specular (common/shadow.glsl)
+#endif
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl
 #endif
@@ -65,6 +68,7 @@
 #include "common/transfer.glsl"
 #include "common/labels.glsl"
 #include "common/material.glsl"
+#include "common/shadow.glsl"
 #include "modes/hooks.glsl"
 #include "common/bricks.glsl"
 

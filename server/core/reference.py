@@ -43,6 +43,7 @@ domain give the background with alpha 0. The mean over `samples_per_pixel` rays 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -144,12 +145,14 @@ def default_step(geometry: Geometry) -> float:
 
 
 def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: float | None = None,
-                     chunk: int = 8192, labels: tuple[np.ndarray, Geometry] | None = None) -> np.ndarray:
+                     chunk: int = 8192, labels: tuple[np.ndarray, Geometry] | None = None,
+                     shadow_step: float | None = None) -> np.ndarray:
     """Render `scene` of the volume (data (nz, ny, nx), geometry) -> float64 (H, W, 4), row 0 at the top.
 
     `step` is the integration step in world units (default: DEFAULT_STEP_VOXELS of the smallest spacing);
     results converge as it shrinks (see module docstring for the order per mode). `labels` is the label
     volume (data, geometry) of `scene.labels` (the frame it names), required when the scene has labels.
+    `shadow_step` (world; default `step`) is the step of the light's transmittance integral (shadows).
     """
     if scene.labels is not None and labels is None:
         raise ValueError("the scene names a label volume: pass labels=(data, geometry)")
@@ -159,6 +162,8 @@ def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: f
     field = FieldRef(data, geometry)
     tf = TransferFunctionRef(scene.transfer_function)
     label_field = LabelField(*labels) if scene.labels is not None else None
+    shadow = (Shadow(field, geometry, tf, scene, step if shadow_step is None else float(shadow_step),
+                     label_field) if scene.casts_shadows else None)
     h, w = scene.height, scene.width
     offsets = subpixel_offsets(scene.samples_per_pixel)
     flat = np.arange(h * w)
@@ -168,14 +173,15 @@ def render_reference(data: np.ndarray, geometry: Geometry, scene: Scene, step: f
             pix = flat[s:s + chunk]
             o, d = camera_rays(scene, pix // w, pix % w, off)
             if uses_v2(scene):
-                out[pix] += _trace_domain(field, geometry, tf, scene, o, d, step, label_field)
+                out[pix] += _trace_domain(field, geometry, tf, scene, o, d, step, label_field, shadow)
             else:
-                out[pix] += _trace(field, geometry, tf, scene, o, d, step)
+                out[pix] += _trace(field, geometry, tf, scene, o, d, step, shadow)
     out /= len(offsets)
     return out.reshape(h, w, 4)
 
 
-def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, o_world, d_world, step):
+def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, o_world, d_world, step,
+           shadow: Shadow | None = None):
     """RGBA of world rays (unit directions) -> (N, 4)."""
     # index = D^T (x - origin) / spacing; t stays world distance because d_world is unit
     o = geometry.world_to_index(o_world)
@@ -188,7 +194,7 @@ def _trace(field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene, 
         return rgba
     sel = np.flatnonzero(hit)
     ray = _Rays(o[sel], d[sel], t0[sel], t1[sel], step)
-    light = light_vectors(scene, camera_basis(scene.camera)[0])
+    light = (*light_vectors(scene, camera_basis(scene.camera)[0]), shadow)
     mode = scene.mode
     if mode == "composite":
         rgba[sel] = _composite(field, tf, scene, ray, light, bg)
@@ -251,7 +257,7 @@ def before_in_ray(values: np.ndarray, ray_of: np.ndarray) -> np.ndarray:
     return total - np.repeat(total[starts], counts)
 
 
-def _trace_domain(field, geometry, tf, scene, o_world, d_world, step, label_field):
+def _trace_domain(field, geometry, tf, scene, o_world, d_world, step, label_field, shadow=None):
     """RGBA of world rays through the v2 domain: each piece integrated alone, combined per ray."""
     n = len(o_world)
     bg = np.asarray(scene.background, dtype=np.float64)
@@ -261,7 +267,7 @@ def _trace_domain(field, geometry, tf, scene, o_world, d_world, step, label_fiel
     if ray is None:
         return rgba
     look = Look(scene, pieces.segment)
-    light = light_vectors(scene, camera_basis(scene.camera)[0])
+    light = (*light_vectors(scene, camera_basis(scene.camera)[0]), shadow)
     mode, r = scene.mode, pieces.ray
     if mode == "composite":
         col, tau = _composite_sums(field, tf, scene, ray, light, look)
@@ -381,7 +387,13 @@ def _material(field, tf, scene, p, idx, look: Look | None, need_color: bool, lig
             alpha = alpha * gop(np.sqrt(np.sum(g * g, axis=-1)))[..., 0]
     sigma = alpha_to_sigma(alpha, tf.unit_distance)
     if shaded:
-        c = shade(c, g, light, scene.shading, field.gradient_threshold())
+        t_l = None
+        if light[2] is not None:  # shadows: T_L where the sample adds anything (sigma > 0)
+            t_l = np.ones(sigma.shape)
+            seen = sigma > 0
+            if seen.any():
+                t_l[seen] = light[2].transmittance(p[seen])
+        c = shade(c, g, light[:2], scene.shading, field.gradient_threshold(), t_l)
     return sigma, c
 
 
@@ -541,6 +553,54 @@ def _iso_color(field, tf, scene, ray: _Rays, r, t, light, look: Look | None = No
     if look is not None:
         c = np.where(look.listed[r][:, None], look.color[r], c)
     if scene.shading is not None:
-        _v, g = field.value_and_gradient(ray.points(r, t[:, None])[:, 0], scene.interpolation)
-        c = shade(c, g, light, scene.shading, field.gradient_threshold())
+        p = ray.points(r, t[:, None])[:, 0]
+        _v, g = field.value_and_gradient(p, scene.interpolation)
+        t_l = light[2].visibility(p) if light[2] is not None and len(p) else None
+        c = shade(c, g, light[:2], scene.shading, field.gradient_threshold(), t_l)
     return c
+
+
+class Shadow:
+    """The light's transmittance T_L(x) along the half-line x + s L, s > 0, through the scene's domain.
+
+    Composite: exp(-integral sigma) with the scene's own extinction (TF, gradient opacity, segments; crop,
+    clip planes and masks cut the half-line exactly, server/core/domain.py), by the same midpoint rule as
+    the primary rays at `step` (second order; tests/unit/test_shadows.py shows it converge). Isosurface: 0
+    when the half-line meets a domain point with v >= iso_value at s > 0 (the primary rays' search and
+    bisection from s = START_EPS voxels), else 1.
+    """
+
+    START_EPS = 1e-6  # voxels (of the smallest spacing) past x where the isosurface's half-line starts
+
+    def __init__(self, field, geometry, tf, scene, step, label_field) -> None:
+        self.field, self.geometry, self.tf = field, geometry, tf
+        self.step, self.label_field = step, label_field
+        self.light = light_vectors(scene, camera_basis(scene.camera)[0])[0]
+        # the extinction alone, with the scene's domain and looks: an unshaded absorption composite
+        self.scene = dataclasses.replace(scene, volume_model="absorption", shading=None, light=None)
+        self.eps = self.START_EPS * float(min(geometry.spacing))
+
+    def _rays(self, p_index: np.ndarray, offset: float):
+        flat = p_index.reshape(-1, 3)
+        o_w = self.geometry.index_to_world(flat) + offset * self.light
+        d_w = np.broadcast_to(self.light, o_w.shape).copy()
+        return domain_rays(self.field, self.geometry, self.scene, o_w, d_w, self.step, self.label_field)
+
+    def transmittance(self, p_index: np.ndarray) -> np.ndarray:
+        """T_L at index points (..., 3) -> (...)."""
+        pieces, ray = self._rays(p_index, 0.0)
+        tau = np.zeros(int(np.prod(p_index.shape[:-1])))
+        if ray is not None:
+            look = Look(self.scene, pieces.segment)
+            _col, t = _composite_sums(self.field, self.tf, self.scene, ray, None, look)
+            np.add.at(tau, pieces.ray, t)
+        return np.exp(-tau).reshape(p_index.shape[:-1])
+
+    def visibility(self, p_index: np.ndarray) -> np.ndarray:
+        """1 where the half-line from each index point (..., 3) towards L meets no v >= iso_value, else 0."""
+        pieces, ray = self._rays(p_index, self.eps)
+        vis = np.ones(int(np.prod(p_index.shape[:-1])))
+        if ray is not None:
+            blocked = np.isfinite(_iso_hits(self.field, self.scene, ray))
+            vis[pieces.ray[blocked]] = 0.0
+        return vis.reshape(p_index.shape[:-1])

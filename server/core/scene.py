@@ -157,6 +157,12 @@ class Scene:
         masks = self.labels is not None and any(s.opacity == 0 for s in self.labels.segments)
         return self.crop is not None or bool(self.clip_planes) or masks
 
+    @property
+    def casts_shadows(self) -> bool:
+        """Whether shading takes the light's transmittance (composite) or visibility (isosurface)."""
+        return (self.light is not None and self.light.shadows and self.shading is not None
+                and self.mode in ("composite", "isosurface"))
+
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {self.mode!r}")

@@ -133,7 +133,7 @@ def variant_name(defines: Defines) -> str:
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
                          ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels"),
-                         ("LIGHT", "light")):
+                         ("LIGHT", "light"), ("SHADOWS", "shadows")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -153,6 +153,8 @@ def plan_variant(plan: RenderPlan) -> Defines:
         d["GRADIENT_OPACITY"] = 1
     if plan.light is not None:
         d["LIGHT"] = 1  # a directional light: H differs from L (the headlight's programs stay as they are)
+    if plan.shadow_step is not None:
+        d["SHADOWS"] = 1
     if plan.labels is not None:
         d["LABELS"] = 1
         if plan.mode == "composite" and plan.labels.any_shown:
@@ -240,6 +242,9 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         uniforms["u_gop_affine"] = split_affine(a / norm, b)  # the shader's |g| is times u_value_norm
     if plan.light is not None:
         uniforms["u_half"] = plan.light[1]
+    if plan.shadow_step is not None:
+        light = np.asarray(plan.light[0] if plan.light is not None else -cam.forward)
+        uniforms.update(u_light_dir=tuple(inv[:3, :3] @ light), u_shadow_step=plan.shadow_step)
     if plan.clip is not None:
         planes = np.zeros((6, 4))
         if plan.clip.planes:

@@ -183,6 +183,7 @@ class RenderPlan:
     gradient_opacity: TransferTable | None = None  # composite: G(|grad v|) in .a (None: off)
     gradient_opacity_key: str | None = None
     labels: LabelPlan | None = None  # v2 segmentation (None: off)
+    shadow_step: float | None = None  # world step of the shadow rays (None: no shadows)
     light: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # v2 (L, H), world
     # unit vectors of a directional light; None: the headlight L = V = H = -camera.forward (and for
     # scenes without shading, where no light is seen)
@@ -320,18 +321,16 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         **gradient_opacity_of(scene),
         labels=labels_of(scene, volume, label_volume),
         light=light_of(scene, cam) if shaded else None,
+        shadow_step=d if shaded and scene.casts_shadows else None,
     )
 
 
 def light_of(scene: Scene, cam: CameraBasis) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
     """The contract's (L, H) of `scene.light`: L = -normalize(direction), V = -forward, H = normalize(L + V);
     where L = -V exactly (a light shining straight at the camera) H is undefined and taken as L. None
-    without `light`. Shadows are refused (422) until the renderer draws them: a frame without the shadow
-    it asked for would be a wrong picture, not a slower one."""
+    without `light`."""
     if scene.light is None:
         return None
-    if scene.light.shadows and scene.mode in ("composite", "isosurface"):
-        raise InvalidRequest("light.shadows: true is not drawn by this service yet; send shadows: false")
     d = np.asarray(scene.light.direction, dtype=np.float64)
     light = -d / np.linalg.norm(d)
     h = light - np.asarray(cam.forward, dtype=np.float64)

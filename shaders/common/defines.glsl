@@ -18,6 +18,9 @@
 
 // Extinction used for alpha = 1 ("opaque at once"): exp(-SIGMA_OPAQUE * d) is 0 for any d > 1e-28.
 #define SIGMA_OPAQUE 1e30
+// Shadow rays (common/shadow.glsl) stop once T_L < 1e-4 (optical depth ln 1e4) and take T_L = 0: the
+// diffuse and specular terms it scales are <= 1, so the colour changes by < 1e-4.
+#define SHADOW_DONE_TAU 9.2103404
 
 // Isosurface refinement: this many alternating secant / bisection steps between the bracketing samples,
 // then a final secant; exact for a field that is linear along the ray, and within sample_distance / 16

@@ -22,6 +22,9 @@ float one_minus_exp(float x) {
 #if LIGHT
 uniform vec3 u_half;  // v2 directional light: H = normalize(L + V), WORLD (L is u_light)
 #endif
+#if SHADOWS
+float light_transmittance(vec3 p, vec3 g);  // common/shadow.glsl (it needs material(), defined later)
+#endif
 // The contract's light at p as (ambient + diffuse |N.L|, specular |N.H|^shininess), N = -grad v / |grad v|,
 // the headlight's L = V = H, or (LIGHT) a directional light's L and H; a vanishing gradient gives
 // (ambient + diffuse, 0). shade() applies it to a colour; the pre-integrated composite applies it to a
@@ -29,14 +32,19 @@ uniform vec3 u_half;  // v2 directional light: H = normalize(L + V), WORLD (L is
 vec2 lighting(vec3 p) {
     vec3 g = gradient_world(p);
     float len = length(g);
-    if (!(len > u_gradient_epsilon)) return vec2(u_ambient + u_diffuse, 0.0);
+#if SHADOWS
+    float tl = light_transmittance(p, g);  // T_L: the diffuse and specular terms only
+#else
+    float tl = 1.0;
+#endif
+    if (!(len > u_gradient_epsilon)) return vec2(u_ambient + u_diffuse * tl, 0.0);
     float nl = abs(dot(-g / len, u_light));
 #if LIGHT
     float nh = min(abs(dot(-g / len, u_half)), 1.0);
 #else
     float nh = nl;
 #endif
-    return vec2(u_ambient + u_diffuse * nl, u_specular * pow(nh, u_shininess));
+    return vec2(u_ambient + u_diffuse * tl * nl, u_specular * tl * pow(nh, u_shininess));
 }
 
 // min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess, 1)

@@ -325,6 +325,23 @@ def test_bad_lights_are_422_naming_the_field(client, constant_id, change, words)
         assert w in detail, (w, detail)
 
 
+def test_shadows_render_and_darken_what_the_light_cannot_reach(client):
+    k, j, i = np.mgrid[0:8, 0:8, 0:8]
+    vid = upload_array(client, (20 * i + 10 * k).astype(np.uint8)).json()["id"]
+    cam = {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20}
+    base = {"width": 16, "height": 16, "format": "npy", "shading": {}, "camera": cam,
+            "transfer_function": {"color": [[0, 0.5, 0.5, 0.5]], "opacity": [[0, 0.5]]},
+            "light": {"direction": [0, 0, 1]}}  # from behind the camera, through the whole depth
+    lit = client.post(f"/volumes/{vid}/render", json=base)
+    shadowed = {**base, "light": {"direction": [0, 0, 1], "shadows": True}}
+    dark = client.post(f"/volumes/{vid}/render", json=shadowed)
+    assert dark.status_code == 200, dark.text
+    assert dark.headers["x-render-variant"].endswith("/light/shadows")
+    a, b = np.load(io.BytesIO(lit.content)), np.load(io.BytesIO(dark.content))
+    assert np.all(b[..., :3] <= a[..., :3] + 1e-6) and (a - b)[..., :3].max() > 0.05
+    np.testing.assert_array_equal(a[..., 3], b[..., 3])  # shadows change colour, not opacity
+
+
 def test_a_light_with_shadows_is_ignored_in_modes_without_shading(client, constant_id):
     r = post(client, constant_id, mode="mip", light={"direction": [1, 0, 0], "shadows": True})
     assert r.status_code == 200, r.text

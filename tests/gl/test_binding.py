@@ -47,6 +47,12 @@ SCENES = [
     dict(mode="composite", shading={}, light={"direction": [1, -2, 0.5]}),
     dict(mode="composite", shading={}, transfer_function=SHARP, light={"direction": [1, -2, 0.5]}),
     dict(mode="isosurface", iso_value=90.0, shading={}, light={"direction": [0, 0, -1]}),
+    dict(mode="composite", shading={}, gradient_opacity=[[0, 0], [30, 1]],
+         light={"direction": [1, -2, 0.5], "shadows": True}),
+    dict(mode="composite", shading={}, transfer_function=SHARP,
+         light={"direction": [1, -2, 0.5], "shadows": True}, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
+    dict(mode="isosurface", iso_value=90.0, shading={}, light={"direction": [0, 0, -1], "shadows": True},
+         crop={"min": [1, 1, 1], "max": [9, 8, 6]}),
 ]
 
 
