@@ -71,7 +71,7 @@ def test_shadows_match_the_reference(gl, renderer, light, mode):
     gradient per sample against the reference's midpoints) already misses them WITHOUT shadows on this
     12^3 grid (max 0.039-0.065, bench/shadows.py), so there the shadowed frame must be no worse than the
     unshadowed one. The shadow ray's own step (the sample distance) is converged: halving it changes the
-    error by < 1e-4 (docs/accuracy.md)."""
+    RMSE by < 1e-4 (docs/accuracy.md, bench/shadow_step.py)."""
     vol = volume(two_blobs())
     extra = {"mode": "isosurface", "iso_value": 400.0} if mode == "isosurface" else {}
     kw = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING, **extra)
