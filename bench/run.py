@@ -8,10 +8,10 @@ with `sample_distance`, `preintegration` and `jitter` all null gets: d = min(spa
 DEFAULT_SAMPLES_PER_VOXEL, pre-integration as plan.use_preintegration chooses it for the scene's TF
 (`default_preintegration` in the JSON) and DEFAULT_JITTER, all in server/render/plan.py.
 
-Timing: each point renders once to warm up (texture upload, TF tables, pre-integrated table), then
+Timing: each point renders once to warm up (texture upload, TF tables, the TF's pieces), then
 `--repeats` frames; the time is the median of the renderer's own frame times (draw + read-back of the
-float framebuffer, on the GL thread; the NumPy pre-integration is built once per (TF, distance) at plan
-time and is not in the frame time, its build time is reported separately in the JSON as `preint_ms`).
+float framebuffer, on the GL thread; the plan, TF tables and pieces included, is made before and its
+time is reported separately in the JSON as `plan_ms`).
 Error: the GL's float32 (H, W, 4) frame against server.core.reference.render_reference of the same scene
 (same sub-pixel pattern) at step = min(spacing) / `--ref-voxel-fraction`; RMSE and max abs over RGBA.
 The reference's own error is estimated once per scene as |ref(step) - ref(2 step)| (second order: the

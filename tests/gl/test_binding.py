@@ -22,7 +22,7 @@ from server.render.binding import (
 from server.render.plan import build_plan
 from tests.gl.helpers import scene, volume
 
-SAMPLER_UNITS = {"u_volume": VOLUME_UNIT, "u_tf": TF_UNIT, "u_preint": PREINT_UNIT, "u_corners": CORNERS_UNIT,
+SAMPLER_UNITS = {"u_volume": VOLUME_UNIT, "u_tf": TF_UNIT, "u_pieces": PREINT_UNIT, "u_corners": CORNERS_UNIT,
                  "u_brick_occupancy": BRICK_OCCUPANCY_UNIT, "u_brick_range": BRICK_RANGE_UNIT}
 CAM = {"position": [30, -22, 20], "target": [5.5, 4.5, 3.5], "up": [0, 0, 1], "fov_deg": 40}
 TF = {"color": [[0, 0.9, 0.4, 0.1], [200, 0.2, 0.6, 1.0]], "opacity": [[0, 0], [60, 0.05], [200, 0.6]]}
