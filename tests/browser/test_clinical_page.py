@@ -138,3 +138,33 @@ def test_click_picks_a_point_and_moves_the_slices(page):
     world = [float(v) for v in text.split(" mm")[0].split(",")]
     assert after == pytest.approx(world, abs=1.0)  # the crosshair is on the grid point nearest the pick
     assert page.errors == []
+
+
+def test_light_direction_and_shadows_controls(page):
+    v = wait_still(page)
+    log = RenderLog(page)
+    if not page.is_checked("#shading"):
+        page.check("#shading")
+        v = wait_still(page, v)
+    headlight = frame_bytes(page)  # the page starts shaded, with the headlight
+    set_range(page, "light-azimuth", 0)  # from +x (the patient's left), across the view
+    set_range(page, "light-elevation", 0)
+    page.check("[data-testid=light-on]")
+    v = wait_still(page, v)
+    light = log.bodies[-1]["light"]
+    assert light["shadows"] is False
+    assert np.allclose(light["direction"], [-1, 0, 0], atol=1e-6)  # travels from +x towards -x
+    lit = frame_bytes(page)
+    assert lit != headlight
+    page.check("[data-testid=shadows]")
+    v = wait_still(page, v)
+    assert log.bodies[-1]["light"]["shadows"] is True
+    shadowed = frame_image(page).astype(np.float64)
+    assert frame_bytes(page) != lit
+    page.uncheck("[data-testid=shadows]")
+    v = wait_still(page, v)
+    assert frame_bytes(page) == lit
+    assert shadowed.mean() < frame_image(page).astype(np.float64).mean()  # shadows only darken
+    page.uncheck("[data-testid=light-on]")
+    v = wait_still(page, v)
+    assert "light" not in log.bodies[-1] and frame_bytes(page) == headlight

@@ -18,6 +18,7 @@ import { ClipControls } from "./clip.js";
 import { GradientOpacity } from "./gradient-opacity.js";
 import { Picker } from "./pick.js";
 import { SegmentsPanel } from "./segments.js";
+import { LightControls } from "./light.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -33,7 +34,7 @@ const viewer = new Viewer(
   {
     maxSize: Number(params.get("max")) || 640,
     sceneOptions: () => ({ ...controls.sceneFields(), ...clip.sceneFields(), ...segments.sceneFields(),
-      ...gradientOpacity.sceneFields(), transfer_function: tf.getTF(),
+      ...gradientOpacity.sceneFields(), ...light.sceneFields(), transfer_function: tf.getTF(),
       ...(current?.frames > 1 ? { frame } : {}) }),
     onFrame: () => persist(),
   },
@@ -74,6 +75,10 @@ const clip = new ClipControls($("clip-card"), {
 });
 const segments = new SegmentsPanel($("segments-card"), { change: () => viewer.changed() });
 const gradientOpacity = new GradientOpacity($("gradient-opacity"), { change: () => viewer.changed() });
+const light = new LightControls($("light-card"), {
+  change: () => viewer.changed(),
+  shaded: () => controls.sceneFields().shading != null,
+});
 new Picker($("viewport"), $("pick-readout"), {
   scene: () => viewer.scene("still"),
   volumeId: () => current?.id,
