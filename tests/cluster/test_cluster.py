@@ -136,7 +136,8 @@ def test_local_cluster(cluster):
                 except httpx.HTTPError as exc:
                     note("upload", type(exc).__name__)
 
-    workers = [threading.Thread(target=renders, args=(s,)) for s in range(6)]
+    render_workers = 6
+    workers = [threading.Thread(target=renders, args=(s,)) for s in range(render_workers)]
     workers += [threading.Thread(target=uploads) for _ in range(2)]
     for w in workers:
         w.start()
@@ -158,7 +159,12 @@ def test_local_cluster(cluster):
     elsewhere = sum(sum(c.values()) for vid, c in answered_by.items() if placement[vid] != victim) - home
     report["kill_9"]["renders_of_surviving_replicas_volumes"] = {"on_their_replica": home,
                                                                  "diverted": elsewhere}
-    assert failed_renders == 0, report  # pure requests are retried on another replica
+    # Pure requests are retried on another replica: a dead connection, an empty answer or a 503 never reach
+    # the client. What no balancer can resend is an answer the killed replica had already begun to send:
+    # the client sees its connection drop mid-answer (a transport error, never an HTTP error status), at
+    # most one per render worker (each has one request in flight). CI once saw 1 such render of ~900.
+    assert all(k == "200" or not k.isdigit() for k in outcomes["render"]), report
+    assert failed_renders <= render_workers, report
     assert outcomes["render"]["200"] > 0 and sum(outcomes["upload"].values()) > 0
     # whatever failed is an upload the killed replica held (at most one per upload worker): the balancer
     # answers 502, or drops the connection while the body is still being sent; none of them was stored
