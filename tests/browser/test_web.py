@@ -78,7 +78,9 @@ def test_orbit_drops_stale_states_and_refines(page):
     log = RenderLog(page)
     box = page.locator("#viewport").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    drag(page, cx, cy, 200, 40, steps=40, pause=0.02)
+    # moves with no pause between them: faster than any frame, so states arrive while one is in flight
+    # (with 20 ms pauses an idle machine answered every interactive frame in time and nothing was stale)
+    drag(page, cx, cy, 200, 40, steps=40, pause=0.0)
     v1 = wait_still(page, v0)
     assert log.max_in_flight == 1, "more than one render request in flight"
     assert len(log.bodies) < 40, "every pointer move was sent: stale states are not being dropped"
