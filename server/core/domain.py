@@ -29,7 +29,7 @@ from server.core.scene import Scene
 from server.volumes.model import Geometry
 
 PARALLEL_EPS = 1e-13  # |d . n| / |n| below which a ray is parallel to a plane (or |d_a| to an index axis)
-BOX_EPS = 1e-9  # voxels of slack for rays parallel to an index axis (the reference's rule, reference.py)
+BOX_EPS = 1e-9  # voxels of slack for rays parallel to an index axis (the reference's rule, reference_rays.py)
 LABEL_BOX_EPS = 1e-9  # voxels: a stretch midpoint this close outside the label box counts as inside
 
 

@@ -19,12 +19,9 @@ import math
 import numpy as np
 
 from server.core.domain import LabelField
-from server.core.reference import (
-    Look,
-    _extreme,
-    _iso_hits,
-    _material,
-    _Rays,
+from server.core.reference_modes import Look, extreme, iso_hits, material
+from server.core.reference_rays import (
+    Rays,
     camera_basis,
     camera_rays,
     domain_rays,
@@ -80,11 +77,11 @@ def _pick_t(field, geometry, tf, scene, o_w, d_w, step, label_field) -> np.ndarr
         return t
     r = pieces.ray
     if scene.mode == "isosurface":
-        t_hit = _iso_hits(field, scene, ray)
+        t_hit = iso_hits(field, scene, ray)
         first = first_hit_piece(t_hit, r)
         t[r[first]] = t_hit[first]
     elif scene.mode in ("mip", "minip"):
-        m, at = _extreme(field, scene, ray, scene.mode)
+        m, at = extreme(field, scene, ray, scene.mode)
         best = np.full(n, -np.inf if scene.mode == "mip" else np.inf)
         (np.maximum if scene.mode == "mip" else np.minimum).at(best, r, m)
         on = np.flatnonzero(m == best[r])  # pieces taking their ray's extreme; the first one per ray wins
@@ -95,7 +92,7 @@ def _pick_t(field, geometry, tf, scene, o_w, d_w, step, label_field) -> np.ndarr
     return t
 
 
-def _composite_pick(field, tf, scene, pieces, ray: _Rays, t: np.ndarray) -> None:
+def _composite_pick(field, tf, scene, pieces, ray: Rays, t: np.ndarray) -> None:
     """Fill t with the distance where each ray's optical depth reaches ln 2, piece after piece."""
     r = pieces.ray
     starts = np.flatnonzero(group_starts(r))
@@ -106,21 +103,21 @@ def _composite_pick(field, tf, scene, pieces, ray: _Rays, t: np.ndarray) -> None
         sel = np.flatnonzero((rank == k) & np.isnan(t[r]))
         if not len(sel):
             break
-        sub = _Rays(ray.o[sel], ray.d[sel], ray.t0[sel], ray.t1[sel], ray.step)
+        sub = Rays(ray.o[sel], ray.d[sel], ray.t0[sel], ray.t1[sel], ray.step)
         look = Look(scene, pieces.segment[sel])
         t_sel, tau_sel = _crossing(field, tf, scene, sub, LN2 - tau[r[sel]], look, light)
         t[r[sel]] = t_sel
         tau[r[sel]] += tau_sel
 
 
-def _crossing(field, tf, scene, ray: _Rays, target: np.ndarray, look: Look, light):
+def _crossing(field, tf, scene, ray: Rays, target: np.ndarray, look: Look, light):
     """Per ray: (t where the optical depth from t0 reaches target, NaN if it does not; depth marched)."""
     n = len(ray.t0)
     tau = np.zeros(n)
     t_hit = np.full(n, np.nan)
     for idx, _k, a, b, _valid in ray.blocks(lambda idx: np.isnan(t_hit[idx])):
         dl = np.maximum(b - a, 0.0)
-        sigma, _ = _material(field, tf, scene, ray.points(idx, 0.5 * (a + b)), idx, look, False, light)
+        sigma, _ = material(field, tf, scene, ray.points(idx, 0.5 * (a + b)), idx, look, False, light)
         with np.errstate(invalid="ignore"):
             dtau = np.where(dl > 0, sigma * dl, 0.0)
         cum = tau[idx, None] + np.cumsum(dtau, axis=1)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.core.reference import camera_basis, camera_rays, clip_to_box, subpixel_offsets
+from server.core.reference_rays import camera_basis, camera_rays, clip_to_box, subpixel_offsets
 from server.core.transfer import evaluate
 from server.volumes.model import Geometry
 

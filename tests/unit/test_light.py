@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from server.api.schemas import Scene as SceneBody
-from server.core.reference import camera_basis, render_reference
+from server.core.reference import render_reference
+from server.core.reference_rays import camera_basis
 from server.volumes.model import Geometry
 
 A = np.array([3.0, -1.0, 4.0])  # v = A . x + 100 (world): trilinear reconstruction is exact, N = -A / |A|

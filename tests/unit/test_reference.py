@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from server.api.schemas import Scene as SceneBody
-from server.core.scene import Scene
-from server.core.reference import render_reference, subpixel_offsets
+from server.core.reference import render_reference
+from server.core.reference_rays import subpixel_offsets
 from server.core.reference_tf import PiecewiseLinear
+from server.core.scene import Scene
 from server.volumes.model import Geometry
 
 BG = (0.2, 0.3, 0.4)

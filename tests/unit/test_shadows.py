@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from server.api.schemas import Scene as SceneBody
-from server.core.reference import camera_rays, render_reference
+from server.core.reference import render_reference
+from server.core.reference_rays import camera_rays
 from server.volumes.model import Geometry
 
 GEOMETRY = Geometry(spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0),
