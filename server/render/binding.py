@@ -3,8 +3,8 @@ its texture units.
 
 A plan (server/render/plan.py) says what to draw in physical terms; this module decides HOW the raycast
 shader draws it, and nowhere else does:
-- the variant (the `#define`s of shaders/raycast.frag: mode, optical model, interpolation, shading,
-  pre-integration, exact values, the corner texture, skipping), normalised so that fields that do not
+- the variant (the `#define`s of the march, shaders/common/march.glsl: mode, optical model, interpolation,
+  shading, pre-integration, exact values, the corner texture, skipping), normalised so that fields that do not
   apply make no new program; `all_variants()` is the set compiled at start-up; `variant_name()` is what
   the response's X-Render-Variant header says;
 - the choices that depend on the GPU's representation of the data rather than on physics: the corner

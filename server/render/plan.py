@@ -59,7 +59,7 @@ DEFAULT_PREINTEGRATION: bool | None = None
 # estimate's companion frame runs with 0 (never), as the exact frame has no termination.
 EARLY_TERMINATION = 1e-4
 
-# Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (raycast.frag,
+# Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (common/march.glsl,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
 

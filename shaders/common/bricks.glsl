@@ -3,7 +3,7 @@
 // Bricks: BRICK cells per axis; brick b covers the closed INDEX-space region [b s, min((b + 1) s, n - 1)]
 // (s = u_brick_size), so neighbours share their boundary samples and a brick's value range bounds the
 // reconstruction (trilinear or nearest) at every point of it. A mode says which bricks it may jump over
-// given its ray state (brick_skippable); the march (raycast.frag) only ever skips SAMPLES lying in such
+// given its ray state (brick_skippable); the march (common/march.glsl) only ever skips SAMPLES lying in such
 // bricks, on its own sample grid t0 + k u_step, so the samples it does take are exactly the ones the full
 // march takes and a skipped sample is one that would have changed nothing:
 //   composite   the TF gives alpha = 0 on the brick's range (per-TF occupancy grid): sigma = 0 there, so

@@ -1,4 +1,4 @@
-// Each mode plugs three hooks into the skeleton's march (raycast.frag):
+// Each mode plugs three hooks into the skeleton's march (common/march.glsl):
 //   bool mode_begin(out RayState s, float v, vec3 p)             the sample at the entry point
 //   bool mode_segment(inout RayState s, float v, vec3 p, float len) the sample closing a segment of
 //                                                                  WORLD length len (the last one shorter)

@@ -1,6 +1,6 @@
-"""Per-pixel jitter of composite's sample grid (raycast.frag, ray_jitter): deterministic, exact for
-homogeneous material (the shorter first segment is integrated with its true length), and it turns the
-sample grid's wood-grain rings into noise (measured as the low-passed error against the reference)."""
+"""Per-pixel jitter of composite's sample grid (shaders/common/march.glsl, ray_jitter): deterministic,
+exact for homogeneous material (the shorter first segment is integrated with its true length), and it turns
+the sample grid's wood-grain rings into noise (measured as the low-passed error against the reference)."""
 
 from __future__ import annotations
 
