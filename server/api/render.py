@@ -38,18 +38,11 @@ router = APIRouter(tags=["render"])
 )
 async def render_volume(volume_id: str, scene: Scene, request: Request) -> Response:
     state = request.app.state
-    # off the event loop: with the object store this may fetch the volume
-    volume = (await asyncio.to_thread(state.store.get, volume_id)).at_frame(scene.frame)
     renderer = state.render
-    renderer.check_available()  # 503 before any work when there is no GL context
-    core_scene = scene.to_core()  # the one conversion to core types
-    label_volume = (await asyncio.to_thread(state.store.get, core_scene.labels.volume_id)
-                    if core_scene.labels is not None else None)
-    # off the event loop: the first check of a float32 label volume scans it for integers (then cached)
-    await asyncio.to_thread(check_domain, core_scene, volume.dims, label_volume)
-    if label_volume is not None:
-        label_volume = label_volume.at_frame(core_scene.labels.frame)
-    plan = await renderer.plan(core_scene, volume, label_volume)  # off the event loop
+    # one worker-thread hop for everything before the GL thread (with the object store the volume may be
+    # fetched; the first check of a float32 label volume scans it; the plan checks limits over the frame):
+    # each hop costs a thread wake-up, which an 8x8 drag frame paid three times (docs/performance.md)
+    volume, core_scene, label_volume, plan = await asyncio.to_thread(_prepare, state, volume_id, scene)
     # a render still waiting when its client disconnects is dropped, never drawn
     frame = await renderer.render(volume, plan, gone=request.is_disconnected)
     render_ms = frame.ms
@@ -65,10 +58,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
                                                   gone=request.is_disconnected)
         estimate_ms = (time.perf_counter() - t) * 1e3
 
-    t = time.perf_counter()
-    body, media_type = await asyncio.to_thread(encode, frame.image, scene.format, scene.jpeg_quality)
-    encode_ms = (time.perf_counter() - t) * 1e3
-    etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
+    body, media_type, etag, encode_ms = await asyncio.to_thread(_encode, frame.image, scene.format,
+                                                                scene.jpeg_quality)
     headers = {
         "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
         "X-Sample-Distance": repr(float(plan.sample_distance)),
@@ -83,3 +74,25 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
     if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
         return Response(status_code=304, headers=headers)
     return Response(body, media_type=media_type, headers=headers)
+
+
+def _prepare(state, volume_id: str, scene: Scene):
+    """Worker thread: the volume (the frame the scene names), the core scene, the label volume, the checks
+    that need them and the plan, in the order a client sees errors: 404, 422 on frame, 503, 422."""
+    volume = state.store.get(volume_id).at_frame(scene.frame)
+    state.render.check_available()  # 503 before any work when there is no GL context
+    core_scene = scene.to_core()  # the one conversion to core types
+    label_volume = (state.store.get(core_scene.labels.volume_id) if core_scene.labels is not None else None)
+    check_domain(core_scene, volume.dims, label_volume)
+    if label_volume is not None:
+        label_volume = label_volume.at_frame(core_scene.labels.frame)
+    return volume, core_scene, label_volume, state.render.build_plan(core_scene, volume, label_volume)
+
+
+def _encode(image, fmt: str, quality: int) -> tuple[bytes, str, str, float]:
+    """Worker thread: (body, media type, ETag, encode ms); the hash of a 512x512 npy body (4 MB) took ~2 ms
+    that used to block the event loop."""
+    t = time.perf_counter()
+    body, media_type = encode(image, fmt, quality)
+    encode_ms = (time.perf_counter() - t) * 1e3
+    return body, media_type, '"' + hashlib.sha256(body).hexdigest()[:32] + '"', encode_ms

@@ -10,6 +10,7 @@ checked against (InvalidRequest, answered 422, naming the field and the limit).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -254,8 +255,41 @@ def covered_pixels(scene: Scene, volume: Volume) -> int:
 
 def tf_key(scene: Scene, volume: Volume) -> str:
     tf = scene.transfer_function
-    blob = json.dumps([tf.color, tf.opacity, volume.value_range, volume.data.dtype.kind], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+    return _tf_tables(_points(tf.color), _points(tf.opacity), _range(volume), volume.data.dtype.kind)[0]
+
+
+# A drag repeats the transfer function frame after frame: its key, lookup table and pieces are made once
+# per (TF, data range, dtype kind) and shared by the plans (read-only arrays). Building the table took
+# ~1 ms a request, the largest part of an 8x8 frame's cost outside the GL render (docs/performance.md,
+# "The per-request fixed cost").
+TF_TABLES_KEPT = 64
+
+
+def _points(points) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in p) for p in points)
+
+
+def _range(volume: Volume) -> tuple[float, float]:
+    return (float(volume.value_range[0]), float(volume.value_range[1]))
+
+
+@functools.lru_cache(maxsize=TF_TABLES_KEPT)
+def _tf_tables(color, opacity, value_range: tuple[float, float], kind: str) -> tuple[str, TransferTable]:
+    blob = json.dumps([color, opacity, value_range, kind], sort_keys=True)
+    key = hashlib.sha256(blob.encode()).hexdigest()[:24]
+    table = build_table(color, opacity, value_range, integer_data=kind in "iu")
+    table.rgba.setflags(write=False)  # shared by every plan of this TF
+    return key, table
+
+
+@functools.lru_cache(maxsize=TF_TABLES_KEPT)
+def _pieces(color, opacity) -> Pieces:
+    return tf_pieces(color, opacity)
+
+
+@functools.lru_cache(maxsize=TF_TABLES_KEPT)
+def _color_at(color, opacity, value: float) -> tuple[float, float, float]:
+    return tuple(float(c) for c in evaluate(color, opacity, [value])[0, :3])
 
 
 def build_plan(scene: Scene, volume: Volume, settings: Settings,
@@ -279,13 +313,12 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     except ValueError as exc:
         raise InvalidRequest(str(exc)) from None
     tf = scene.transfer_function
-    integer_data = volume.data.dtype.kind in "iu"
-    table = build_table(tf.color, tf.opacity, volume.value_range, integer_data=integer_data)
+    color, opacity = _points(tf.color), _points(tf.opacity)
+    key, table = _tf_tables(color, opacity, _range(volume), volume.data.dtype.kind)  # cached per TF
     vmin, vmax = volume.value_range
     iso = scene.iso_value if scene.iso_value is not None else 0.0
-    key = tf_key(scene, volume)
     pre = use_preintegration(scene, volume)
-    pieces = tf_pieces(tf.color, tf.opacity) if pre else None  # server/core/preintegration.py
+    pieces = _pieces(color, opacity) if pre else None  # server/core/preintegration.py
     shaded = scene.shading is not None and (
         scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
     )  # absorption shows no colour; MIP, MinIP and average have no surface
@@ -310,7 +343,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         jitter=use_jitter(scene),
         unit_distance=float(tf.unit_distance),
         iso_value=float(iso),
-        iso_color=tuple(float(c) for c in evaluate(tf.color, tf.opacity, [iso])[0, :3]),
+        iso_color=_color_at(color, opacity, float(iso)),
         gradient_epsilon=GRADIENT_EPSILON_REL * max(abs(vmin), abs(vmax)) / max(g.spacing),
         tf_key=key,
         tf_table=table,

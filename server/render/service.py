@@ -1,6 +1,7 @@
 """The render service: what the API may ask of the renderer, and nothing more.
 
     plan  = await service.plan(scene, volume)     # off the event loop (TF and label tables, limits)
+    plan  = service.build_plan(scene, volume)     # the same, from a thread already off the event loop
     frame = await service.render(volume, plan)    # on the GL thread; Frame(image, ms, variant)
     est   = await service.error_estimate(scene, volume, plan, frame.image)  # Scene.estimate_error
     service.release(volume_id)                     # thread-safe: the volume's textures go at the next chance
@@ -97,7 +98,11 @@ class RenderService:
     async def plan(self, scene: Scene, volume: Volume, labels: Volume | None = None) -> RenderPlan:
         """build_plan on a worker thread: the event loop keeps serving while it runs (TF tables, label
         tables, limits over the whole frame)."""
-        return await asyncio.to_thread(build_plan, scene, volume, self.settings, labels)
+        return await asyncio.to_thread(self.build_plan, scene, volume, labels)
+
+    def build_plan(self, scene: Scene, volume: Volume, labels: Volume | None = None) -> RenderPlan:
+        """The plan, made on the calling thread: for a caller already off the event loop."""
+        return build_plan(scene, volume, self.settings, labels)
 
     async def render(self, volume: Volume, plan: RenderPlan,
                      gone: Callable[[], Awaitable[bool]] | None = None) -> Frame:
