@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from server.render.bricks import BRICK, skip_every
+from server.render.label_bricks import brick_reach, label_occupancy
 from server.render.plan import RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
@@ -156,11 +157,7 @@ def plan_variant(plan: RenderPlan) -> Defines:
     if plan.shadow_step is not None:
         d["SHADOWS"] = 1
     if plan.labels is not None:
-        d["LABELS"] = 1
-        if plan.mode == "composite" and plan.labels.any_shown:
-            # a shown segment can make space the TF's occupancy grid calls empty visible: no skipping
-            # (masks only remove, so a scene whose segments are all masks keeps the TF's grid)
-            d["SKIP"] = 0
+        d["LABELS"] = 1  # composite skips with the segments' own grid (_bricks, label_bricks.py)
     return d
 
 
@@ -319,8 +316,11 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
     bricks = textures.bricks(volume)
     box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
     if defines["MODE"] == MODES["composite"]:
-        units[BRICK_OCCUPANCY_UNIT] = bricks.occupancy_texture(plan.tf_key, plan.tf_table, plan.tf_opacity)
-        box = bricks.occupancy_box(plan.tf_key)
+        key, refine = plan.tf_key, None
+        if plan.labels is not None:
+            key, refine = _segments_grid(plan, volume, textures, bricks)
+        units[BRICK_OCCUPANCY_UNIT] = bricks.occupancy_texture(key, plan.tf_table, plan.tf_opacity, refine)
+        box = bricks.occupancy_box(key)
     else:
         units[BRICK_RANGE_UNIT] = bricks.range_texture
     if defines["MODE"] == MODES["isosurface"]:
@@ -335,3 +335,22 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
         "u_skip_every": skip_every(volume, plan.sample_distance, str(defines["MODE"])),
         "u_brick_margin": bricks.margin,
     }
+
+
+def _segments_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bricks):
+    """The key and the maker of a composite's occupancy grid with segments (label_bricks.py): the TF's grid
+    refined by which listed labels are masks and which are shown, over the label volume's label sets. The
+    key covers everything the grid depends on and nothing else (colours and non-zero opacities do not
+    change it), so dragging an opacity slider or the camera reuses it."""
+    lab = plan.labels
+    opacity = lab.looks[:, 3].astype(np.float64)
+    what = repr((lab.labels, tuple(bool(a > 0) for a in opacity), lab.to_label.tobytes()))
+    key = (f"{plan.tf_key}|seg:{lab.volume.id}:{lab.volume.frame}:"
+           f"{hashlib.sha256(what.encode()).hexdigest()[:24]}")
+
+    def refine(tf_grid: np.ndarray) -> np.ndarray:
+        sets = textures.label_sets(lab.volume)
+        reach = brick_reach(volume.dims, bricks.dims, BRICK, lab.to_label, sets)
+        return label_occupancy(tf_grid, sets, reach, lab.labels, opacity)
+
+    return key, refine

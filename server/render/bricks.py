@@ -14,13 +14,17 @@ What a brick means to each mode (shaders/common/bricks.glsl decides, the host on
   entries (what the linear lookup interpolates between, one hundredth of a cell of slack) AND from the
   exact TF, so every sample in it has sigma = 0 and every segment between such samples adds nothing,
   point-sampled or integrated over the TF's pieces (its values lie in the union of the touching bricks'
-  overlapping ranges, where the TF is 0). An R8 grid per TF (`occupancy`).
+  overlapping ranges, where the TF is 0). An R8 grid per TF (`occupancy`). With a segmentation the grid
+  is refined per scene by which labels each brick can read (server/render/label_bricks.py): masked
+  labels count as empty, shown segments as visible, unlisted labels keep the TF's verdict.
 - MIP / MinIP: a brick whose max (min) cannot beat the ray's current extreme; isosurface: a brick whose
   max (plus the margin) is below the iso value. Both read the RG32F range grid (exact ranges) directly.
 Runs on the GL thread (textures); the numpy functions are pure and tested on their own.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import moderngl
 import numpy as np
@@ -30,7 +34,7 @@ from server.render.lru import ReleasingLRU
 
 BRICK = 8  # cells per brick edge (16 measured: no difference beyond run-to-run noise, docs/performance.md)
 RANGE_MARGIN = 1e-4  # of the data's span, added to each side of a brick's range
-OCCUPANCY_KEPT = 8  # per volume: per-TF grids kept (a TF editor cycles through a few)
+OCCUPANCY_KEPT = 8  # per volume: per-TF (and per-segments) grids kept (an editor cycles through a few)
 
 
 def skip_every(volume, sample_distance: float, mode: str = "MODE_COMPOSITE") -> int:
@@ -144,11 +148,16 @@ class BrickSet:
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False
         return tex
 
-    def occupancy_texture(self, key: str, table: TransferTable, opacity=None) -> moderngl.Texture3D:
-        """The per-TF grid (key: the plan's tf_key, which covers TF and data range)."""
+    def occupancy_texture(self, key: str, table: TransferTable, opacity=None,
+                          refine: Callable[[np.ndarray], np.ndarray] | None = None) -> moderngl.Texture3D:
+        """The per-TF grid (key: the plan's tf_key, which covers TF and data range). `refine(tf_grid)`
+        turns the TF's grid into the scene's (a segmentation's, label_bricks.label_occupancy); the key must
+        then cover what it depends on too."""
         entry = self._occupancy.get(key)
         if entry is None:
             grid = occupancy(self.lo, self.hi, table, opacity)
+            if refine is not None:
+                grid = refine(grid)
             tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")  # R8: 1.0 = visible
             entry = (tex, grid_box(grid > 0, self.volume_dims))
             self._occupancy[key] = entry

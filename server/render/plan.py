@@ -131,7 +131,6 @@ class LabelPlan:
     looks: np.ndarray  # (S, 4) float32: colour and opacity of segment s (a row per listed label)
     to_label: np.ndarray  # 4x4 float64: rendered index -> label index
     outside: int  # the segment of label 0 (applies outside the label box), -1 when 0 is not listed
-    any_shown: bool  # a segment with opacity > 0 (it can make TF-transparent space visible)
 
 
 def labels_of(scene: Scene, volume: Volume, label_volume: Volume | None) -> LabelPlan | None:
@@ -145,7 +144,7 @@ def labels_of(scene: Scene, volume: Volume, label_volume: Volume | None) -> Labe
     m = volume.geometry.index_to_world_matrix()
     to_label = np.linalg.inv(label_volume.geometry.index_to_world_matrix()) @ m
     outside = labels.index(0.0) if 0.0 in labels else -1
-    return LabelPlan(label_volume, labels, looks, to_label, outside, any(s.opacity > 0 for s in segs))
+    return LabelPlan(label_volume, labels, looks, to_label, outside)
 
 
 @dataclass(frozen=True, eq=False)

@@ -35,7 +35,10 @@ A label volume drawn as a segmentation gets a SEGMENT-INDEX texture per list of 
 texel (i, j, k) holds 1 + the index of its label in that list, 0 where the label is not listed (R8, or
 R16 beyond 254 segments), read with texelFetch (nearest sample). Colours and opacities are uniforms of
 the frame, so toggling a segment or changing its colour re-uploads nothing. The few most recent lists
-are kept, counted in the budget and released with the label volume.
+are kept, counted in the budget and released with the label volume. Its per-block label sets (host
+memory, server/render/label_bricks.py: what lets composite skip bricks with segments) are made once per
+label volume frame, on the first composite frame that draws it, kept for the few most recent label volumes
+and released with it.
 
 Textures are keyed by (volume id, frame): each frame of a 4-D volume is its own texture (with its own brick
 grids), evicted like any other; releasing a volume id releases every frame of it.
@@ -55,11 +58,13 @@ import numpy as np
 
 from server.errors import VolumeTooLarge
 from server.render.bricks import BrickSet
+from server.render.label_bricks import LabelSets, label_sets
 from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
 
 SEGMENT_INDEX_KEPT = 4  # segment-index textures kept (lists of labels recently drawn)
+LABEL_SETS_KEPT = 4  # label volume frames whose per-block label sets are kept (host memory)
 UPLOAD_SLAB_BYTES = 64 << 20  # host memory touched per upload step (a bit-flipped copy for signed data)
 
 # dtype -> (moderngl dtype, bits to flip, scale, offset)
@@ -108,6 +113,8 @@ class TextureCache:
         self._lock = threading.Lock()  # only _pending is touched from other threads
         # (label volume id, frame, listed labels) -> (segment-index texture, bytes), least recent first
         self._segments: OrderedDict[tuple, tuple[moderngl.Texture3D, int]] = OrderedDict()
+        # (label volume id, frame) -> its per-block label sets, least recent first
+        self._label_sets: OrderedDict[tuple[str, int], LabelSets] = OrderedDict()
         # what is resident, as a snapshot other threads may read (replaced whole, never mutated)
         self.resident: frozenset[tuple[str, int]] = frozenset()
 
@@ -144,6 +151,17 @@ class TextureCache:
         while len(self._segments) > SEGMENT_INDEX_KEPT:
             self._segments.popitem(last=False)[1][0].release()
         return tex, scale
+
+    def label_sets(self, volume: Volume) -> LabelSets:
+        """The label volume's per-block label sets (label_bricks.label_sets), computed once per frame."""
+        key = (volume.id, volume.frame)
+        sets = self._label_sets.get(key)
+        if sets is None:
+            sets = self._label_sets[key] = label_sets(volume.data)
+            while len(self._label_sets) > LABEL_SETS_KEPT:
+                self._label_sets.popitem(last=False)
+        self._label_sets.move_to_end(key)
+        return sets
 
     def __contains__(self, volume_id: str) -> bool:
         """Whether any frame of the volume is resident."""
@@ -241,6 +259,8 @@ class TextureCache:
             self._textures.pop(key).release()
         for key in [k for k in self._segments if k[0] == volume_id]:
             self._segments.pop(key)[0].release()
+        for key in [k for k in self._label_sets if k[0] == volume_id]:
+            del self._label_sets[key]
         self._publish()
 
     def schedule_release(self, volume_id: str) -> None:
@@ -259,6 +279,7 @@ class TextureCache:
             self._textures.popitem()[1].release()
         while self._segments:
             self._segments.popitem()[1][0].release()
+        self._label_sets.clear()
         self._publish()
 
 

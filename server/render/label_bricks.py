@@ -1,0 +1,155 @@
+"""Empty-space skipping with a segmentation: which bricks of the rendered volume a scene's segments leave
+empty in composite mode, so `labels` scenes skip as label-free ones do.
+
+A composite sample's material is its segment's look where its label is listed (opacity 0: a mask, zero
+extinction), else the TF's (the contract's `labels`, shaders/common/labels.glsl). So a brick of the
+rendered volume adds nothing when every label its points can read is masked, or is unlisted while the TF
+is transparent on the brick's value range (the per-TF occupancy grid, bricks.occupancy); a listed label
+with opacity > 0 makes it visible whatever the TF says. That needs the labels present near each brick:
+
+- once per label volume (`label_sets`): the label volume's samples are cut into LABEL_BRICK^3 blocks
+  (a partition, no overlap) and the set of distinct labels of each block is kept as sparse (block, label)
+  pairs: small (a few labels per block in a segmentation), and independent of any scene;
+- per (TF grid, which listed labels are masks or shown, geometry of the two volumes) (`label_occupancy`,
+  milliseconds; cached with the TF grids by the binding, so a drag recomputes nothing): each label is
+  classed shown / TF / masked, each block gets two flags (holds a shown label, holds a TF label), and
+  each rendered brick ORs the flags of the blocks its points can reach. A rendered brick's closed region
+  (widened by SLACK voxels) maps by the affine index map to a parallelepiped in the label volume's index
+  space; its bounding box, widened by SLACK label voxels, gives the nearest samples floor(q + 0.5) any
+  point of the brick can read, and whether a point can fall outside the label box (label 0's rule there).
+  The OR over a box of blocks is a difference of summed-area tables, so the cost is per brick, not per
+  sample.
+
+The result is conservative (a bounding box of a rotated brick reaches a few extra blocks) and exact in
+what it skips: a skipped brick's samples all have sigma = 0, as the march's exactness argument needs
+(common/bricks.glsl). Gradient opacity only lowers alpha and changes nothing here. Pure NumPy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+LABEL_BRICK = 8  # label samples per block edge
+SLACK = 0.01  # voxels: float32 positions and the shader's affine map stay well inside it
+
+
+@dataclass(frozen=True)
+class LabelSets:
+    """The distinct labels of each block of a label volume, as (block, label) pairs."""
+
+    values: np.ndarray  # (D,) float64, the label volume's distinct values, sorted
+    blocks: tuple[int, int, int]  # blocks per axis (bz, by, bx)
+    dims: tuple[int, int, int]  # the label volume's samples per axis (nx, ny, nz)
+    block: np.ndarray  # (P,) int64 flat block index (z-major) of each pair
+    rank: np.ndarray  # (P,) int64 index into `values` of each pair
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.values.nbytes + self.block.nbytes + self.rank.nbytes)
+
+
+def _distinct(data: np.ndarray) -> np.ndarray:
+    if data.dtype.kind in "iu" and data.dtype.itemsize <= 2:  # a histogram is faster than a sort
+        lo = int(np.iinfo(data.dtype).min)
+        counts = np.bincount(data.ravel().astype(np.int64) - lo)
+        return (np.flatnonzero(counts) + lo).astype(np.float64)
+    return np.unique(np.asarray(data, dtype=np.float64))
+
+
+def label_sets(data: np.ndarray, brick: int = LABEL_BRICK) -> LabelSets:
+    """The (block, label) pairs of a label volume (nz, ny, nx), computed a slab of blocks at a time."""
+    values = _distinct(data)
+    nz, ny, nx = data.shape
+    bz, by, bx = (-(-n // brick) for n in (nz, ny, nx))
+    pad_y, pad_x = by * brick - ny, bx * brick - nx
+    pairs = []
+    for z in range(bz):
+        slab = np.asarray(data[z * brick:(z + 1) * brick])
+        rank = np.searchsorted(values, slab.astype(np.float64)).astype(np.int64)
+        rank = np.pad(rank, ((0, 0), (0, pad_y), (0, pad_x)), mode="edge")  # repeats labels already there
+        rank = rank.reshape(rank.shape[0], by, brick, bx, brick).transpose(1, 3, 0, 2, 4).reshape(by * bx, -1)
+        key = (np.arange(by * bx, dtype=np.int64)[:, None] + z * by * bx) * len(values) + rank
+        key = key.ravel()
+        key = key[np.concatenate([[True], key[1:] != key[:-1]])]  # runs of one label: one entry
+        pairs.append(np.unique(key))
+    key = np.concatenate(pairs) if pairs else np.zeros(0, np.int64)
+    return LabelSets(values, (bz, by, bx), (nx, ny, nz), key // len(values), key % len(values))
+
+
+def label_classes(values: np.ndarray, listed: tuple[float, ...], opacity: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(shown, tf) per distinct value: listed with opacity > 0; not listed (the TF applies). Listed with
+    opacity 0 (a mask) is neither."""
+    shown = np.zeros(len(values), bool)
+    tf = np.ones(len(values), bool)
+    for label, a in zip(listed, opacity, strict=True):
+        at = np.searchsorted(values, label)
+        if at < len(values) and values[at] == label:
+            tf[at] = False
+            shown[at] = a > 0
+    return shown, tf
+
+
+def _summed(flags: np.ndarray) -> np.ndarray:
+    """Summed-area table with a zero border: s[z, y, x] = flags[:z, :y, :x].sum()."""
+    s = np.zeros(tuple(n + 1 for n in flags.shape), np.int64)
+    s[1:, 1:, 1:] = flags.astype(np.int64).cumsum(0).cumsum(1).cumsum(2)
+    return s
+
+
+def _box_any(s: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Whether any flag in the block box [lo, hi] (inclusive, (N, 3) as (x, y, z)) is set."""
+    x0, y0, z0 = lo.T
+    x1, y1, z1 = (hi + 1).T
+    total = (s[z1, y1, x1] - s[z0, y1, x1] - s[z1, y0, x1] - s[z1, y1, x0]
+             + s[z0, y0, x1] + s[z0, y1, x0] + s[z1, y0, x0] - s[z0, y0, x0])
+    return total > 0
+
+
+def brick_reach(volume_dims: tuple[int, int, int], bricks: tuple[int, int, int], brick: int,
+                to_label: np.ndarray, sets: LabelSets) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per rendered brick (flat, z-major; bricks = (bx, by, bz)): the label blocks its points can read,
+    as an inclusive box (lo, hi) of (x, y, z) block indices, whether it reads any label sample at all,
+    and whether a point of it can lie outside the label box."""
+    bx, by, bz = bricks
+    k, j, i = np.meshgrid(np.arange(bz), np.arange(by), np.arange(bx), indexing="ij")
+    b = np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64)
+    top = np.asarray(volume_dims, dtype=np.float64) - 1.0
+    lo = b * brick - SLACK
+    hi = np.minimum((b + 1) * brick, top) + SLACK
+    m, t = to_label[:3, :3], to_label[:3, 3]
+    # the image of a box under an affine map: per axis, the sum of each column's extreme contributions
+    centre = (0.5 * (lo + hi)) @ m.T + t
+    half = (0.5 * (hi - lo)) @ np.abs(m).T
+    q_lo, q_hi = centre - half - SLACK, centre + half + SLACK
+    ldims = np.asarray(sets.dims, dtype=np.float64)
+    edge = 1e-4  # the shader's (and the reference's) tolerance of the label box
+    outside = np.any((q_lo < -edge) | (q_hi > ldims - 1.0 + edge), axis=1)
+    reads = np.all((q_hi >= -edge) & (q_lo <= ldims - 1.0 + edge), axis=1)
+    top_sample = np.asarray(sets.dims, dtype=np.int64) - 1
+    s_lo = np.clip(np.floor(q_lo + 0.5), 0, top_sample).astype(np.int64)
+    s_hi = np.clip(np.floor(q_hi + 0.5), 0, top_sample).astype(np.int64)
+    return s_lo // LABEL_BRICK, s_hi // LABEL_BRICK, reads, outside
+
+
+def label_occupancy(tf_grid: np.ndarray, sets: LabelSets, reach, listed: tuple[float, ...],
+                    opacity: np.ndarray) -> np.ndarray:
+    """uint8 grid (bz, by, bx): 1 where a composite sample in the brick can be visible with these segments
+    (module docstring). tf_grid: the TF's occupancy of the same bricks; reach: brick_reach(...)."""
+    shown, tf = label_classes(sets.values, listed, opacity)
+    flags_shown = np.zeros(int(np.prod(sets.blocks)), bool)
+    flags_tf = np.zeros(int(np.prod(sets.blocks)), bool)
+    flags_shown[sets.block[shown[sets.rank]]] = True
+    flags_tf[sets.block[tf[sets.rank]]] = True
+    lo, hi, reads, outside = reach
+    any_shown = reads & _box_any(_summed(flags_shown.reshape(sets.blocks)), lo, hi)
+    any_tf = reads & _box_any(_summed(flags_tf.reshape(sets.blocks)), lo, hi)
+    zero = [a for label, a in zip(listed, opacity, strict=True) if label == 0.0]
+    if not zero:  # outside the label box the label is 0: unlisted, the TF applies
+        any_tf |= outside
+    elif zero[0] > 0:
+        any_shown |= outside
+    visible = any_shown | (any_tf & (tf_grid.ravel() > 0))
+    return visible.reshape(tf_grid.shape).astype(np.uint8)

@@ -1,0 +1,132 @@
+"""Empty-space skipping with segmentations changes no pixel (composite's segments grid,
+server/render/label_bricks.py): with skipping and without it (SKIP 0) the frames are the same to float32
+tolerance, as tests/gl/test_skipping.py shows for label-free scenes.
+
+The label volume has its own oblique geometry and a coarser spacing, and covers only part of the rendered
+volume (outside its box the label is 0). Its segments include one lying where the TF is transparent
+everywhere (a shown segment makes TF-empty bricks visible: they must not be skipped), masks over blobs
+(masked bricks count as empty: they are skipped), and label 0 listed (it applies outside the label box).
+Each case also checks that the grid really skips bricks, so the comparison is not between two full marches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import server.render.textures as textures_module
+from server.render.binding import BRICK_OCCUPANCY_UNIT, bind
+from server.render.plan import build_plan
+from tests.gl.helpers import scene, volume
+from tests.gl.test_skipping import OUTSIDE, assert_same, blobs, ramp_tf
+
+C, S = math.cos(math.radians(35)), math.sin(math.radians(35))
+OBLIQUE = ((C, 0.0, S), (0.0, 1.0, 0.0), (-S, 0.0, C))  # rotated 35 degrees about y
+
+
+def label_volume():
+    """14 x 12 x 11 labels, spacing 2.3, rotated: 1 around the blob at (8, 16, 16), 2 over the blob at
+    (24, 8, 20), 3 a ball where the blobs volume is empty (~ (30, 22, 6)), 0 elsewhere."""
+    nz, ny, nx = 11, 12, 14
+    rotated = volume(np.zeros((nz, ny, nx), np.uint8), spacing=(2.3, 2.3, 2.3), direction=OBLIQUE).geometry
+    middle = rotated.index_to_world(np.array([[nx - 1, ny - 1, nz - 1]]) / 2.0)[0]
+    origin = np.array([19.0, 15.0, 14.0]) - middle  # the box's centre near the three regions below
+    geom = volume(np.zeros((nz, ny, nx), np.uint8), spacing=(2.3, 2.3, 2.3), origin=origin,
+                  direction=OBLIQUE).geometry
+    k, j, i = np.mgrid[0:nz, 0:ny, 0:nx].astype(np.float64)
+    world = geom.index_to_world(np.stack([i, j, k], -1).reshape(-1, 3)).reshape(nz, ny, nx, 3)
+    lab = np.zeros((nz, ny, nx), np.uint8)
+
+    def near(c, r):
+        return np.sum((world - np.asarray(c)) ** 2, axis=-1) <= r * r
+
+    lab[near((8, 16, 16), 9)] = 1
+    lab[near((24, 8, 20), 9)] = 2
+    lab[near((31, 22, 7), 5)] = 3
+    for n in (1, 2, 3):
+        assert (lab == n).sum() >= 4, n
+    return volume(lab, spacing=geom.spacing, origin=geom.origin, direction=geom.direction)
+
+
+def segs(*looks):
+    return {"volume_id": "l", "segments": [{"label": lab, "color": c, "opacity": a} for lab, c, a in looks]}
+
+
+CASES = {
+    "shown-in-empty-space": segs((1, [1, 0, 0], 0.4), (3, [0, 1, 0], 0.3)),
+    "masks": segs((2, [0, 0, 0], 0), (1, [0, 0, 0], 0)),
+    "shown-and-mask": segs((3, [0, 0, 1], 0.5), (2, [0, 0, 0], 0)),
+    "label-0-masked": segs((0, [0, 0, 0], 0), (1, [1, 1, 0], 0.2)),
+}
+
+
+def frames(gl, renderer, vol, labels, sc):
+    """(skipping, full march) frames of the same plan, and the share of bricks the grid skips."""
+    plan = build_plan(sc, vol, renderer.settings, labels)
+
+    def draw(p):
+        frame = renderer.draw(vol, p)
+        return frame.image, frame.variant
+
+    skipping, name = gl.call(lambda ctx: draw(plan), timeout=120)
+    assert "no-skip" not in name and "labels" in name, name
+    grid = gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture)
+                   .textures[BRICK_OCCUPANCY_UNIT].read())
+    skipped = np.frombuffer(grid, np.uint8).tolist().count(0) / len(grid)
+    full, name = gl.call(lambda ctx: draw(replace(plan, skip_empty_space=False)), timeout=120)
+    assert "no-skip" in name
+    return skipping.astype(np.float64), full.astype(np.float64), skipped
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("extra", [{}, {"shading": {}}, {"volume_model": "emission"},
+                                   {"interpolation": "nearest"}], ids=["plain", "shaded", "emission", "nearest"])
+def test_segments_same_pixels_with_and_without_skipping(gl, renderer, case, extra):
+    vol = volume(blobs(np.float32))
+    lab = label_volume()
+    bg = [0.1, 0.2, 0.3]
+    sc = scene(width=48, height=40, camera=OUTSIDE, transfer_function=ramp_tf(10, 200), background=bg,
+               sample_distance=0.45, labels=CASES[case], **extra)
+    skipping, full, skipped = frames(gl, renderer, vol, lab, sc)
+    assert_same(skipping, full, bg)
+    assert skipped > 0.3, skipped  # the blobs volume is mostly empty: most bricks go
+
+
+def test_a_shown_segment_in_tf_empty_space_is_drawn_and_a_mask_removes_a_blob(gl, renderer):
+    """What the grid must keep: a segment the TF alone would skip appears, and a masked blob disappears."""
+    vol = volume(blobs(np.float32))
+    lab = label_volume()
+    bg = [0.0, 0.0, 0.0]
+    base = {"width": 48, "height": 40, "camera": OUTSIDE, "transfer_function": ramp_tf(10, 200),
+            "background": bg, "sample_distance": 0.45}
+    plain = gl.call(lambda ctx: renderer.draw(vol, build_plan(scene(**base), vol, renderer.settings)).image)
+    shown, _, _ = frames(gl, renderer, vol, lab, scene(**base, labels=CASES["shown-in-empty-space"]))
+    masked, _, _ = frames(gl, renderer, vol, lab, scene(**base, labels=CASES["masks"]))
+    green = (shown[..., 1] > shown[..., 0] + 0.05) & (plain[..., 3] < 1e-3)
+    assert green.sum() >= 5  # the segment over empty space is drawn where nothing was
+    assert masked[..., 3].sum() < 0.8 * plain[..., 3].sum()  # two blobs fewer
+
+
+def test_the_grid_is_cached_by_what_it_depends_on(gl, renderer, monkeypatch):
+    """A colour or non-zero opacity change (a slider drag) reuses the grid; a mask toggle makes a new one;
+    the label volume's label sets are computed once for both."""
+    vol = volume(blobs(np.float32))
+    lab = label_volume()
+    base = {"width": 16, "height": 16, "camera": OUTSIDE, "transfer_function": ramp_tf(10, 200)}
+    computed = []
+    real = textures_module.label_sets
+    monkeypatch.setattr(textures_module, "label_sets", lambda data: computed.append(1) or real(data))
+
+    def grids():
+        return len(gl.call(lambda ctx: renderer.textures.bricks(vol)._occupancy))
+
+    frames(gl, renderer, vol, lab, scene(**base, labels=segs((1, [1, 0, 0], 0.4))))
+    first = grids()
+    frames(gl, renderer, vol, lab, scene(**base, labels=segs((1, [0, 1, 0], 0.7))))
+    assert grids() == first  # the drag made no grid
+    frames(gl, renderer, vol, lab, scene(**base, labels=segs((1, [0, 1, 0], 0.0))))
+    assert grids() == first + 1  # the mask did
+    assert len(computed) == 1

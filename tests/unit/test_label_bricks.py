@@ -1,0 +1,110 @@
+"""The segmentation's skipping grid (server/render/label_bricks.py) against brute force.
+
+The label sets must be exactly the labels of each block; the grid must be conservative (every brick where
+some point reads a shown label, or a TF label where the TF can be visible, is marked visible, checked on
+dense random points of each brick mapped into an oblique, coarser label volume), and it must still skip
+the bricks that only masked or TF-transparent labels reach.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from server.render.bricks import BRICK, brick_dims
+from server.render.label_bricks import LABEL_BRICK, brick_reach, label_occupancy, label_sets
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint16, np.float32])
+def test_label_sets_are_the_labels_of_each_block(dtype):
+    rng = np.random.default_rng(1)
+    data = rng.choice(np.array([0, 3, 7, 250]), size=(13, 19, 10)).astype(dtype)
+    data[:, :9, :] = 3  # runs of one label as well as noise
+    sets = label_sets(data)
+    bz, by, bx = sets.blocks
+    assert (bz, by, bx) == (2, 3, 2)
+    got = {}
+    for b, r in zip(sets.block, sets.rank, strict=True):
+        got.setdefault(int(b), set()).add(float(sets.values[r]))
+    for z in range(bz):
+        for y in range(by):
+            for x in range(bx):
+                block = data[z * LABEL_BRICK:(z + 1) * LABEL_BRICK, y * LABEL_BRICK:(y + 1) * LABEL_BRICK,
+                             x * LABEL_BRICK:(x + 1) * LABEL_BRICK]
+                assert got[(z * by + y) * bx + x] == {float(v) for v in np.unique(block)}
+
+
+def rotation(deg_z: float, deg_x: float) -> np.ndarray:
+    cz, sz = math.cos(math.radians(deg_z)), math.sin(math.radians(deg_z))
+    cx, sx = math.cos(math.radians(deg_x)), math.sin(math.radians(deg_x))
+    return np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+
+
+def labels_read(points: np.ndarray, to_label: np.ndarray, lab: np.ndarray) -> np.ndarray:
+    """The contract's label at rendered index points: nearest label sample, 0 outside the label box."""
+    q = points @ to_label[:3, :3].T + to_label[:3, 3]
+    nz, ny, nx = lab.shape
+    top = np.array([nx, ny, nz]) - 1.0
+    outside = np.any((q < -1e-4) | (q > top + 1e-4), axis=1)
+    i = np.clip(np.floor(q + 0.5), 0, top).astype(int)
+    return np.where(outside, 0, lab[i[:, 2], i[:, 1], i[:, 0]])
+
+
+@pytest.mark.parametrize("listed, opacity, skips", [
+    ((1.0, 2.0), (0.4, 0.0), True),  # a shown segment and a mask; 0 and 3 keep the TF
+    ((0.0, 2.0), (0.0, 0.0), True),  # label 0 (and outside the box) masked
+    ((0.0, 3.0), (0.5, 0.0), False),  # label 0 (and outside) shown: every brick reads it
+])
+def test_the_grid_is_conservative_and_still_skips(listed, opacity, skips):
+    rng = np.random.default_rng(7)
+    dims = (43, 35, 26)  # rendered samples (nx, ny, nz): partial bricks on the far faces
+    k, j, i = np.mgrid[0:14, 0:12, 0:10]
+    lab = np.zeros((14, 12, 10), np.uint8)
+    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
+    lab[:, :, 7:] = 2
+    lab[:3] = 3
+    # label index = R (rendered index * 0.45) + offset: coarser, oblique, partly outside the volume
+    to_label = np.eye(4)
+    to_label[:3, :3] = 0.45 * rotation(25, 10)
+    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    bricks = brick_dims(dims)
+    tf_grid = (rng.random(bricks[::-1]) < 0.5).astype(np.uint8)
+    sets = label_sets(lab)
+    grid = label_occupancy(tf_grid, sets, brick_reach(dims, bricks, BRICK, to_label, sets), listed,
+                           np.array(opacity))
+    shown = {lb for lb, a in zip(listed, opacity, strict=True) if a > 0}
+    masked = {lb for lb, a in zip(listed, opacity, strict=True) if a == 0}
+    top = np.asarray(dims, dtype=float) - 1
+    n_visible_truth = 0
+    for z in range(bricks[2]):
+        for y in range(bricks[1]):
+            for x in range(bricks[0]):
+                lo = np.array([x, y, z]) * BRICK
+                hi = np.minimum(lo + BRICK, top)
+                pts = lo + rng.random((600, 3)) * (hi - lo)
+                pts = np.concatenate([pts, lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
+                read = set(labels_read(pts, to_label, lab).tolist())
+                visible = bool(read & shown) or (bool(read - shown - masked) and tf_grid[z, y, x] > 0)
+                n_visible_truth += visible
+                if visible:
+                    assert grid[z, y, x] == 1, (x, y, z, read)
+    assert (n_visible_truth < tf_grid.size) == skips
+    assert (grid.sum() < tf_grid.size) == skips  # it skips where something can be skipped ...
+    assert grid.sum() <= n_visible_truth + 0.2 * tf_grid.size  # ... most of it
+
+
+def test_without_segments_that_matter_the_grid_is_the_tfs():
+    lab = np.full((6, 6, 6), 5, np.uint8)
+    dims = (20, 20, 20)
+    bricks = brick_dims(dims)
+    tf_grid = np.random.default_rng(0).integers(0, 2, bricks[::-1]).astype(np.uint8)
+    sets = label_sets(lab)
+    to_label = np.eye(4)
+    to_label[:3, :3] *= 0.25  # the label box (5 label cells) holds the whole volume (19 cells) ...
+    to_label[:3, 3] = 0.1  # ... with a margin: no point is outside it, even with the grid's slack
+    reach = brick_reach(dims, bricks, BRICK, to_label, sets)
+    np.testing.assert_array_equal(label_occupancy(tf_grid, sets, reach, (1.0,), np.array([0.7])), tf_grid)
+    assert label_occupancy(tf_grid, sets, reach, (5.0,), np.array([0.0])).sum() == 0  # all masked
+    assert label_occupancy(tf_grid, sets, reach, (5.0,), np.array([0.2])).all()  # all shown
