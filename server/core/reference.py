@@ -19,6 +19,9 @@ follows the render semantics of docs/api.md ("Render") sentence by sentence and 
     attenuation (`alpha = 1 - exp(-sigma dl)`), i.e. the midpoint rule on the optical depth and on C.
     It is exact for piecewise-constant material and second order where the integrand is smooth
     (tests/unit/test_reference.py fits the order). sigma = inf (alpha = 1) is opaque at once, no NaN.
+    Where the material depends on the gradient (shading, gradient opacity; trilinear), a segment is cut
+    at the cell faces it crosses (the gradient jumps there) and each part gets its own midpoint, so those
+    stay second order too (reference_rays.split_at_faces).
   - mip / minip: the extreme of the samples at segment ends (t0 ... t1 included), refined by a
     golden-section search in the bracket around the best sample.
   - average: Simpson's rule per segment (ends + midpoint), divided by the length; a zero-length chord

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from server.core.reference_rays import Rays
+from server.core.reference_rays import Rays, split_at_faces
 from server.core.reference_tf import (
     FieldRef,
     PiecewiseLinear,
@@ -114,11 +114,25 @@ def composite_sums(field: FieldRef, tf: TransferFunctionRef, scene: Scene, ray: 
     col = np.zeros((n, 3))  # emission-absorption C, or the emission-only integral
     model = scene.volume_model
     keep = None if model == "emission" else (lambda idx: tau[idx] < TAU_DONE)
+    need_color = model != "absorption"
+    # where the material depends on the gradient, it jumps at cell faces: integrate the parts between them
+    split = scene.interpolation == "linear" and (
+        (scene.shading is not None and need_color) or (look is not None and look.gradient is not None))
     for idx, _k, a, b, _valid in ray.blocks(keep):
+        if split:
+            a, b = split_at_faces(ray, idx, a, b)
         dl = np.maximum(b - a, 0.0)
-        p = ray.points(idx, 0.5 * (a + b))
-        sigma, c = material(field, tf, scene, p, idx, look, model != "absorption", light)
         seg = dl > 0
+        p = ray.points(idx, 0.5 * (a + b))
+        if split:  # most parts are empty (a segment crosses a face now and then): sample the others only
+            sigma, c = np.zeros(seg.shape), np.zeros((*seg.shape, 3)) if need_color else None
+            rows = np.broadcast_to(idx[:, None], seg.shape)[seg]
+            s_in, c_in = material(field, tf, scene, p[seg][:, None, :], rows, look, need_color, light)
+            sigma[seg] = s_in[:, 0]
+            if c is not None:
+                c[seg] = c_in[:, 0]
+        else:
+            sigma, c = material(field, tf, scene, p, idx, look, need_color, light)
         with np.errstate(invalid="ignore"):
             dtau = np.where(seg, sigma * dl, 0.0)  # inf * 0 never reaches the sums
         if model != "absorption":

@@ -131,6 +131,29 @@ class Rays:
                 idx = idx[keep(idx)]
 
 
+def split_at_faces(ray: Rays, idx: np.ndarray, a: np.ndarray, b: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Segments [a, b] (R, K) of rays idx cut where they cross a cell face (an integer index coordinate):
+    (a', b') (R, K P), in ray order, the parts that cross no face of length 0. The trilinear gradient jumps
+    at every face (only its tangential part is continuous), so shading and gradient opacity jump there too:
+    the midpoint rule on a segment holding a jump is only first order; on the parts it is second order."""
+    b = np.maximum(a, b)  # a block's segments beyond t1 (b < a) stay empty
+    o, d = ray.o[idx][:, None, :], ray.d[idx][:, None, :]
+    x = o + a[..., None] * d  # (R, K, 3) each segment's start
+    per_axis = int(np.ceil(np.abs(ray.d[idx]).max(initial=0.0) * ray.step)) + 1  # faces a segment may cross
+    cuts = [a, b]
+    for ax in range(3):
+        da = d[..., ax]
+        first = np.where(da > 0, np.floor(x[..., ax]), np.ceil(x[..., ax]))
+        for j in range(1, per_axis + 1):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (first + np.sign(da) * j - o[..., ax]) / da
+            cuts.append(np.where((da != 0) & (t > a) & (t < b), t, b))
+    edges = np.sort(np.stack(cuts, axis=-1), axis=-1)  # a, the crossings in order, then b repeated
+    r, k = a.shape
+    return edges[..., :-1].reshape(r, -1), edges[..., 1:].reshape(r, -1)
+
+
 def domain_rays(field: FieldRef, geometry: Geometry, scene: Scene, o_world: np.ndarray, d_world: np.ndarray,
                 step: float, label_field: LabelField | None) -> tuple[Pieces, Rays | None]:
     """The pieces of world rays inside the scene's domain, and the index-space rays of those pieces."""

@@ -357,6 +357,23 @@ def test_composite_converges_at_second_order():
     assert slope > 1.9 and errs[-1] < 1e-4, (slope, errs)
 
 
+def test_shaded_composite_converges_at_second_order_across_cell_faces():
+    """The trilinear gradient (the contract's normal) jumps at every cell face: integrated in parts split
+    there, the shaded composite (and gradient opacity) keeps the midpoint rule's second order. Without the
+    split this blob's largest change per halving was 1.3e-2, 9e-3, 4.5e-3: first order."""
+    k, j, i = np.mgrid[0:12, 0:12, 0:12].astype(np.float64)
+    data = 1000 * np.exp(-((i - 5.3) ** 2 + (j - 5.6) ** 2 + (k - 6.2) ** 2) / 6.0)
+    cam = {"position": [30, -20, 25], "target": [5.5, 5.5, 5.5], "up": [0, 0, 1], "fov_deg": 35}
+    tf = {"color": [[0, 1, 0.7, 0.4], [1000, 1, 1, 1]], "opacity": [[0, 0], [1000, 0.5]]}
+    for extra in ({"shading": {"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 8}},
+                  {"gradient_opacity": [[0, 0], [200, 1]]}):
+        sc = scene(width=12, height=12, camera=cam, transfer_function=tf, **extra)
+        imgs = [render_reference(data, Geometry(), sc, step=h) for h in (0.2, 0.1, 0.05, 0.025)]
+        diffs = [np.abs(a - b).max() for a, b in zip(imgs, imgs[1:])]
+        assert diffs[0] > 1e-5, (extra, diffs)
+        assert diffs[1] < diffs[0] / 3 and diffs[2] < diffs[1] / 3, (extra, diffs)  # ~4x per halving
+
+
 @pytest.mark.parametrize("mode", ["composite", "mip", "minip", "average", "isosurface"])
 def test_rays_of_different_lengths_in_one_chunk_give_what_each_ray_gives_alone(mode):
     # Blocks are rectangular over rays of different lengths: the padding beyond a short ray's end must not
