@@ -33,6 +33,17 @@ from server.volumes.model import Volume
 # Tune it here from the speed-vs-error benchmark.
 DEFAULT_SAMPLES_PER_VOXEL = 2.0
 
+# Shadows (issue 19). A shaded composite's error is first order in the sample distance (the contract's
+# normal jumps at every cell face), and at two samples per voxel its largest pixel error, 2.5e-2 - 3.4e-2
+# with shadows on the hard cases of tests/gl/test_shadows.py, misses the targets (RMSE <= 4e-3, max <=
+# 2e-2); at four it is 0.9e-2 - 1.5e-2 (docs/accuracy.md, bench/shadow_step.py). So a shadowed composite's
+# DEFAULT sample distance is the smallest spacing / SHADOW_SAMPLES_PER_VOXEL (the per-frame limit may
+# coarsen it back to the plain default; an explicit sample_distance is always honoured). The shadow rays
+# march at the plain default step, or at the primary's where that is coarser: the shadow term is smooth
+# (second order) and halving its step from there changed no error by more than 1e-4 (ibid.). A light
+# without shadows, and the isosurface (its hit is refined), keep the plain default.
+SHADOW_SAMPLES_PER_VOXEL = 4.0
+
 # The gradient counts as vanishing (shading falls back to min(c (ambient + diffuse), 1)) when
 # |grad v| (world) <= GRADIENT_EPSILON_REL * max|v| / max(spacing): a change of one millionth of the
 # data's magnitude per voxel. The gradient comes from exactly fetched samples, so a constant region has
@@ -64,9 +75,10 @@ EARLY_TERMINATION = 1e-4
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
 
-def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None) -> float:
-    """min(spacing) / DEFAULT_SAMPLES_PER_VOXEL, coarsened only as far as the per-ray limit needs."""
-    d = min(volume.geometry.spacing) / DEFAULT_SAMPLES_PER_VOXEL
+def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None,
+                            samples_per_voxel: float = DEFAULT_SAMPLES_PER_VOXEL) -> float:
+    """min(spacing) / samples_per_voxel, coarsened only as far as the per-ray limit needs."""
+    d = min(volume.geometry.spacing) / samples_per_voxel
     if max_samples_per_ray is not None:
         d = max(d, domain_diagonal(volume) / (max_samples_per_ray - 1) * (1 + 1e-12))
     return d
@@ -296,15 +308,21 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. It builds the
     TF (and label) tables and checks limits over the frame: call it off the event loop (RenderService.plan)."""
     given = scene.sample_distance is not None
-    d = (
-        float(scene.sample_distance)
-        if given
-        else default_sample_distance(volume, settings.max_samples_per_ray)
-    )
-    per_ray = check_limits(scene, volume, settings, d, given)
+    plain_d = default_sample_distance(volume, settings.max_samples_per_ray)
+    d = float(scene.sample_distance) if given else plain_d
+    per_ray = None
+    if not given and shadowed_composite(scene):
+        d = default_sample_distance(volume, settings.max_samples_per_ray, SHADOW_SAMPLES_PER_VOXEL)
+        try:
+            per_ray = check_limits(scene, volume, settings, d, given)
+        except InvalidRequest:  # over the per-frame limit at the finer step: the plain default's check
+            d = plain_d
+    if per_ray is None:
+        per_ray = check_limits(scene, volume, settings, d, given)
     width, height = render_size(scene)
     if scene.quality == "interactive" and not given:
         d *= INTERACTIVE_STEP
+        plain_d *= INTERACTIVE_STEP
 
     g = volume.geometry
     try:
@@ -353,8 +371,14 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         **gradient_opacity_of(scene),
         labels=labels_of(scene, volume, label_volume),
         light=light_of(scene, cam) if shaded else None,
-        shadow_step=d if shaded and scene.casts_shadows else None,
+        shadow_step=max(d, plain_d) if shaded and scene.casts_shadows else None,
     )
+
+
+def shadowed_composite(scene: Scene) -> bool:
+    """A composite whose shading takes the light's transmittance (SHADOW_SAMPLES_PER_VOXEL applies)."""
+    return (scene.casts_shadows and scene.mode == "composite"
+            and scene.volume_model != "absorption")
 
 
 def light_of(scene: Scene, cam: CameraBasis) -> tuple[tuple[float, ...], tuple[float, ...]] | None:

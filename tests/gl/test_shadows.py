@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.shadow_scenes import BLOB_CAM, LIGHTS, SMOOTH_TF, two_blobs
 from server.core.reference import render_reference
 from server.render.binding import plan_variant, variant_name
 from server.render.plan import build_plan
@@ -13,16 +14,6 @@ from tests.gl.helpers import render, scene, volume
 from tests.unit.test_shadows import CAM, H_COS, N, SHADING, SIGMA, pixel_x, ramp, shaded
 
 TARGET_RMSE, TARGET_MAX = 4e-3, 2e-2  # issue 19's targets at the default quality
-BLOB_CAM = {"position": [30, -20, 25], "target": [5.5, 5.5, 5.5], "up": [0, 0, 1], "fov_deg": 35}
-SMOOTH_TF = {"color": [[0, 1, 0.7, 0.4], [1000, 1, 1, 1]], "opacity": [[0, 0], [1000, 0.5]]}
-
-
-def two_blobs() -> np.ndarray:
-    """A blob over a slab-like blob: the upper one shadows the lower one for a light from above."""
-    k, j, i = np.mgrid[0:N, 0:N, 0:N].astype(np.float64)
-    upper = np.exp(-((i - 5.5) ** 2 + (j - 5.5) ** 2 + (k - 8.5) ** 2) / 3.0)
-    lower = np.exp(-((k - 2.5) ** 2) / 4.0) * np.exp(-(((i - 5.5) / 6) ** 4 + ((j - 5.5) / 6) ** 4))
-    return (1000 * np.maximum(upper, lower)).astype(np.float32)
 
 
 def near_edge(ref, unshadowed) -> np.ndarray:
@@ -56,28 +47,22 @@ def test_a_homogeneous_slab_casts_exp_of_its_depth_towards_the_light(gl, rendere
     assert np.abs(got - want).max() <= 1e-4, np.abs(got - want).max()
 
 
-LIGHTS = {
-    "oblique": [-0.4, 1.0, -0.7],
-    "parallel-to-a-face": [0.0, 0.0, -1.0],  # from above: along the k faces of the grid
-    "from-behind-the-camera": [-24.5, 25.5, -19.5],  # along the camera's forward: L = V
-    "towards-the-camera": [24.5, -25.5, 19.5],
-}
-
-
 @pytest.mark.parametrize("light", LIGHTS.values(), ids=LIGHTS.keys())
 @pytest.mark.parametrize("mode", ["composite", "isosurface"])
 def test_shadows_match_the_reference(gl, renderer, light, mode):
-    """At a quarter voxel the targets hold; at the default half voxel the primary ray's shading (one
-    gradient per sample against the reference's midpoints) already misses them WITHOUT shadows on this
-    12^3 grid (max 0.039-0.065, bench/shadows.py), so there the shadowed frame must be no worse than the
-    unshadowed one. The shadow ray's own step (the sample distance) is converged: halving it changes the
-    RMSE by < 1e-4 (docs/accuracy.md, bench/shadow_step.py)."""
+    """At the default quality the targets hold: a shadowed composite's default step is a quarter voxel
+    (its shaded error is first order; at the plain half voxel the max is 2.5e-2 - 3.4e-2 here) and its
+    shadow rays march at half a voxel (halving that changes no error by more than 1e-4), measured with
+    bench/shadow_step.py (docs/accuracy.md). An explicit sample_distance is honoured."""
     vol = volume(two_blobs())
     extra = {"mode": "isosurface", "iso_value": 400.0} if mode == "isosurface" else {}
     kw = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING, **extra)
-    for d in (0.25, None):
+    for d in (None, 0.5):
         sc = scene(**kw, light={"direction": light, "shadows": True}, sample_distance=d)
         plain = scene(**kw, light={"direction": light}, sample_distance=d)
+        plan = build_plan(sc, vol, renderer.settings)
+        want = d if d is not None else (0.25 if mode == "composite" else 0.5)
+        assert plan.sample_distance == want and plan.shadow_step == max(want, 0.5)
         img = render(gl, renderer, vol, sc)
         ref = render_reference(vol.data, vol.geometry, sc, step=0.05)
         unshadowed = render_reference(vol.data, vol.geometry, plain, step=0.05)
@@ -93,9 +78,9 @@ def test_shadows_match_the_reference(gl, renderer, light, mode):
             assert wrong.sum() <= 0.02 * hit.sum(), f"{wrong.sum()} of {hit.sum()} hit pixels differ"
             continue
         rmse, worst = errors(img, ref)
-        if d is not None:
+        if d is None:
             assert rmse <= TARGET_RMSE and worst <= TARGET_MAX, (rmse, worst)
-        else:
+        else:  # a coarser explicit step: the shadowed frame is no worse than the unshadowed one
             base_rmse, base_worst = errors(render(gl, renderer, vol, plain), unshadowed)
             assert rmse <= base_rmse + 1e-3 and worst <= base_worst + 5e-3, (rmse, worst, base_rmse,
                                                                                base_worst)
@@ -109,8 +94,8 @@ def test_an_opaque_occluder_casts_a_hard_shadow_farther_than_a_voxel_from_its_ed
     tf = {"color": [[0, 0.9, 0.9, 0.9]], "opacity": [[0, 0.1], [500, 0.1], [500, 1.0]]}
     cam = {"position": [5.5, -30, 3.0], "target": [5.5, 5.5, 3.0], "up": [0, 0, 1],
            "projection": "orthographic", "ortho_height": 6.0}  # sees the medium below the plate only
-    sc = scene(width=24, height=12, camera=cam, transfer_function=tf, shading=SHADING, sample_distance=0.25,
-               light={"direction": [0.0, 0.0, -1.0], "shadows": True})
+    sc = scene(width=24, height=12, camera=cam, transfer_function=tf, shading=SHADING,
+               light={"direction": [0.0, 0.0, -1.0], "shadows": True})  # the default quality
     img = render(gl, renderer, vol, sc)
     ref = render_reference(vol.data, vol.geometry, sc, step=0.05)
     x = pixel_x(sc)
@@ -131,7 +116,7 @@ def test_a_clip_plane_removes_the_occluder_from_the_light_path(gl, renderer):
     zeroed = data.copy()
     zeroed[7:] = 0
     kw = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING,
-              sample_distance=0.25, light={"direction": [0.0, 0.0, -1.0], "shadows": True},
+              light={"direction": [0.0, 0.0, -1.0], "shadows": True},
               clip_planes=[{"point": [0, 0, 6.0], "normal": [0, 0, -1]}])
     sc = scene(**kw)
     vol, cut = volume(data), volume(zeroed)
