@@ -332,11 +332,14 @@ def test_shadows_render_and_darken_what_the_light_cannot_reach(client):
     base = {"width": 16, "height": 16, "format": "npy", "shading": {}, "camera": cam,
             "transfer_function": {"color": [[0, 0.5, 0.5, 0.5]], "opacity": [[0, 0.5]]},
             "light": {"direction": [0, 0, 1]}}  # from behind the camera, through the whole depth
-    lit = client.post(f"/volumes/{vid}/render", json=base)
     shadowed = {**base, "light": {"direction": [0, 0, 1], "shadows": True}}
     dark = client.post(f"/volumes/{vid}/render", json=shadowed)
     assert dark.status_code == 200, dark.text
     assert dark.headers["x-render-variant"].endswith("/light/shadows")
+    # a shadowed composite's default step is a quarter voxel (docs/api.md); compare at the same step
+    assert float(dark.headers["x-sample-distance"]) == 0.25
+    assert float(client.post(f"/volumes/{vid}/render", json=base).headers["x-sample-distance"]) == 0.5
+    lit = client.post(f"/volumes/{vid}/render", json={**base, "sample_distance": 0.25})
     a, b = np.load(io.BytesIO(lit.content)), np.load(io.BytesIO(dark.content))
     assert np.all(b[..., :3] <= a[..., :3] + 1e-6) and (a - b)[..., :3].max() > 0.05
     np.testing.assert_array_equal(a[..., 3], b[..., 3])  # shadows change colour, not opacity
