@@ -7,6 +7,7 @@ as a global.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -31,6 +32,11 @@ class Settings(BaseSettings):
     gpu_budget_bytes: int = Field(2 << 30, description="GPU texture memory before LRU eviction")
     render_queue_size: int = Field(8, description="renders waiting for the GL thread; 503 when full")
     gl_device: str | None = Field(None, description="EGL device index to use; None picks the first")
+    # How the ray march runs, per host (docs/architecture.md, "Two entry points"): one fragment per pixel
+    # through the raster pipeline, or one GL 4.3 compute invocation per pixel writing an image (for GPUs
+    # whose raster hardware is limited, such as datacentre cards). Same frames within 1e-6.
+    march: Literal["fragment", "compute"] = Field("fragment", description="fragment or compute: the ray "
+                                                  "march's shader stage (VOXCAST_MARCH)")
 
     # Where volumes live (README, "Deploy"). Unset: the data directory is the store. s3://BUCKET/PREFIX: an
     # S3-compatible object store holds them (credentials from the standard AWS_* variables) and the data

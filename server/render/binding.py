@@ -7,6 +7,8 @@ shader draws it, and nowhere else does:
   shading, pre-integration, exact values, the corner texture, skipping), normalised so that fields that do not
   apply make no new program; `all_variants()` is the set compiled at start-up; `variant_name()` is what
   the response's X-Render-Variant header says;
+- the march's stage, per host (`Settings.march`, VOXCAST_MARCH): the same variant runs as a fragment
+  shader (shaders/raycast.frag) or as a compute shader (shaders/raycast.comp); the name says `compute`;
 - the choices that depend on the GPU's representation of the data rather than on physics: the corner
   texture (when it fits the budget), exact values for 8-bit isosurfaces, the R8 filter margin, the value
   scale that keeps sums finite in float32, the split of affine maps into normal float32 factors;
@@ -41,6 +43,11 @@ GRADIENT_OPACITY_UNIT = 6  # composite's G(|grad v|) table (GRADIENT_OPACITY)
 SEGMENT_INDEX_UNIT = 8  # the label volume's segment-index texture (LABELS)
 SEGMENTS_UNIT = 9  # the segments' looks (LABELS)
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
+FRAME_IMAGE_UNIT = 0  # image unit of the compute path's output (shaders/raycast.comp: binding = 0)
+
+# The ray march's entry points (docs/architecture.md): one fragment per pixel, or one compute invocation
+# per pixel (GL 4.3) writing an RGBA32F image. Per host; the frames agree within 1e-6.
+MARCHES = ("fragment", "compute")
 
 MAX_SPP = 64  # the shader's u_offsets array
 
@@ -123,10 +130,11 @@ def all_variants() -> list[Defines]:
     return list(seen.values())
 
 
-def variant_name(defines: Defines) -> str:
+def variant_name(defines: Defines, march: str = "fragment") -> str:
     """A short, stable name of a variant (the X-Render-Variant header): mode, then composite's model,
     interpolation, and the switches that are on, joined by '/', e.g.
-    `composite/emission_absorption/linear/shaded/corners`."""
+    `composite/emission_absorption/linear/shaded/corners`; last `compute` when the compute path ran it
+    (the fragment path, the default, adds nothing: its names are those of v1)."""
     parts = [next(k for k, v in MODES.items() if v == defines["MODE"])]
     if "MODEL" in defines:
         parts.append(next(k for k, v in MODELS.items() if v == defines["MODEL"]))
@@ -139,6 +147,8 @@ def variant_name(defines: Defines) -> str:
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
         parts.append("no-skip")
+    if march == "compute":
+        parts.append("compute")
     return "/".join(parts)
 
 
@@ -254,17 +264,21 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
 # -- binding ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Binding:
-    """What one frame runs: the program's defines (and its name), uniform values, textures by unit."""
+    """What one frame runs: the program's defines, its stage (`march`) and name, uniform values, textures
+    by unit."""
 
     defines: Defines
     name: str
     uniforms: dict[str, Any]
     textures: dict[int, Any]  # unit -> moderngl texture
+    march: str = "fragment"  # MARCHES: the stage that runs the program
 
 
-def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture) -> Binding:
+def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture,
+         march: str = "fragment") -> Binding:
     """The program, uniforms and textures of one frame of `plan` (GL thread). `table_texture(key, rgba)`
-    gives a TF table's texture (the renderer's cache)."""
+    gives a TF table's texture (the renderer's cache); `march` is the host's stage (Settings.march): the
+    same defines, uniforms and textures on both."""
     vol = textures.get(volume)
     defines = plan_variant(plan)
     units: dict[int, Any] = {VOLUME_UNIT: vol.texture, TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
@@ -304,9 +318,11 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
         u_corners=CORNERS_UNIT,
         u_gradient_scale=vol.value_affine[0] * uniforms["u_value_norm"],
     )
+    if march == "compute":
+        uniforms["u_frame"] = FRAME_IMAGE_UNIT  # the image the compute path stores into
     if skips(defines):
         uniforms.update(_bricks(plan, volume, textures, defines, units))
-    return Binding(defines, variant_name(defines), uniforms, units)
+    return Binding(defines, variant_name(defines, march), uniforms, units, march)
 
 
 def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: Defines,

@@ -1,12 +1,18 @@
 """Compiled raycast programs, cached by (stage, sorted defines); every variant is compiled at start-up.
 
+One cache per march (binding.MARCHES, the host's VOXCAST_MARCH): "fragment" builds shaders/raycast.vert +
+raycast.frag into a program with its buffer-less vertex array, "compute" builds shaders/raycast.comp into a
+compute shader (GL 4.3). Both entry points include the same march (shaders/common/march.glsl) with the same
+#defines, so a scene compiles the same features on either path.
 Runs on the GL thread only (moderngl objects never leave server/render/).
 """
 
 from __future__ import annotations
 
 import logging
+import re
 import time
+from dataclasses import dataclass
 
 import moderngl
 
@@ -16,33 +22,69 @@ from server.render.shaders import ShaderError, ShaderSource, load
 log = logging.getLogger("voxcast.gl")
 
 Key = tuple[str, tuple[tuple[str, str | int], ...]]
+STAGES = {"fragment": "raycast", "compute": "raycast-compute"}  # march -> the cache key's stage
+COMPUTE_VERSION = 430  # compute shaders and image load/store are core in OpenGL 4.3
+_LOCAL_SIZE = re.compile(r"layout\s*\(\s*local_size_x\s*=\s*(\d+)\s*,\s*local_size_y\s*=\s*(\d+)\s*\)\s*in")
+
+
+@dataclass(frozen=True)
+class RaycastProgram:
+    """One compiled variant: `program` takes the uniforms (either stage: `name in program`,
+    `program[name]`); `vao` draws the fragment path's triangle; `groups` is the compute path's work-group
+    size (x, y), read from the shader's own layout so the dispatch cannot disagree with it."""
+
+    program: moderngl.Program | moderngl.ComputeShader
+    vao: moderngl.VertexArray | None = None
+    groups: tuple[int, int] = (1, 1)
+
+    def release(self) -> None:
+        if self.vao is not None:
+            self.vao.release()
+        self.program.release()
 
 
 class ProgramCache:
-    def __init__(self, ctx: moderngl.Context):
+    def __init__(self, ctx: moderngl.Context, march: str = "fragment"):
+        if march not in STAGES:
+            raise ValueError(f"march must be one of {sorted(STAGES)}, not {march!r}")
+        if march == "compute" and ctx.version_code < COMPUTE_VERSION:
+            raise ShaderError(f"VOXCAST_MARCH=compute needs OpenGL 4.3 (compute shaders); this context is "
+                              f"{ctx.info['GL_VERSION']}: use VOXCAST_MARCH=fragment")
         self.ctx = ctx
-        self._programs: dict[Key, tuple[moderngl.Program, moderngl.VertexArray]] = {}
+        self.march = march
+        self._programs: dict[Key, RaycastProgram] = {}
         self._vertex: ShaderSource = load("raycast.vert")
 
     @staticmethod
-    def key(defines: dict[str, str | int]) -> Key:
-        return ("raycast", tuple(sorted(defines.items())))
+    def key(defines: dict[str, str | int], march: str = "fragment") -> Key:
+        return (STAGES[march], tuple(sorted(defines.items())))
 
-    def get(self, defines: dict[str, str | int]) -> tuple[moderngl.Program, moderngl.VertexArray]:
-        """The program and its (buffer-less) vertex array for these #defines, compiled on first use."""
-        key = self.key(defines)
+    def get(self, defines: dict[str, str | int]) -> RaycastProgram:
+        """The compiled variant for these #defines (this cache's march), compiled on first use."""
+        key = self.key(defines, self.march)
         hit = self._programs.get(key)
         if hit is None:
-            frag = load("raycast.frag", defines)
-            try:
-                prog = self.ctx.program(vertex_shader=self._vertex.text, fragment_shader=frag.text)
-            except moderngl.Error as exc:
-                text = str(exc)
-                log_text = self._vertex.annotate(text) if "vertex" in text.lower() else frag.annotate(text)
-                raise ShaderError(f"raycast program {dict(key[1])} failed to build:\n{log_text}") from None
-            hit = (prog, self.ctx.vertex_array(prog, []))
+            hit = self._build(defines, key)
             self._programs[key] = hit
         return hit
+
+    def _build(self, defines: dict[str, str | int], key: Key) -> RaycastProgram:
+        entry = "raycast.comp" if self.march == "compute" else "raycast.frag"
+        src = load(entry, defines)
+        try:
+            if self.march == "compute":
+                m = _LOCAL_SIZE.search(src.text)
+                if m is None:
+                    raise ShaderError(f"shaders/{entry} declares no layout(local_size_x, local_size_y)")
+                groups = (int(m.group(1)), int(m.group(2)))
+                return RaycastProgram(self.ctx.compute_shader(src.text), None, groups)
+            prog = self.ctx.program(vertex_shader=self._vertex.text, fragment_shader=src.text)
+        except moderngl.Error as exc:
+            text = str(exc)
+            log_text = self._vertex.annotate(text) if "vertex" in text.lower() else src.annotate(text)
+            raise ShaderError(f"raycast {self.march} program {dict(key[1])} failed to build:\n"
+                              f"{log_text}") from None
+        return RaycastProgram(prog, self.ctx.vertex_array(prog, []))
 
     def compile_all(self) -> float:
         """Build every variant (so a shader bug fails at boot); returns the seconds it took."""
@@ -50,17 +92,16 @@ class ProgramCache:
         for d in all_variants():
             self.get(d)
         dt = time.perf_counter() - t
-        log.info("compiled %d raycast programs in %.2f s", len(self._programs), dt)
+        log.info("compiled %d raycast %s programs in %.2f s", len(self._programs), self.march, dt)
         return dt
 
     def __contains__(self, defines: dict[str, str | int]) -> bool:
-        return self.key(defines) in self._programs
+        return self.key(defines, self.march) in self._programs
 
     def __len__(self) -> int:
         return len(self._programs)
 
     def release(self) -> None:
-        for prog, vao in self._programs.values():
-            vao.release()
-            prog.release()
+        for p in self._programs.values():
+            p.release()
         self._programs.clear()

@@ -5,6 +5,11 @@ and only ever used there. A frame
 renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
 rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
 thread. What to draw was decided in plan.py, how in binding.py; this module owns the objects and draws.
+
+The host's march (Settings.march, read here once): "fragment" draws one triangle over the viewport
+(raycast.frag, one fragment per pixel); "compute" dispatches ceil(W / 8) x ceil(H / 8) work groups of
+raycast.comp, which store into the framebuffer's colour texture (or the upscaler's low-resolution one)
+as an image; everything after that (the upscale pass, the read-back) is the same for both.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import moderngl
 import numpy as np
 
 from server.config import Settings
-from server.render.binding import bind
+from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind
 from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
@@ -35,17 +40,21 @@ TF_TEXTURES_KEPT = 16
 class Frame:
     image: np.ndarray  # float32 (H, W, 4) linear RGB + alpha, row 0 at the top
     ms: float  # draw + read-back on the GL thread
-    variant: str  # the program that ran (binding.variant_name)
+    variant: str  # the program that ran (binding.variant_name: ".../compute" on the compute path)
 
 
 class Renderer:
     def __init__(self, ctx: moderngl.Context, settings: Settings, compile_all: bool = True):
         self.ctx = ctx
         self.settings = settings
-        self.programs = ProgramCache(ctx)
+        self.march = settings.march  # MARCHES: the stage every frame of this host runs (binding.bind)
+        assert self.march in MARCHES, self.march
+        self.programs = ProgramCache(ctx, self.march)  # a context without GL 4.3 refuses "compute" here
         self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
         self._tf: ReleasingLRU = ReleasingLRU(TF_TEXTURES_KEPT)  # key -> moderngl.Texture
-        self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer, moderngl.Framebuffer] | None = None
+        # the output: a renderbuffer for the fragment path, a texture the compute path can store into
+        self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer | moderngl.Texture,
+                         moderngl.Framebuffer] | None = None
         self._finish = gil_free_finish()
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
@@ -94,7 +103,10 @@ class Renderer:
         if self._fbo is None or self._fbo[0] != (width, height):
             # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
             # after creating one, and rebinding a released one is GL_INVALID_OPERATION
-            rb = self.ctx.renderbuffer((width, height), 4, dtype="f4")
+            if self.march == "compute":
+                rb = self.ctx.texture((width, height), 4, dtype="f4")  # RGBA32F: raycast.comp's image format
+            else:
+                rb = self.ctx.renderbuffer((width, height), 4, dtype="f4")
             fbo = self.ctx.framebuffer(color_attachments=[rb])
             fbo.use()
             old, self._fbo = self._fbo, ((width, height), rb, fbo)
@@ -107,8 +119,9 @@ class Renderer:
     def draw(self, volume: Volume, plan: RenderPlan) -> Frame:
         """Draw one frame: the binding (server/render/binding.py) picks the program and its inputs."""
         t0 = time.perf_counter()
-        bound = bind(plan, volume, self.textures, self._table_texture)
-        prog, vao = self.programs.get(bound.defines)
+        bound = bind(plan, volume, self.textures, self._table_texture, self.march)
+        program = self.programs.get(bound.defines)
+        prog = program.program
         out_w, out_h = plan.output_size or (plan.width, plan.height)
         upscaled = (out_w, out_h) != (plan.width, plan.height)
         out = self._framebuffer(out_w, out_h)
@@ -123,10 +136,18 @@ class Renderer:
                 prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
             else:
                 prog[name].value = value
-        fbo.use()
-        fbo.viewport = (0, 0, plan.width, plan.height)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        if bound.march == "compute":
+            image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
+            image.bind_to_image(FRAME_IMAGE_UNIT, read=False, write=True)
+            gx, gy = program.groups
+            prog.run(-(-plan.width // gx), -(-plan.height // gy))
+            # image stores are incoherent: make them visible to the upscaler's fetches and the read-back
+            self.ctx.memory_barrier()
+        else:
+            fbo.use()
+            fbo.viewport = (0, 0, plan.width, plan.height)
+            program.vao.render(moderngl.TRIANGLES, vertices=3)
         if upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
             self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done

@@ -43,6 +43,7 @@ class RendererSnapshot:
     resident_volumes: tuple[str, ...] = ()  # volume ids with a texture on the GPU (some frame), sorted
     resident_frames: dict[str, tuple[int, ...]] = field(default_factory=dict)  # volume id -> frames on the GPU
     programs: int = 0  # compiled shader variants
+    march: str = "fragment"  # the ray march's stage on this host (Settings.march): fragment or compute
 
 
 @dataclass(frozen=True)
@@ -165,4 +166,4 @@ class RenderService:
             frames.setdefault(vid, []).append(frame)
         self._snapshot = RendererSnapshot(renderer.gpu_bytes, tuple(sorted(frames)),
                                           {vid: tuple(sorted(f)) for vid, f in frames.items()},
-                                          len(renderer.programs))
+                                          len(renderer.programs), renderer.march)

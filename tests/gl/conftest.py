@@ -38,6 +38,16 @@ def renderer(gl, gl_settings):
     gl.call(lambda ctx: r.release())
 
 
+@pytest.fixture(scope="session")
+def compute_renderer(gl, gl_settings):
+    """A second renderer on the same context running the compute path (VOXCAST_MARCH=compute); its
+    programs compile on first use (a service compiles them all at boot: tests/api/test_march.py)."""
+    settings = gl_settings.model_copy(update={"march": "compute"})
+    r = gl.call(lambda ctx: Renderer(ctx, settings, compile_all=False), timeout=120)
+    yield r
+    gl.call(lambda ctx: r.release())
+
+
 @pytest.fixture(autouse=True)
 def gl_error_check(gl):
     assert gl.call(lambda ctx: ctx.error) == "GL_NO_ERROR", "a GL error was left over before this test"

@@ -1,6 +1,7 @@
 """The binding (server/render/binding.py): the one place that picks a plan's program and feeds it. Every
 uniform a variant's program reads gets a value and every sampler it reads a bound texture unit, for every
-mode, model, shading and data type; the variant's name is unique and is what the frame reports."""
+mode, model, shading and data type, on both marches (fragment and compute); the variant's name is unique
+and is what the frame reports."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from server.render.binding import (
     BRICK_OCCUPANCY_UNIT,
     BRICK_RANGE_UNIT,
     CORNERS_UNIT,
+    FRAME_IMAGE_UNIT,
     PREINT_UNIT,
     TF_UNIT,
     VOLUME_UNIT,
@@ -61,16 +63,18 @@ def data(dtype) -> np.ndarray:
     return (100 + 90 * np.sin(0.6 * i) * np.cos(0.4 * j + 0.3 * k)).astype(dtype)
 
 
+@pytest.mark.parametrize("march", ["fragment", "compute"])
 @pytest.mark.parametrize("dtype", [np.uint8, np.float32])
 @pytest.mark.parametrize("kw", SCENES, ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items() if k != "transfer_function"))
-def test_every_uniform_and_sampler_the_program_reads_is_bound(gl, renderer, dtype, kw):
+def test_every_uniform_and_sampler_the_program_reads_is_bound(gl, request, dtype, kw, march):
+    renderer = request.getfixturevalue("renderer" if march == "fragment" else "compute_renderer")
     vol = volume(data(dtype))
     sc = scene(width=16, height=12, camera=CAM, **{"transfer_function": TF, **kw})
     plan = build_plan(sc, vol, renderer.settings)
 
     def check(ctx):
-        bound = bind(plan, vol, renderer.textures, renderer._table_texture)
-        prog, _ = renderer.programs.get(bound.defines)
+        bound = bind(plan, vol, renderer.textures, renderer._table_texture, renderer.march)
+        prog = renderer.programs.get(bound.defines).program
         uniforms = {name for name in prog if isinstance(prog[name], moderngl.Uniform)}
         return bound, uniforms
 
@@ -81,6 +85,9 @@ def test_every_uniform_and_sampler_the_program_reads_is_bound(gl, renderer, dtyp
         assert bound.uniforms[sampler] == SAMPLER_UNITS[sampler]
         assert SAMPLER_UNITS[sampler] in bound.textures, f"{bound.name}: nothing bound for {sampler}"
     assert bound.name.split("/")[0] == sc.mode
+    assert bound.march == march and (bound.name.endswith("/compute") == (march == "compute"))
+    if march == "compute":
+        assert "u_frame" in uniforms and bound.uniforms["u_frame"] == FRAME_IMAGE_UNIT
     frame = gl.call(lambda ctx: renderer.draw(vol, plan))
     assert frame.variant == bound.name
     renderer.schedule_release(vol.id)

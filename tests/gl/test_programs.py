@@ -59,11 +59,30 @@ def test_every_variant_is_compiled_once_and_cached(renderer):
     assert d == variant("mip", "absorption", "nearest", False)
     key = ProgramCache.key(d)
     assert key == ("raycast", tuple(sorted(d.items())))
+    assert ProgramCache.key(d, "compute") == ("raycast-compute", key[1])  # the same defines, another stage
+
+
+def test_the_compute_march_needs_gl_4_3():
+    class OldContext:  # what ProgramCache reads of a context before it builds anything
+        version_code = 330
+        info = {"GL_VERSION": "3.3 (Core Profile) Mesa"}
+
+    with pytest.raises(ShaderError, match=r"VOXCAST_MARCH=compute needs OpenGL 4\.3.*3\.3 \(Core Profile\)"):
+        ProgramCache(OldContext(), "compute")
+    with pytest.raises(ValueError, match="march must be one of"):
+        ProgramCache(OldContext(), "vulkan")
+
+
+def test_compute_programs_are_cached_with_the_shaders_work_group(gl, compute_renderer):
+    d = variant("composite", "emission_absorption", "linear", True)
+    p = gl.call(lambda ctx: compute_renderer.programs.get(d))
+    assert isinstance(p.program, moderngl.ComputeShader) and p.vao is None and p.groups == (8, 8)
+    assert gl.call(lambda ctx: compute_renderer.programs.get(d)) is p and d in compute_renderer.programs
 
 
 def test_variants_hold_only_their_mode(gl, renderer):
     def active(defines):
-        prog, _ = renderer.programs.get(defines)
+        prog = renderer.programs.get(defines).program
         return {name for name in prog}
 
     plain = gl.call(lambda ctx: active(variant("composite", "emission_absorption", "linear", False)))
