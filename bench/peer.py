@@ -34,6 +34,7 @@ Fairness rules:
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -44,7 +45,7 @@ from server.api.schemas import Scene
 
 def vtk_version() -> str | None:
     try:
-        import vtk  # noqa: F401
+        import vtk
     except ImportError:
         return None
     return vtk.vtkVersion.GetVTKVersion()
@@ -91,6 +92,7 @@ class VTKPeer:
         self.grab.ReadFrontBufferOff()
         self.volume = None
         self._image_key = None
+        self._setup_key = None
 
     @property
     def window_class(self) -> str:
@@ -123,6 +125,14 @@ class VTKPeer:
         vtk = self.vtk
         if not np.allclose(np.asarray(geometry.direction, dtype=float), np.eye(3)):
             raise ValueError("the VTK peer supports identity directions only (the CPU mapper ignores them)")
+        same = (key, scene.mode, scene.transfer_function, scene.shading, scene.interpolation, scene.camera,
+                scene.background, scene.iso_value)
+        if self.volume is not None and same == self._setup_key:
+            # only the distances change: keep the mapper (and what it precomputed, e.g. the CPU mapper's
+            # gradients), so a sweep does not pay a first frame per point
+            self._distances(self.volume.GetMapper(), sample_distance, image_sample_distance)
+            return
+        self._setup_key = same
         if self.volume is None or self._image_key != key:
             if self.volume is not None:
                 self.renderer.RemoveVolume(self.volume)
@@ -130,17 +140,12 @@ class VTKPeer:
             self._image_key = key
         if self.kind == "cpu":
             mapper = vtk.vtkFixedPointVolumeRayCastMapper()
-            mapper.SetImageSampleDistance(image_sample_distance)
-            mapper.SetMinimumImageSampleDistance(image_sample_distance)
-            mapper.SetMaximumImageSampleDistance(image_sample_distance)
-            mapper.SetInteractiveSampleDistance(sample_distance)
         else:
             mapper = vtk.vtkOpenGLGPUVolumeRayCastMapper()
             mapper.SetUseJittering(0)
-            mapper.SetImageSampleDistance(image_sample_distance)
         mapper.SetInputData(self.image)
         mapper.SetAutoAdjustSampleDistances(0)
-        mapper.SetSampleDistance(sample_distance)
+        self._distances(mapper, sample_distance, image_sample_distance)
         blend = {"composite": mapper.SetBlendModeToComposite, "mip": mapper.SetBlendModeToMaximumIntensity,
                  "minip": mapper.SetBlendModeToMinimumIntensity,
                  "average": mapper.SetBlendModeToAverageIntensity,
@@ -192,6 +197,15 @@ class VTKPeer:
         self.renderer.SetBackground(*scene.background)
         self.renderer.ResetCameraClippingRange()
 
+    def _distances(self, mapper, sample_distance: float, image_sample_distance: float) -> None:
+        mapper.SetImageSampleDistance(image_sample_distance)
+        if self.kind == "cpu":
+            mapper.SetMinimumImageSampleDistance(image_sample_distance)
+            mapper.SetMaximumImageSampleDistance(image_sample_distance)
+            mapper.SetInteractiveSampleDistance(sample_distance)
+        mapper.SetSampleDistance(sample_distance)
+        mapper.Modified()
+
     def frame(self) -> tuple[np.ndarray, float, float]:
         """Render and read back: (float64 (H, W, 3) in [0, 1], row 0 at the top; wall ms; CPU ms of the
         whole process, every thread)."""
@@ -227,7 +241,7 @@ def time_at_error(points: list[tuple[float, float]], level: float) -> float | No
     front = pareto(points)
     if not front or level < front[0][0]:
         return None
-    for (e0, t0), (e1, t1) in zip(front, front[1:]):
+    for (e0, t0), (e1, t1) in itertools.pairwise(front):
         if e0 <= level <= e1:
             if e1 == e0:
                 return t1

@@ -116,8 +116,9 @@ def mri_scene(size: int, d_voxels: float, camera: dict) -> dict:
             "sample_distance": d_voxels * 1.0, "format": "npy"}  # Colin27: 1 mm spacing
 
 
-def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None) -> dict:
-    """The table's cells; starts (and stops) the service unless one (bench.service.Service) is given."""
+def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None, volume_id: str | None = None) -> dict:
+    """The table's cells; starts (and stops) the service unless one (bench.service.Service) is given, and
+    renders its demo head unless `volume_id` names the Colin27 volume there."""
     from bench.service import Service
 
     own = service is None
@@ -126,7 +127,7 @@ def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None) -> 
     load_before = os.getloadavg()
     client = Client(service.port)
     try:
-        vid = demo_id(client)
+        vid = volume_id or demo_id(client)
         camera = camera_for(mri_head())
         cells = []
         for size in sizes:

@@ -73,8 +73,14 @@ def parse(argv):
                         "--peer, 512 for --fps)")
     p.add_argument("--peer-distances", default="2,1,0.5,0.25",
                    help="--peer: sample distances in voxels (smallest spacing), every renderer")
-    p.add_argument("--peer-error", type=float, default=None,
-                   help="--peer: the RGB RMSE to compare at (default: the smallest every renderer reaches)")
+    p.add_argument("--sizes", default="",
+                   help="--peer: comma-separated frame sizes, one run (default 192,512; --size gives one)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="--peer: rounds, the peers interleaved in each; a point's time is the median of its "
+                        "rounds' medians of --repeats warm frames")
+    p.add_argument("--previous", type=Path, default=None,
+                   help="--peer: an earlier peer.json to compare voxcast's times with (default "
+                        "docs/performance-peer.json)")
     return p.parse_args(argv)
 
 
@@ -197,9 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         args.ct_size = args.ct_size or 512
         return run_fps(args)
     if args.peer:
-        from bench.peer_run import run_peer
+        from bench.peer_run import PREVIOUS, run_peer
 
         args.ct_size = args.ct_size or 256
+        args.previous = args.previous or PREVIOUS
+        if args.size and not args.sizes:
+            args.sizes = str(args.size)
         return run_peer(args)
     from bench.plot import markdown_table
 

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from bench.peer import pareto, time_at_error
-from bench.peer_run import compare
+from bench.peer_run import aggregate, compare, goal
 from bench.run import main
 
 
@@ -49,3 +49,23 @@ def test_compare_takes_the_level_above_both_floors_and_the_ratio_along_the_peer_
     assert c["voxcast_ms"] < c["voxcast_still_ms"]  # the interactive point is the faster service setting
     lo, hi = c["ratio_along_peer_front"]
     assert lo == pytest.approx(16.0 / 8.0) and hi == pytest.approx(80.0 / 20.0)
+
+
+def test_goal_is_voxcast_at_vtk_gpus_error_over_vtk_cpus_best_frame():
+    pts = {"voxcast_still": [{"rmse": 1e-3, "ms": 60.0}, {"rmse": 4e-3, "ms": 20.0}],
+           "vtk_gpu": [{"rmse": 2e-3, "ms": 300.0}],
+           "vtk_cpu": [{"rmse": 1e-2, "ms": 50.0}, {"rmse": 3e-2, "ms": 10.0}]}
+    g = goal(pts)
+    assert g["level"] == pytest.approx(1.1 * 2e-3)  # VTK GPU's floor is above voxcast's
+    w = math.log(2.2e-3 / 1e-3) / math.log(4e-3 / 1e-3)
+    assert g["voxcast"] == pytest.approx(60.0 * (20.0 / 60.0) ** w)
+    cw = math.log(1.1) / math.log(3.0)  # VTK CPU at 1.1 times its own floor
+    assert g["vtk_cpu"] == pytest.approx(50.0 * (10.0 / 50.0) ** cw)
+    assert g["ratio"] == pytest.approx(g["voxcast"] / g["vtk_cpu"]) and g["met"] is (g["ratio"] <= 0.5)
+    assert goal({"voxcast_still": pts["voxcast_still"], "vtk_cpu": pts["vtk_cpu"]}) is None  # no GPU peer
+
+
+def test_aggregate_takes_the_median_of_round_medians_and_their_spread():
+    p = aggregate({"rmse": 1e-3, "rounds": [{"ms": 10.0, "ms_all": [9.0, 10.0, 12.0]},
+                                            {"ms": 14.0, "ms_all": [14.0]}, {"ms": 12.0, "ms_all": [11.0, 13.0]}]})
+    assert p["ms"] == 12.0 and p["ms_spread"] == pytest.approx(4.0 / 12.0) and p["ms_min"] == 9.0
