@@ -1,17 +1,25 @@
 """voxcast-bench-clinical: what crop, clip planes, gradient opacity and segmentations cost, and their error.
 
 For each scene of the benchmark's volumes (bench/scenes.py: the CT phantom and the Colin27 MRI) with a
-v2 feature, the warm frame time with the feature against the SAME scene without it (the ratio the issue
+v2 feature, the warm frame's cost with the feature against the SAME scene without it (the ratio the issue
 bounds by 1.3x), and the featured frame's error against the float64 reference renderer with the same
 feature (RMSE and max over RGBA in [0, 1]). Prints a table and writes results.json and results.md.
 
-    python -m bench.clinical [--size 128] [--repeats 5] [--ref-voxel-fraction 4] [--out bench-clinical]
+Cost is the process's CPU time per frame (the GL thread and llvmpipe's rasteriser threads together;
+on a shared host it is less disturbed by other processes than wall time), the median of `--repeats`
+frames taken INTERLEAVED: base, featured, base, featured, ..., so a change of the machine's load hits
+both alike. Wall medians are reported too, and the 1-minute load average before and after. Each base
+scene is a v1 scene (none of the v2 fields): its variant is printed, and `plain` says whether it is the
+program of a scene without the v2 code (no CLIP, GRADIENT_OPACITY or LABELS define).
+
+    python -m bench.clinical [--size 128] [--repeats 9] [--ref-voxel-fraction 4] [--out bench-clinical]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 from pathlib import Path
@@ -65,32 +73,70 @@ def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, di
             {"label": 1, "color": [1.0, 0.3, 0.2], "opacity": 0.3}]}}
         masked = {"labels": {"volume_id": "bench-mri-labels", "segments": [
             {"label": 2, "color": [0, 0, 0], "opacity": 0}]}}
+        both = {"labels": {"volume_id": "bench-mri-labels", "segments": [
+            {"label": 1, "color": [1.0, 0.3, 0.2], "opacity": 0.3},
+            {"label": 2, "color": [0, 0, 0], "opacity": 0}]}}
         for base, extra, tag in (("mri_composite", shown, "segment"), ("mri_composite", masked, "mask"),
-                                 ("mri_composite_shaded", shown, "segment"), ("mri_iso_skin", masked, "mask")):
+                                 ("mri_composite", both, "segment+mask"),
+                                 ("mri_composite_shaded", shown, "segment"),
+                                 ("mri_composite_shaded", both, "segment+mask"),
+                                 ("mri_iso_skin", masked, "mask")):
             if base in scenes:
                 out.append((f"{base}+{tag}", "mri_ch2", scenes[base], extra))
     return out
+
+
+V2_DEFINES = ("CLIP", "GRADIENT_OPACITY", "LABELS")
+
+
+def interleaved(bench, vol, plans: dict, repeats: int) -> tuple[dict, dict, dict]:
+    """Warm frames of each plan in turn, `repeats` rounds: per key (median CPU ms, median wall ms, image,
+    variant defines)."""
+    def frame(plan):
+        def run(ctx, plan=plan):
+            c = time.process_time()
+            t = time.perf_counter()
+            f = bench.renderer.draw(vol, plan)
+            return f, (time.process_time() - c) * 1e3, (time.perf_counter() - t) * 1e3
+        return bench.gl.call(run, timeout=600)
+
+    cpu = {k: [] for k in plans}
+    wall = {k: [] for k in plans}
+    last = {}
+    for k, plan in plans.items():  # warm-up: programs, textures, grids
+        last[k] = frame(plan)[0]
+    for _ in range(repeats):
+        for k, plan in plans.items():
+            f, c, w = frame(plan)
+            cpu[k].append(c)
+            wall[k].append(w)
+            last[k] = f
+    med = statistics.median
+    return {k: med(v) for k, v in cpu.items()}, {k: med(v) for k, v in wall.items()}, last
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="voxcast-bench-clinical", description=__doc__.split("\n\n")[0])
     p.add_argument("--size", type=int, default=128, help="image width and height")
     p.add_argument("--ct-size", type=int, default=96)
-    p.add_argument("--repeats", type=int, default=5, help="timed warm frames per point (median)")
+    p.add_argument("--repeats", type=int, default=9, help="interleaved warm frames per scene (median)")
     p.add_argument("--ref-voxel-fraction", type=float, default=4.0, help="reference step = spacing / this")
+    p.add_argument("--no-reference", action="store_true", help="cost only (no error column)")
     p.add_argument("--scenes", default="", help="comma-separated names (default: all)")
     p.add_argument("--mri", type=Path, default=MRI_PATH)
     p.add_argument("--out", type=Path, default=Path("bench-clinical"))
     args = p.parse_args(argv)
 
+    from server.render.binding import plan_variant
+    from server.render.plan import build_plan
+
     _, scenes, volumes = load_bench(args.ct_size, args.mri)
     by_name = {s.name: s.scene for s in scenes}
     labels = mri_segmentation(volumes["mri_ch2"]) if "mri_ch2" in volumes else None
     rows = []
+    load_before = os.getloadavg()[0]
     bench = GLBench()
     try:
-        from server.render.plan import build_plan
-
         for name, vol_name, base, extra in feature_scenes(by_name, volumes):
             if args.scenes and name not in args.scenes.split(","):
                 continue
@@ -98,37 +144,48 @@ def main(argv: list[str] | None = None) -> int:
             size = {"width": args.size, "height": args.size}
             plain, featured = scene_of({**base, **size}), scene_of({**base, **size, **extra})
             lab = labels if featured.labels is not None else None
-            times = {}
-            for key, sc in (("base", plain), ("feature", featured)):
-                plan = build_plan(sc, vol, bench.settings, lab)
-                image, _, ms = bench.frames(vol, plan, args.repeats)
-                times[key] = statistics.median(ms)
-                if key == "feature":
-                    img = image.astype(np.float64)
-                    variant = bench.gl.call(lambda ctx, plan=plan: bench.renderer.draw(vol, plan).variant)
-            t = time.perf_counter()
-            step = min(vol.geometry.spacing) / args.ref_voxel_fraction
-            ref = render_reference(vol.data, vol.geometry, featured, step=step,
-                                   labels=(lab.data, lab.geometry) if lab is not None else None)
-            err = errors(img, ref)
-            row = {"scene": name, "variant": variant, "base_ms": times["base"], "feature_ms": times["feature"],
-                   "ratio": times["feature"] / times["base"], **err,
-                   "reference_s": time.perf_counter() - t}
+            plans = {"base": build_plan(plain, vol, bench.settings),
+                     "feature": build_plan(featured, vol, bench.settings, lab)}
+            cpu, wall, frames = interleaved(bench, vol, plans, args.repeats)
+            row = {"scene": name, "variant": frames["feature"].variant,
+                   "base_variant": frames["base"].variant,
+                   "base_plain": not any(d in plan_variant(plans["base"]) for d in V2_DEFINES),
+                   "base_cpu_ms": cpu["base"], "feature_cpu_ms": cpu["feature"],
+                   "ratio": cpu["feature"] / cpu["base"],
+                   "base_ms": wall["base"], "feature_ms": wall["feature"],
+                   "wall_ratio": wall["feature"] / wall["base"]}
+            if not args.no_reference:
+                t = time.perf_counter()
+                step = min(vol.geometry.spacing) / args.ref_voxel_fraction
+                ref = render_reference(vol.data, vol.geometry, featured, step=step,
+                                       labels=(lab.data, lab.geometry) if lab is not None else None)
+                row.update(errors(frames["feature"].image.astype(np.float64), ref),
+                           reference_s=time.perf_counter() - t)
             rows.append(row)
-            print(f"{name:38s} {row['base_ms']:8.1f} ms {row['feature_ms']:8.1f} ms  x{row['ratio']:.2f}  "
-                  f"rmse {row['rmse']:.2e}  max {row['max_abs']:.2e}  ({variant})", flush=True)
+            err = f"rmse {row['rmse']:.2e}  max {row['max_abs']:.2e}" if "rmse" in row else ""
+            print(f"{name:40s} cpu {row['base_cpu_ms']:8.1f} -> {row['feature_cpu_ms']:8.1f} ms"
+                  f"  x{row['ratio']:.2f}  (wall x{row['wall_ratio']:.2f})  {err}  ({row['variant']})",
+                  flush=True)
         device = bench.device
     finally:
         bench.close()
+    load_after = os.getloadavg()[0]
     args.out.mkdir(parents=True, exist_ok=True)
     meta = {"size": args.size, "ct_size": args.ct_size, "repeats": args.repeats, "device": device,
-            "ref_voxel_fraction": args.ref_voxel_fraction}
+            "ref_voxel_fraction": args.ref_voxel_fraction, "load_before": load_before,
+            "load_after": load_after, "cpus": os.cpu_count()}
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-    lines = [f"{args.size}x{args.size} frames on {device}; median of {args.repeats} warm frames; error against "
-             f"the reference at spacing / {args.ref_voxel_fraction:g}", "",
-             "| scene | without | with | ratio | RMSE | max abs |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
-    lines += [f"| {r['scene']} | {r['base_ms']:.1f} ms | {r['feature_ms']:.1f} ms | {r['ratio']:.2f} | "
-              f"{r['rmse']:.1e} | {r['max_abs']:.1e} |" for r in rows]
+    head = (f"{args.size}x{args.size} frames on {device}; CPU ms per frame, median of {args.repeats} "
+            f"interleaved warm frames; load average {load_before:.1f} before, {load_after:.1f} after "
+            f"({os.cpu_count()} CPUs); error against the reference at spacing / {args.ref_voxel_fraction:g}")
+    lines = [head, "",
+             "| scene | without (CPU) | with (CPU) | ratio | wall ratio | RMSE | max abs | base: v1 prog. |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for r in rows:
+        err = f"{r['rmse']:.1e} | {r['max_abs']:.1e}" if "rmse" in r else "- | -"
+        lines.append(f"| {r['scene']} | {r['base_cpu_ms']:.1f} ms | {r['feature_cpu_ms']:.1f} ms | "
+                     f"{r['ratio']:.2f} | {r['wall_ratio']:.2f} | {err} | "
+                     f"{'yes' if r['base_plain'] else 'NO'} |")
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -5,7 +5,8 @@ A plan (server/render/plan.py) says what to draw in physical terms; this module 
 shader draws it, and nowhere else does:
 - the variant (the `#define`s of the march, shaders/common/march.glsl: mode, optical model, interpolation,
   shading, pre-integration, exact values, the corner texture, skipping), normalised so that fields that do not
-  apply make no new program; `all_variants()` is the set compiled at start-up; `variant_name()` is what
+  apply make no new program; `all_variants()` is every program a plan can ask for, `boot_variants()` the
+  ones built before the service answers (the rest right after); `variant_name()` is what
   the response's X-Render-Variant header says;
 - the march's stage, per host (`Settings.march`, VOXCAST_MARCH): the same variant runs as a fragment
   shader (shaders/raycast.frag) or as a compute shader (shaders/raycast.comp); the name says `compute`;
@@ -114,11 +115,11 @@ def corners_variant(defines: Defines, itemsize: int) -> Defines | None:
     return {**defines, "GRADIENT_CORNERS": 1}
 
 
-def all_variants() -> list[Defines]:
-    """Every distinct program a plan can ask for (43 of them: 20, 6 pre-integrated composites and 3 with
-    exact values for 8-bit data, 2 linear isosurfaces with exact values for 8-bit data, and the
-    corner-texture twins of the 6 shaded composites, the 3 unshaded trapezoidal linear ones and the 3
-    exact-valued pre-integrated ones); compiled at start-up, so a shader bug fails the boot."""
+def _v1_variants() -> list[Defines]:
+    """The programs of scenes without v2 fields (43: 20, 6 pre-integrated composites and 3 with exact
+    values for 8-bit data, 2 linear isosurfaces with exact values for 8-bit data, and the corner-texture
+    twins of the 6 shaded composites, the 3 unshaded trapezoidal linear ones and the 3 exact-valued
+    pre-integrated ones)."""
     seen: dict[tuple, Defines] = {}
     for mode, model, interp, shading, pre, exact in itertools.product(
         MODES, MODELS, INTERPOLATIONS, (False, True), (False, True), (False, True)
@@ -128,6 +129,55 @@ def all_variants() -> list[Defines]:
             if v is not None:
                 seen.setdefault(tuple(sorted(v.items())), v)
     return list(seen.values())
+
+
+def with_features(d: Defines, clip: bool = False, gradient_opacity: bool = False, labels: bool = False,
+                  light: bool = False, shadows: bool = False) -> Defines:
+    """A base variant with the v2 fields a plan uses, each a define compiled in only when used:
+    CLIP (crop / planes), GRADIENT_OPACITY (composite only), LIGHT (a directional light: H differs from L;
+    the headlight's programs stay as they are), SHADOWS, LABELS (composite skips with the segments' own
+    grid, _bricks and label_bricks.py)."""
+    d = dict(d)
+    if clip:
+        d["CLIP"] = 1
+    if gradient_opacity and d["MODE"] == MODES["composite"]:
+        d["GRADIENT_OPACITY"] = 1
+    if light:
+        d["LIGHT"] = 1
+    if shadows:
+        d["SHADOWS"] = 1
+    if labels:
+        d["LABELS"] = 1
+    return d
+
+
+def all_variants() -> list[Defines]:
+    """Every distinct program a plan can ask for: each v1 variant (_v1_variants) with every combination of
+    the v2 fields its scene can have, by the plan's rules: a light (and shadows, which need it) only where
+    the variant is shaded; gradient opacity only in composite; neither gradient opacity nor labels with
+    pre-integration (plan.use_preintegration turns it off for them). 388 programs; the GL tests compile
+    all of them, the service the boot set at start-up and the rest right after (boot_variants)."""
+    seen: dict[tuple, Defines] = {}
+    for base in _v1_variants():
+        composite = base["MODE"] == MODES["composite"]
+        pre = bool(base.get("PREINTEGRATION"))
+        lights = ((False, False), (True, False), (True, True)) if base["SHADING"] else ((False, False),)
+        for clip, gop, labels, (light, shadows) in itertools.product((False, True), (False, True), (False, True),
+                                                                     lights):
+            if (gop and not composite) or ((gop or labels) and pre):
+                continue
+            d = with_features(base, clip, gop, labels, light, shadows)
+            seen.setdefault(tuple(sorted(d.items())), d)
+    return list(seen.values())
+
+
+def boot_variants() -> list[Defines]:
+    """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
+    without v2 fields, what every v1 client and the page's default views draw. The other 345 (the v2
+    fields' combinations) would take ~9x as long again on llvmpipe (docs/performance.md, "Shader
+    variants"); the service builds them on the GL thread right after boot, between renders
+    (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
+    return _v1_variants()
 
 
 def variant_name(defines: Defines, march: str = "fragment") -> str:
@@ -156,18 +206,11 @@ def plan_variant(plan: RenderPlan) -> Defines:
     """The plan's variant before the corner texture's choice (which needs the GPU budget: `bind`)."""
     d = variant(plan.mode, plan.volume_model, plan.interpolation, plan.shading is not None,
                 plan.integrator == "preintegrated", exact_values=np.dtype(plan.domain.dtype).itemsize == 1)
+    d = with_features(d, clip=plan.clip is not None, gradient_opacity=plan.gradient_opacity is not None,
+                      labels=plan.labels is not None, light=plan.light is not None,
+                      shadows=plan.shadow_step is not None)
     if not plan.skip_empty_space:
         d["SKIP"] = 0
-    if plan.clip is not None:
-        d["CLIP"] = 1
-    if plan.gradient_opacity is not None and plan.mode == "composite":
-        d["GRADIENT_OPACITY"] = 1
-    if plan.light is not None:
-        d["LIGHT"] = 1  # a directional light: H differs from L (the headlight's programs stay as they are)
-    if plan.shadow_step is not None:
-        d["SHADOWS"] = 1
-    if plan.labels is not None:
-        d["LABELS"] = 1  # composite skips with the segments' own grid (_bricks, label_bricks.py)
     return d
 
 

@@ -58,6 +58,9 @@ class GLThread:
         self.error: str | None = None  # why there is no context (start failed for good)
         self.degraded: str | None = None  # why the context is being rebuilt right now
         self.restarts = 0
+        # work for when no job waits, `idle(ctx) -> bool` (whether there is more), e.g. building the shader
+        # variants the boot left (Renderer.compile_next); set by setup, dropped when it says it is done
+        self.idle: Callable[[Any], bool] | None = None
 
     # -- life ---------------------------------------------------------------------------------------
     def start(self, timeout: float = 600.0) -> None:
@@ -113,6 +116,9 @@ class GLThread:
             return
         self._ready.set()
         while True:
+            if self.idle is not None and self._queue.empty() and self.ctx is not None:
+                self._run_idle()  # one small piece: a job that arrives meanwhile waits for it alone
+                continue
             item = self._queue.get()
             if item is None:
                 break
@@ -136,6 +142,19 @@ class GLThread:
                 else:
                     fut.set_exception(exc)
         self._close()
+
+    def _run_idle(self) -> None:
+        idle = self.idle
+        try:
+            more = idle(self.ctx)
+        except RendererUnavailable as exc:  # no renderer (being rebuilt): its setup sets new idle work
+            log.warning("GL idle work dropped: %s", exc)
+            more = False
+        except Exception as exc:  # a shader bug in a variant built after boot: logged, the rest goes on
+            log.error("GL idle work failed: %s", exc)
+            more = True
+        if not more and self.idle is idle:
+            self.idle = None
 
     def stop(self) -> None:
         if self._thread.is_alive():

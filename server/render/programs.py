@@ -1,4 +1,7 @@
-"""Compiled raycast programs, cached by (stage, sorted defines); every variant is compiled at start-up.
+"""Compiled raycast programs, cached by (stage, sorted defines). The boot set (binding.boot_variants) is
+built before the service answers, every other variant a plan can ask for (binding.all_variants) right
+after, one at a time between renders (`compile_next`); a variant still unbuilt when a frame needs it is
+built then.
 
 One cache per march (binding.MARCHES, the host's VOXCAST_MARCH): "fragment" builds shaders/raycast.vert +
 raycast.frag into a program with its buffer-less vertex array, "compute" builds shaders/raycast.comp into a
@@ -16,7 +19,7 @@ from dataclasses import dataclass
 
 import moderngl
 
-from server.render.binding import all_variants
+from server.render.binding import Defines, all_variants, boot_variants
 from server.render.shaders import ShaderError, ShaderSource, load
 
 log = logging.getLogger("voxcast.gl")
@@ -86,14 +89,28 @@ class ProgramCache:
                               f"{log_text}") from None
         return RaycastProgram(prog, self.ctx.vertex_array(prog, []))
 
-    def compile_all(self) -> float:
-        """Build every variant (so a shader bug fails at boot); returns the seconds it took."""
+    def compile_all(self, variants: list[Defines] | None = None) -> float:
+        """Build these variants (default: the boot set, so a shader bug fails at boot); the seconds it took."""
         t = time.perf_counter()
-        for d in all_variants():
+        for d in boot_variants() if variants is None else variants:
             self.get(d)
         dt = time.perf_counter() - t
         log.info("compiled %d raycast %s programs in %.2f s", len(self._programs), self.march, dt)
         return dt
+
+    def pending(self) -> list[Defines]:
+        """The variants a plan can ask for that are not built yet."""
+        return [d for d in all_variants() if d not in self]
+
+    def compile_next(self, todo: list[Defines]) -> bool:
+        """Build the next unbuilt variant of `todo` (popped from its end); whether any is left. A build
+        failure is raised (ShaderError naming shaders/<file>:<line>) after dropping that variant."""
+        while todo:
+            d = todo.pop()
+            if d not in self:
+                self.get(d)
+                return bool(todo)
+        return False
 
     def __contains__(self, defines: dict[str, str | int]) -> bool:
         return self.key(defines, self.march) in self._programs

@@ -58,6 +58,9 @@ class Renderer:
         self._finish = gil_free_finish()
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
+        # every other variant, built between renders right after boot (compile_next)
+        self._unbuilt = self.programs.pending() if compile_all else []
+        self._unbuilt_since = time.perf_counter()
 
     @property
     def gpu_bytes(self) -> int:
@@ -84,6 +87,19 @@ class Renderer:
             self._fbo = None
         self.upscaler.release()
         self.programs.release()
+
+    def compile_next(self, _ctx=None) -> bool:
+        """GL thread, when no render waits (GLThread.idle): build one of the variants the boot left, so a
+        v2 scene's first frame rarely waits for its program. Whether any is left."""
+        more = self.programs.compile_next(self._unbuilt)
+        if not more:
+            log.info("all %d raycast programs built, %.1f s after boot", len(self.programs),
+                     time.perf_counter() - self._unbuilt_since)
+        return more
+
+    @property
+    def programs_pending(self) -> int:
+        return len(self._unbuilt)
 
     # -- pieces -------------------------------------------------------------------------------------
     def _table_texture(self, key: str, table: np.ndarray) -> moderngl.Texture:

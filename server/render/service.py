@@ -69,9 +69,11 @@ class RenderService:
 
     # -- life ---------------------------------------------------------------------------------------
     def _setup(self, ctx) -> Renderer:
-        """GL thread: the renderer for a new context (every shader variant compiled: a bug fails here)."""
+        """GL thread: the renderer for a new context (the boot set of shader variants compiled: a bug fails
+        here; the other variants are built next, whenever no render waits)."""
         renderer = Renderer(ctx, self.settings)
         self._publish(renderer)
+        self.gl.idle = self._job(renderer_compile_next)
         return renderer
 
     def start(self) -> None:
@@ -167,3 +169,8 @@ class RenderService:
         self._snapshot = RendererSnapshot(renderer.gpu_bytes, tuple(sorted(frames)),
                                           {vid: tuple(sorted(f)) for vid, f in frames.items()},
                                           len(renderer.programs), renderer.march)
+
+
+def renderer_compile_next(renderer: Renderer) -> bool:
+    """One variant the boot left (Renderer.compile_next), on the live renderer."""
+    return renderer.compile_next()

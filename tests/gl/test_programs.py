@@ -1,16 +1,20 @@
 """Shader loading and program caching: #include with #line markers, errors naming file:line, the variant
 set compiled at start-up, each variant holding only its mode's code; the texture cache's lifetimes."""
 
+import time
+
 import moderngl
 import numpy as np
 import pytest
 
 from server.errors import VolumeTooLarge
+from server.render.binding import all_variants, boot_variants, variant, variant_name
+from server.render.gl_thread import GLThread
+from server.render.plan import build_plan
 from server.render.programs import ProgramCache
 from server.render.renderer import Renderer
-from server.render.binding import all_variants, variant
 from server.render.shaders import ShaderError, load
-from tests.gl.helpers import volume
+from tests.gl.helpers import scene, volume
 
 
 def test_compile_error_names_the_included_file_and_line(gl, tmp_path):
@@ -49,12 +53,11 @@ def test_include_rules(tmp_path):
         load("y.frag", root=tmp_path)
 
 
-def test_every_variant_is_compiled_once_and_cached(renderer):
-    assert len(all_variants()) == 43  # 20, 6 + 3 pre-integrated composites, 2 isosurfaces with exact values
+def test_the_boot_set_is_compiled_at_start_and_cached(renderer):
+    assert len(boot_variants()) == 43  # 20, 6 + 3 pre-integrated composites, 2 isosurfaces with exact values
     # (8-bit data), the corner-texture twins of 6 shaded, 3 unshaded trapezoidal linear and 3 exact-valued
-    # pre-integrated composites; the
-    # precomputed-gradient variants are not a service setting
-    assert all(d in renderer.programs for d in all_variants())  # all built when the renderer started
+    # pre-integrated composites: every scene without v2 fields
+    assert all(d in renderer.programs for d in boot_variants())  # all built when the renderer started
     d = variant("mip", "emission", "nearest", True)  # fields that do not apply are normalised away
     assert d == variant("mip", "absorption", "nearest", False)
     key = ProgramCache.key(d)
@@ -78,6 +81,38 @@ def test_compute_programs_are_cached_with_the_shaders_work_group(gl, compute_ren
     p = gl.call(lambda ctx: compute_renderer.programs.get(d))
     assert isinstance(p.program, moderngl.ComputeShader) and p.vao is None and p.groups == (8, 8)
     assert gl.call(lambda ctx: compute_renderer.programs.get(d)) is p and d in compute_renderer.programs
+
+
+def test_every_variant_builds_after_boot_between_renders(gl_settings):
+    """The service's start-up: the boot set before the first job, then every other variant a plan can ask
+    for (388 in all) on the GL thread whenever no job waits, a render meanwhile waiting for one build at
+    most. A shader bug in any of them fails here (the variant is missing at the end, its error logged)."""
+    assert len(all_variants()) == 388
+
+    def setup(ctx):
+        r = Renderer(ctx, gl_settings)
+        thread.idle = r.compile_next
+        return r
+
+    thread = GLThread(queue_size=4, device_index=gl_settings.gl_device, setup=setup,
+                      teardown=lambda r: r.release())
+    thread.start()
+    try:
+        r = thread.state
+        vol = volume(np.ones((9, 9, 9), np.float32))
+        sc = scene(width=8, height=8, camera={"position": [30, -20, 10], "target": [4, 4, 4], "up": [0, 0, 1]},
+                   transfer_function={"color": [[0, 1, 1, 1]], "opacity": [[0, 0.2]]},
+                   clip_planes=[{"point": [4, 4, 4], "normal": [1, 0, 0]}])
+        image, _ = thread.call(lambda ctx: r.render(vol, build_plan(sc, vol, gl_settings)), timeout=120)
+        assert image[..., 3].max() > 0.1
+        deadline = time.monotonic() + 900
+        while thread.idle is not None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        missing = [variant_name(d) for d in all_variants() if d not in r.programs]
+        assert not missing, missing
+        assert r.programs_pending == 0
+    finally:
+        thread.stop()
 
 
 def test_variants_hold_only_their_mode(gl, renderer):
