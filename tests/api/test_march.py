@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from server.config import Settings
 from server.main import create_app
-from server.render.binding import all_variants
+from server.render.binding import boot_variants
 from tests.conftest import upload_array
 
 pytestmark = pytest.mark.gl
@@ -56,8 +56,9 @@ def test_a_service_started_with_compute_marches_with_compute_shaders(tmp_path, m
         health = compute.get("/healthz").json()
         assert health["status"] == "ok" and health["march"] == "compute"
         gl = compute.app.state.render.gl
-        # every variant compiled at start-up, as compute shaders
-        assert gl.call(lambda ctx: (gl.state.march, len(gl.state.programs))) == ("compute", len(all_variants()))
+        # the boot set compiled at start-up, as compute shaders (the rest follows between renders)
+        assert gl.call(lambda ctx: (gl.state.march, all(d in gl.state.programs for d in boot_variants()))) == (
+            "compute", True)
         got = frames(compute)
     for (want, want_name), (image, name) in zip(expected, got):
         assert "/compute" not in want_name and name == want_name + "/compute"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.render.binding import all_variants, variant_name
+from server.render.binding import boot_variants, variant_name
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
 from tests.gl import march_cases
@@ -68,9 +68,9 @@ def test_compute_and_fragment_paths_give_the_same_frames(gl, renderer, compute_r
     gl.call(lambda ctx: (fragment.release_pending(), compute.release_pending()))
     assert not failures, "\n".join(failures)
     if budget == "default":  # the 43 start-up variants minus the 8-fetch twins the budget rules out
-        must = {variant_name(d) for d in all_variants() if "GRADIENT_CORNERS" in d}
+        must = {variant_name(d) for d in boot_variants() if "GRADIENT_CORNERS" in d}
     else:
-        must = {variant_name(d) for d in all_variants() if "GRADIENT_CORNERS" not in d}
+        must = {variant_name(d) for d in boot_variants() if "GRADIENT_CORNERS" not in d}
     assert must <= drawn, f"variants no case drew: {sorted(must - drawn)}"
     for switch in ("clip", "labels", "gradient-opacity", "light", "shadows", "preintegrated", "exact-values"):
         assert any(switch in name.split("/") for name in drawn), switch
