@@ -92,6 +92,53 @@ def test_layered_seg_nrrd_lists_the_segments_of_the_picked_layer(client, tmp_pat
     assert meta["range"] == [0.0, 3.0]
 
 
+def test_a_layered_seg_nrrd_without_index_lists_every_layer_and_becomes_their_union(client, tmp_path):
+    # layer 0: skull (1) and brain (2); layer 1: a tumour that Slicer numbered 1 again, and a vessel (4);
+    # no voxel is in both layers
+    l0, l1 = np.zeros((4, 3, 2), np.uint8), np.zeros((4, 3, 2), np.uint8)
+    l0[0, 0, 0], l0[1, 1, 0] = 1, 2
+    l1[3, 2, 1], l1[2, 0, 1] = 1, 4
+    segs = [dict(SEGS[0]), dict(SEGS[1]),
+            {"ID": "s3", "Name": "tumour", "Color": "1 0 0", "LabelValue": "1", "Layer": "1"},
+            {"ID": "s4", "Name": "vessel", "Color": "0 0 1", "LabelValue": "4", "Layer": "1"}]
+    write_seg(tmp_path / "two.seg.nrrd", np.stack([l0, l1]), segs)
+    r = upload_file(client, tmp_path / "two.seg.nrrd")
+    assert r.status_code == 201, r.text
+    meta = r.json()
+    assert meta["is_labels"] is True and meta["dims"] == [4, 3, 2] and meta["frames"] == 1
+    assert meta["segments"] == [
+        {"label": 1, "name": "skull", "color": [0.9, 0.85, 0.7]},
+        {"label": 2, "name": "brain", "color": [0.8, 0.4, 0.4]},
+        {"label": 3, "name": "tumour", "color": [1.0, 0.0, 0.0]},  # 1 was taken by layer 0: the next free
+        {"label": 4, "name": "vessel", "color": [0.0, 0.0, 1.0]},
+    ]
+    ijk = np.array([[0, 0, 0], [1, 1, 0], [3, 2, 1], [2, 0, 1], [2, 2, 0]], float)
+    world = np.array(meta["origin"]) + (ijk * [0.5, 0.5, 2.0]) @ np.array(meta["direction"]).T
+    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": world.tolist(), "interpolation": "nearest"})
+    assert got.json()["values"] == [1.0, 2.0, 3.0, 4.0, 0.0]  # each layer's voxels, relabelled, in one volume
+    # and a scene draws segments of both layers at once
+    scene = {"width": 8, "height": 8, "format": "npy", "camera": {"position": [0, 0, 100], "target": [0, 0, 0],
+             "up": [0, 1, 0]}, "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0]]},
+             "labels": {"volume_id": meta["id"], "segments": [{"label": 1, "color": [1, 0, 0], "opacity": 1},
+                                                             {"label": 3, "color": [0, 1, 0], "opacity": 1}]}}
+    assert client.post(f"/volumes/{meta['id']}/render", json=scene).status_code == 200
+
+
+def test_overlapping_layers_without_index_are_422_saying_to_pick_a_layer(client, tmp_path):
+    l0, l1 = np.zeros((4, 3, 2), np.uint8), np.zeros((4, 3, 2), np.uint8)
+    l0[1:3, 1, 0] = 1
+    l1[2, 1, 0] = 3  # inside the skull's voxels: the segments overlap
+    segs = [dict(SEGS[0]), {"ID": "s3", "Name": "tumour", "Color": "1 0 0", "LabelValue": "3", "Layer": "1"}]
+    write_seg(tmp_path / "overlap.seg.nrrd", np.stack([l0, l1]), segs)
+    r = upload_file(client, tmp_path / "overlap.seg.nrrd")
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert "overlap at 1 voxels" in detail and "layer 0: skull" in detail and "layer 1: tumour" in detail
+    assert "index in [0, 1]" in detail
+    assert upload_file(client, tmp_path / "overlap.seg.nrrd", index=0).json()["segments"] == [
+        {"label": 1, "name": "skull", "color": [0.9, 0.85, 0.7]}]
+
+
 def test_seg_nrrd_with_a_bad_segment_colour_is_422(client, tmp_path):
     write_seg(tmp_path / "bad.seg.nrrd", np.zeros((2, 2, 2), np.uint8),
               [{"Name": "x", "Color": "0.5 2 0", "LabelValue": "1"}])
