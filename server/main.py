@@ -101,7 +101,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         from fastapi.middleware.cors import CORSMiddleware
 
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
-                           allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance", "ETag", "X-Render-Size",
+                           allow_headers=["*"], expose_headers=["Server-Timing", "X-Sample-Distance",
+                                                          "X-Sample-Distance-Max", "ETag", "X-Render-Size",
                                                           "X-Render-Variant", "X-Error-Estimate",
                                                           "X-Pixel-Size", "X-Slice-Corner", "X-Slice-Axes",
                                                           "X-Orientation", "X-Voxcast-Replica"])

@@ -28,7 +28,9 @@ router = APIRouter(tags=["render"])
     responses={
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
-            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance, "
+            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance (the smallest "
+            "step used), X-Sample-Distance-Max (the largest: more than X-Sample-Distance only with "
+            "error_target's per-brick steps), "
             "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), "
             "ETag; X-Error-Estimate (rmse=...; max=...) when the scene asks for estimate_error",
         },
@@ -62,7 +64,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
                                                                 scene.jpeg_quality)
     headers = {
         "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
-        "X-Sample-Distance": repr(float(plan.sample_distance)),
+        "X-Sample-Distance": repr(float(plan.sample_distance)),  # the smallest step (v1: the one step)
+        "X-Sample-Distance-Max": repr(float(plan.sample_distance_max)),  # the largest (error_target)
         "X-Render-Size": f"{plan.width}x{plan.height}",  # the rays cast (resolution_scale < 1: fewer)
         "X-Render-Variant": frame.variant,  # the shader variant that drew it (server/render/binding.py)
         "ETag": etag,

@@ -270,6 +270,14 @@ class Scene(BaseModel):
         description="v2: the response carries X-Error-Estimate: rmse=...; max=..., this frame's estimated "
         "error against the exact frame (a second frame at half the step, Richardson-scaled; the image is "
         "unchanged; docs/accuracy.md)")
+    error_target: Annotated[float, Field(ge=core.ERROR_TARGET_MIN, le=core.ERROR_TARGET_MAX,
+                                         allow_inf_nan=False)] | None = Field(
+        default=None,
+        description=f"extension: an RMSE (over R, G, B and A in [0, 1], against the converged frame) in "
+        f"[{core.ERROR_TARGET_MIN:g}, {core.ERROR_TARGET_MAX:g}] that the frame's sampling should stay "
+        "under: with sample_distance null, composite, mip and minip march each brick with the largest step "
+        "whose modelled error fits (X-Sample-Distance: the smallest step, X-Sample-Distance-Max: the largest; "
+        "docs/accuracy.md); ignored when sample_distance is given; null = the fixed default step")
 
     @model_validator(mode="after")
     def _check(self):
@@ -310,6 +318,7 @@ class Scene(BaseModel):
             labels=self.labels.to_core() if self.labels is not None else None,
             light=self.light.to_core() if self.light is not None else None,
             estimate_error=self.estimate_error,
+            error_target=self.error_target,
         )
 
 

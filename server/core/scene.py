@@ -25,6 +25,10 @@ Quality = Literal["still", "interactive"]
 
 MODES: tuple[str, ...] = ("composite", "mip", "minip", "average", "isosurface")
 VOLUME_MODELS: tuple[str, ...] = ("emission_absorption", "emission", "absorption")
+# `error_target` bounds: an RMSE over R, G, B, A in [0, 1]; below 1e-4 the frame's own floors (early ray
+# termination, float32 arithmetic: ~3e-5 RMSE, docs/accuracy.md) leave no room for sampling error
+ERROR_TARGET_MIN = 1e-4
+ERROR_TARGET_MAX = 0.5
 INTERPOLATIONS: tuple[str, ...] = ("linear", "nearest")
 
 
@@ -150,6 +154,8 @@ class Scene:
     labels: Labels | None = None
     light: Light | None = None  # v2: a directional light (None: the v1 headlight L = V = H = -forward)
     estimate_error: bool = False  # v2: the response carries this frame's estimated error (error_estimate.py)
+    error_target: float | None = None  # extension: the RMSE the frame's sampling should stay under; the
+    # step is then chosen per brick (server/core/adaptive.py) where the sample distance is left to the service
 
     @property
     def restricts_domain(self) -> bool:
@@ -182,5 +188,8 @@ class Scene:
             raise ValueError("light.shadows needs shading in composite and isosurface modes; shading is null")
         if len(self.clip_planes) > 6 or any(not any(p.normal) for p in self.clip_planes):
             raise ValueError("clip_planes: at most 6 planes, each with a non-zero normal")
+        if self.error_target is not None and not ERROR_TARGET_MIN <= self.error_target <= ERROR_TARGET_MAX:
+            raise ValueError(f"error_target must be in [{ERROR_TARGET_MIN:g}, {ERROR_TARGET_MAX:g}] (an RMSE "
+                             f"of values in [0, 1]); got {self.error_target!r}")
         if self.width < 1 or self.height < 1 or self.samples_per_pixel < 1:
             raise ValueError("width, height and samples_per_pixel must be >= 1")

@@ -29,7 +29,7 @@ import numpy as np
 
 from server.render.bricks import BRICK, skip_every
 from server.render.label_bricks import brick_reach, label_occupancy
-from server.render.plan import RenderPlan, preintegration_applies
+from server.render.plan import ADAPTIVE_MODES, RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
 
@@ -43,6 +43,7 @@ BRICK_RANGE_UNIT = 5
 GRADIENT_OPACITY_UNIT = 6  # composite's G(|grad v|) table (GRADIENT_OPACITY)
 SEGMENT_INDEX_UNIT = 8  # the label volume's segment-index texture (LABELS)
 SEGMENTS_UNIT = 9  # the segments' looks (LABELS)
+STEP_LEVELS_UNIT = 10  # the per-brick step levels (ADAPTIVE: error_target)
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
 FRAME_IMAGE_UNIT = 0  # image unit of the compute path's output (shaders/raycast.comp: binding = 0)
 
@@ -132,11 +133,11 @@ def _v1_variants() -> list[Defines]:
 
 
 def with_features(d: Defines, clip: bool = False, gradient_opacity: bool = False, labels: bool = False,
-                  light: bool = False, shadows: bool = False) -> Defines:
+                  light: bool = False, shadows: bool = False, adaptive: bool = False) -> Defines:
     """A base variant with the v2 fields a plan uses, each a define compiled in only when used:
     CLIP (crop / planes), GRADIENT_OPACITY (composite only), LIGHT (a directional light: H differs from L;
     the headlight's programs stay as they are), SHADOWS, LABELS (composite skips with the segments' own
-    grid, _bricks and label_bricks.py)."""
+    grid, _bricks and label_bricks.py), ADAPTIVE (error_target's per-brick steps: composite, MIP, MinIP)."""
     d = dict(d)
     if clip:
         d["CLIP"] = 1
@@ -148,14 +149,19 @@ def with_features(d: Defines, clip: bool = False, gradient_opacity: bool = False
         d["SHADOWS"] = 1
     if labels:
         d["LABELS"] = 1
+    if adaptive:
+        d["ADAPTIVE"] = 1
     return d
+
+
+ADAPTIVE_DEFINES = tuple(MODES[m] for m in ADAPTIVE_MODES)
 
 
 def all_variants() -> list[Defines]:
     """Every distinct program a plan can ask for: each v1 variant (_v1_variants) with every combination of
     the v2 fields its scene can have, by the plan's rules: a light (and shadows, which need it) only where
     the variant is shaded; gradient opacity only in composite; neither gradient opacity nor labels with
-    pre-integration (plan.use_preintegration turns it off for them). 388 programs; the GL tests compile
+    pre-integration (plan.use_preintegration turns it off for them). 514 programs (126 of them ADAPTIVE); the GL tests compile
     all of them, the service the boot set at start-up and the rest right after (boot_variants)."""
     seen: dict[tuple, Defines] = {}
     for base in _v1_variants():
@@ -168,12 +174,15 @@ def all_variants() -> list[Defines]:
                 continue
             d = with_features(base, clip, gop, labels, light, shadows)
             seen.setdefault(tuple(sorted(d.items())), d)
+            if base["MODE"] in ADAPTIVE_DEFINES and not (gop or labels):  # plan.adaptive_applies
+                d = with_features(base, clip, gop, labels, light, shadows, adaptive=True)
+                seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())
 
 
 def boot_variants() -> list[Defines]:
     """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
-    without v2 fields, what every v1 client and the page's default views draw. The other 345 (the v2
+    without v2 fields, what every v1 client and the page's default views draw. The other 471 (the v2
     fields' combinations) would take ~9x as long again on llvmpipe (docs/performance.md, "Shader
     variants"); the service builds them on the GL thread right after boot, between renders
     (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
@@ -192,7 +201,7 @@ def variant_name(defines: Defines, march: str = "fragment") -> str:
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
                          ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels"),
-                         ("LIGHT", "light"), ("SHADOWS", "shadows")):
+                         ("LIGHT", "light"), ("SHADOWS", "shadows"), ("ADAPTIVE", "adaptive")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -211,6 +220,8 @@ def plan_variant(plan: RenderPlan) -> Defines:
                       shadows=plan.shadow_step is not None)
     if not plan.skip_empty_space:
         d["SKIP"] = 0
+    if plan.step_levels is not None and plan.skip_empty_space:
+        d["ADAPTIVE"] = 1  # per-brick steps (error_target): the march reads the step-level grid per brick
     return d
 
 
@@ -384,7 +395,16 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
         units[BRICK_RANGE_UNIT] = bricks.range_texture
     if defines["MODE"] == MODES["isosurface"]:
         box = bricks.iso_box(plan.iso_value)
+    adaptive = {}
+    if defines.get("ADAPTIVE"):
+        units[STEP_LEVELS_UNIT] = bricks.step_texture(plan.step_key, plan.step_levels)
+        # chunks of a power of two of base samples, at most a brick of the smallest spacing long: every
+        # stride (2^level, level <= the plan's largest) divides it (shaders/common/march.glsl)
+        per_brick = BRICK * min(plan.domain.spacing) / plan.sample_distance
+        chunk = max(1 << int(plan.step_levels.max()), 1 << math.floor(math.log2(per_brick) + 1e-9))
+        adaptive = {"u_step_levels": STEP_LEVELS_UNIT, "u_chunk": chunk}
     return {
+        **adaptive,
         "u_visible_lo": box[0],
         "u_visible_hi": box[1],
         "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,

@@ -141,6 +141,8 @@ class BrickSet:
         self.range_texture = self._texture(rg, 2, "f4")
         # per TF key: (R8 grid texture, the box of its visible bricks), least recently used out first
         self._occupancy: ReleasingLRU = ReleasingLRU(OCCUPANCY_KEPT, release=lambda entry: entry[0].release())
+        # per step-level key (the plan's step_key, error_target): the R8UI grid of per-brick step levels
+        self._steps: ReleasingLRU = ReleasingLRU(OCCUPANCY_KEPT)
 
     def _texture(self, arr: np.ndarray, components: int, dtype: str) -> moderngl.Texture3D:
         tex = self.ctx.texture3d(self.dims, components, data=arr.tobytes(), dtype=dtype, alignment=1)
@@ -163,6 +165,19 @@ class BrickSet:
             self._occupancy[key] = entry
         return entry[0]
 
+    def step_texture(self, key: str, levels: np.ndarray) -> moderngl.Texture3D:
+        """The per-brick step levels of an adaptive frame (uint8 (bz, by, bx), server/core/adaptive.py) as
+        an R8UI grid read with texelFetch; cached by the plan's step_key."""
+        tex = self._steps.get(key)
+        if tex is None:
+            if levels.shape[::-1] != tuple(self.dims):
+                raise ValueError(f"step levels of shape {levels.shape} for a brick grid of {self.dims[::-1]}")
+            tex = self.ctx.texture3d(self.dims, 1, data=np.ascontiguousarray(levels, np.uint8).tobytes(),
+                                     dtype="u1", alignment=1)
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._steps[key] = tex
+        return tex
+
     def occupancy_box(self, key: str):
         """The box of the visible bricks of an occupancy grid made by occupancy_texture(key)."""
         return self._occupancy[key][1]
@@ -177,8 +192,9 @@ class BrickSet:
     @property
     def nbytes(self) -> int:
         n = int(np.prod(self.dims))
-        return n * 8 + n * len(self._occupancy)
+        return n * 8 + n * (len(self._occupancy) + len(self._steps))
 
     def release(self) -> None:
         self.range_texture.release()
         self._occupancy.clear()  # releases each grid
+        self._steps.clear()

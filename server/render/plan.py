@@ -14,12 +14,15 @@ import functools
 import hashlib
 import json
 import math
+import threading
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from cachetools import LRUCache
 
 from server.config import Settings
+from server.core import adaptive
 from server.core.camera import CameraBasis, basis_of, subpixel_offsets
 from server.core.preintegration import Pieces, tf_is_sharp, tf_pieces
 from server.core.scene import Interpolation, Mode, Scene, Shading, VolumeModel
@@ -74,6 +77,14 @@ EARLY_TERMINATION = 1e-4
 # Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (common/march.glsl,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
 DEFAULT_JITTER = True
+
+# `error_target` (a Scene extension): the per-brick adaptive step (server/core/adaptive.py) applies to these
+# modes when the client leaves the sample distance to the service; the budget's calibration constants
+# (ATTENUATION: what the model's strict per-ray error over-estimates the measured frame RMSE by, with a
+# factor of 2 to spare; docs/accuracy.md, "Adaptive sampling") per kind of error.
+ADAPTIVE_MODES = ("composite", "mip", "minip")
+ADAPTIVE_STATS_KEPT = 8  # volumes whose brick statistics are kept (a second each for 256^3)
+
 
 def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = None,
                             samples_per_voxel: float = DEFAULT_SAMPLES_PER_VOXEL) -> float:
@@ -199,6 +210,16 @@ class RenderPlan:
     light: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # v2 (L, H), world
     # unit vectors of a directional light; None: the headlight L = V = H = -camera.forward (and for
     # scenes without shading, where no light is seen)
+    step_levels: np.ndarray | None = None  # error_target: uint8 (bz, by, bx), brick b marched with the
+    # step sample_distance * 2^level (server/core/adaptive.py); None: sample_distance everywhere
+    step_key: str | None = None  # names step_levels (the texture cache)
+
+    @property
+    def sample_distance_max(self) -> float:
+        """The largest step the frame uses (X-Sample-Distance-Max)."""
+        if self.step_levels is None:
+            return self.sample_distance
+        return self.sample_distance * 2.0 ** int(self.step_levels.max())
 
     @property
     def samples_per_pixel(self) -> int:
@@ -310,8 +331,17 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     given = scene.sample_distance is not None
     plain_d = default_sample_distance(volume, settings.max_samples_per_ray)
     d = float(scene.sample_distance) if given else plain_d
-    per_ray = None
-    if not given and shadowed_composite(scene):
+    tf = scene.transfer_function
+    color, opacity = _points(tf.color), _points(tf.opacity)
+    key, table = _tf_tables(color, opacity, _range(volume), volume.data.dtype.kind)  # cached per TF
+    pre = use_preintegration(scene, volume)
+    shaded = scene.shading is not None and (
+        scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
+    )  # absorption shows no colour; MIP, MinIP and average have no surface
+    levels = step_key = per_ray = None
+    if adaptive_applies(scene):  # the client left the step to the service and gave an error target
+        d, levels, step_key = adaptive_steps(scene, volume, settings, d, table, key, pre, shaded)
+    elif not given and shadowed_composite(scene):
         d = default_sample_distance(volume, settings.max_samples_per_ray, SHADOW_SAMPLES_PER_VOXEL)
         try:
             per_ray = check_limits(scene, volume, settings, d, given)
@@ -320,7 +350,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     if per_ray is None:
         per_ray = check_limits(scene, volume, settings, d, given)
     width, height = render_size(scene)
-    if scene.quality == "interactive" and not given:
+    if scene.quality == "interactive" and not given and levels is None:
         d *= INTERACTIVE_STEP
         plain_d *= INTERACTIVE_STEP
 
@@ -329,16 +359,9 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         cam = basis_of(scene.camera)
     except ValueError as exc:
         raise InvalidRequest(str(exc)) from None
-    tf = scene.transfer_function
-    color, opacity = _points(tf.color), _points(tf.opacity)
-    key, table = _tf_tables(color, opacity, _range(volume), volume.data.dtype.kind)  # cached per TF
     vmin, vmax = volume.value_range
     iso = scene.iso_value if scene.iso_value is not None else 0.0
-    pre = use_preintegration(scene, volume)
     pieces = _pieces(color, opacity) if pre else None  # server/core/preintegration.py
-    shaded = scene.shading is not None and (
-        scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
-    )  # absorption shows no colour; MIP, MinIP and average have no surface
     return RenderPlan(
         volume_id=volume.id,
         domain=Domain(tuple(int(n) for n in volume.dims), g.index_to_world_matrix(), tuple(g.spacing),
@@ -372,6 +395,8 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         labels=labels_of(scene, volume, label_volume),
         light=light_of(scene, cam) if shaded else None,
         shadow_step=max(d, plain_d) if shaded and scene.casts_shadows else None,
+        step_levels=levels,
+        step_key=step_key,
     )
 
 
@@ -379,6 +404,72 @@ def shadowed_composite(scene: Scene) -> bool:
     """A composite whose shading takes the light's transmittance (SHADOW_SAMPLES_PER_VOXEL applies)."""
     return (scene.casts_shadows and scene.mode == "composite"
             and scene.volume_model != "absorption")
+
+
+def adaptive_applies(scene: Scene) -> bool:
+    """Whether the frame's step is chosen per brick from `error_target`: only where the client left the
+    sample distance to the service, in the modes the error model covers (composite, MIP, MinIP), and not
+    with gradient opacity or segments (they change alpha point by point, which the model does not see)."""
+    return (scene.error_target is not None and scene.sample_distance is None and scene.mode in ADAPTIVE_MODES
+            and scene.gradient_opacity is None and scene.labels is None)
+
+
+_stats: LRUCache = LRUCache(ADAPTIVE_STATS_KEPT)
+_stats_lock = threading.Lock()  # plans are built on worker threads
+
+
+def brick_stats_of(volume: Volume) -> adaptive.BrickStats:
+    """The volume's per-brick statistics (server/core/adaptive.py), once per volume and frame."""
+    key = (volume.id, volume.frame, volume.checksum, volume.data.shape)
+    with _stats_lock:
+        hit = _stats.get(key)
+    if hit is None:
+        hit = adaptive.brick_stats(volume.data, volume.geometry.spacing)
+        with _stats_lock:
+            _stats[key] = hit
+    return hit
+
+
+_steps: LRUCache = LRUCache(TF_TABLES_KEPT)  # a drag repeats (volume, TF, target): the grid is made once
+
+
+def adaptive_steps(scene: Scene, volume: Volume, settings: Settings, d: float, table: TransferTable,
+                   table_key: str, preintegrated: bool, shaded: bool) -> tuple[float, np.ndarray, str]:
+    """(the finest step used, the per-brick levels above it, their key) for the scene's error target, on
+    the ladder d 2^j (d the default step): j from adaptive.FINEST (raised while the per-ray limit needs)
+    up to one brick of the smallest spacing."""
+    shading = (scene.shading.diffuse, scene.shading.specular, scene.shading.shininess) if shaded else None
+    key = (volume.id, volume.frame, volume.checksum, table_key, scene.transfer_function.unit_distance,
+           scene.error_target, scene.mode, preintegrated, shading, d, settings.max_samples_per_ray)
+    with _stats_lock:
+        hit = _steps.get(key)
+    if hit is None:
+        hit = _adaptive_steps(scene, volume, settings, d, table, preintegrated, shading)
+        with _stats_lock:
+            _steps[key] = hit
+    return hit
+
+
+def _adaptive_steps(scene: Scene, volume: Volume, settings: Settings, d: float, table: TransferTable,
+                    preintegrated: bool, shading) -> tuple[float, np.ndarray, str]:
+    model = adaptive.error_model(
+        brick_stats_of(volume),
+        adaptive.tf_slopes(table.rgba, table.lo, table.resolution, scene.transfer_function.unit_distance,
+                           scene.mode),
+        scene.mode, "preintegrated" if preintegrated else "trapezoid", shading)
+    diag = domain_diagonal(volume)
+    finest = diag / (settings.max_samples_per_ray - 1)
+    j_lo = adaptive.FINEST
+    while d * 2.0**j_lo < finest * (1 - 1e-9):
+        j_lo += 1
+    j_hi = max(j_lo, math.floor(math.log2(adaptive.BRICK * min(volume.geometry.spacing) / d) + 1e-9))
+    crossings = diag / (adaptive.BRICK * min(volume.geometry.spacing))  # bricks a ray crosses, at most ~
+    exps = adaptive.step_exponents(model, d, adaptive.budget(scene.error_target, model, crossings), j_lo, j_hi)
+    j_min = int(exps.min())
+    levels = np.ascontiguousarray(exps - j_min, dtype=np.uint8)
+    levels.setflags(write=False)  # shared by the plans of this (volume, TF, target)
+    key = "steps:" + hashlib.sha256(levels.tobytes() + repr(levels.shape).encode()).hexdigest()[:24]
+    return d * 2.0**j_min, levels, key
 
 
 def light_of(scene: Scene, cam: CameraBasis) -> tuple[tuple[float, ...], tuple[float, ...]] | None:

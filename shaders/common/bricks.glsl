@@ -21,6 +21,10 @@
 #undef SKIP
 #define SKIP 0
 #endif
+#if !SKIP
+#undef ADAPTIVE
+#define ADAPTIVE 0  // per-brick steps ride on the brick grid
+#endif
 
 #if SKIP
 uniform sampler3D u_brick_occupancy;  // composite: R8, 1 where the TF can make a value of the brick visible
@@ -31,6 +35,10 @@ uniform float u_brick_size;           // cells per brick edge
 uniform vec3 u_visible_lo;            // index-space box holding every brick that is not skippable
 uniform vec3 u_visible_hi;            // whatever the ray state (lo > hi: none); the domain for MIP / MinIP
 uniform int u_skip_every;             // samples between brick tests (host: a fraction of a brick)
+#if ADAPTIVE
+uniform usampler3D u_step_levels;     // R8UI: brick b is marched with the step u_step 2^level (error_target)
+uniform int u_chunk;                  // base samples per chunk: a power of two, <= one brick's length
+#endif
 
 ivec3 brick_of(vec3 p) {
     return clamp(ivec3(floor(p / u_brick_size)), ivec3(0), ivec3(u_brick_dims) - 1);

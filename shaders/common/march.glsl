@@ -21,7 +21,7 @@
 // Inside visible bricks every sample goes to the mode: a value-based skip there (a nested loop past
 // TF-transparent samples, shaded composite) was measured 5-20 % SLOWER on llvmpipe once bricks skip the
 // empty space (docs/performance.md), and a transparent sample already skips its gradient per SIMD group.
-// Room to grow: pre-integration replaces a composite segment, and adaptive quality scales u_step per ray.
+// ADAPTIVE (error_target): each brick is marched with its own step, u_step times a power of two.
 //
 // Defaults below let an entry file compile alone; the loader sets them per variant
 // (server/render/binding.py).
@@ -60,6 +60,9 @@
 #endif
 #ifndef LABELS
 #define LABELS 0  // 1: a segmentation: segment looks and masks (common/labels.glsl)
+#endif
+#ifndef ADAPTIVE
+#define ADAPTIVE 0  // 1: per-brick steps (error_target): the step-level grid u_step_levels (common/bricks.glsl)
 #endif
 #ifndef GRADIENT_OPACITY
 #define GRADIENT_OPACITY 0  // 1: composite's alpha times G(|grad v|) (common/material.glsl)
@@ -134,7 +137,28 @@ vec4 cast_ray(Ray r, float jitter) {
         int jump = vis.x > vis.y ? 0 : clamp(int(floor((vis.x - t0) / u_step - 0.01)), 0, stop);
         bool go_on = true;
         while (go_on && k < stop) {
-            int next = min(max(max(skip_to(r, inv_dir, s, t0, t1, ta, k, n), k + 1), jump), stop);
+            int next = max(max(skip_to(r, inv_dir, s, t0, t1, ta, k, n), k + 1), jump);
+#if ADAPTIVE
+            // Per-brick steps (error_target): chunks of u_chunk base samples (a power of two, at most one
+            // brick's length), each marched with the step of the brick where it starts, on the multiples
+            // of its stride (a power of two dividing u_chunk): the grids stay nested and neighbouring rays
+            // take the same number of samples per chunk (llvmpipe's SIMD lanes stay in step; a chunk per
+            // brick crossing cost 40-55 % more). A chunk reaches at most one brick further, and the
+            // host's level grid is eroded over neighbours (server/core/adaptive.py).
+            bool stepped = next == k + 1;  // nothing skipped: k is on the chunk grid, so on every stride
+            ivec3 b = brick_of(r.origin + (stepped ? ta : next_t(t0, next, n, t1)) * r.dir);
+            int stride = 1 << int(texelFetch(u_step_levels, b, 0).r);
+            int end = min((next + u_chunk - 1) / u_chunk * u_chunk, stop);
+            next = min(stepped ? k + stride : next, end);
+            for (k = next;; k = min((k / stride + 1) * stride, end)) {
+                if (!take_sample(s, r, t0, t1, n, k, ta)) {
+                    go_on = false;
+                    break;
+                }
+                if (k >= end) break;
+            }
+#else
+            next = min(next, stop);
             int last = min(next + u_skip_every - 1, stop);
             for (k = next; k <= last; ++k) {
                 if (!take_sample(s, r, t0, t1, n, k, ta)) {
@@ -143,6 +167,7 @@ vec4 cast_ray(Ray r, float jitter) {
                 }
             }
             --k;  // the last sample taken
+#endif
         }
 #else
         for (int k = 1; k <= n; ++k) {

@@ -72,8 +72,24 @@ def test_headers_name_render_time_and_the_sample_distance_used(client):
     assert r.status_code == 200, r.text
     assert re.match(r"render;dur=\d+(\.\d+)?", r.headers["server-timing"])
     assert float(r.headers["x-sample-distance"]) == pytest.approx(0.4)  # half the smallest spacing
+    assert float(r.headers["x-sample-distance-max"]) == pytest.approx(0.4)  # one step: the same
     r = post(client, vid, sample_distance=0.25)
     assert float(r.headers["x-sample-distance"]) == 0.25  # never changed
+    r = post(client, vid, sample_distance=0.25, error_target=1e-3, quality="interactive")
+    assert float(r.headers["x-sample-distance"]) == float(r.headers["x-sample-distance-max"]) == 0.25
+
+
+def test_error_target_reports_the_smallest_and_largest_step(client):
+    k, j, i = (np.mgrid[0:64, 0:64, 0:64] - 31.5) / 32
+    vid = upload_array(client, (200 * np.exp(-6 * (i**2 + j**2 + k**2))).astype(np.uint8)).json()["id"]
+    tf = {"color": [[0, 1, 0.7, 0.5], [200, 1, 1, 1]], "opacity": [[0, 0], [40, 0], [120, 0.3], [200, 0.6]]}
+    cam = {"position": [31.5, -140, 50], "target": [31.5, 31.5, 31.5], "up": [0, 0, 1]}
+    r = post(client, vid, camera=cam, transfer_function=tf, error_target=1e-3, width=24, height=24)
+    assert r.status_code == 200, r.text
+    lo, hi = float(r.headers["x-sample-distance"]), float(r.headers["x-sample-distance-max"])
+    assert lo < hi <= 8.0  # per-brick steps: the transparent corners at up to a brick's length
+    assert (hi / lo) == 2 ** round(np.log2(hi / lo))  # on a ladder of powers of two
+    assert r.headers["x-render-variant"].endswith("/adaptive")
 
 
 def test_the_variant_that_ran_is_named_in_a_header(client, constant_id):

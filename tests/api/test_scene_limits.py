@@ -80,6 +80,9 @@ CASES = [
     ("quality", "best", ["quality", "still", "interactive"]),  # extensions
     ("resolution_scale", 0.1, ["resolution_scale", "greater than or equal to 0.125"]),
     ("resolution_scale", 1.5, ["resolution_scale", "less than or equal to 1"]),
+    ("error_target", 5e-5, ["error_target", "greater than or equal to 0.0001"]),
+    ("error_target", 0.7, ["error_target", "less than or equal to 0.5"]),
+    ("error_target", "tight", ["error_target", "number"]),
 ]
 
 

@@ -90,6 +90,12 @@ CASES = [  # (dotted field, value); each is tried on BASE by both models
     ("resolution_scale", 0.125),
     ("resolution_scale", 0.1),
     ("resolution_scale", 1.01),
+    ("error_target", 1e-4),
+    ("error_target", 0.5),
+    ("error_target", 9e-5),
+    ("error_target", 0.51),
+    ("error_target", 0),
+    ("error_target", float("nan")),
     # contract v2
     ("frame", 0),
     ("frame", 3),

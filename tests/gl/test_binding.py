@@ -15,6 +15,7 @@ from server.render.binding import (
     CORNERS_UNIT,
     FRAME_IMAGE_UNIT,
     PREINT_UNIT,
+    STEP_LEVELS_UNIT,
     TF_UNIT,
     VOLUME_UNIT,
     all_variants,
@@ -25,7 +26,8 @@ from server.render.plan import build_plan
 from tests.gl.helpers import scene, volume
 
 SAMPLER_UNITS = {"u_volume": VOLUME_UNIT, "u_tf": TF_UNIT, "u_pieces": PREINT_UNIT, "u_corners": CORNERS_UNIT,
-                 "u_brick_occupancy": BRICK_OCCUPANCY_UNIT, "u_brick_range": BRICK_RANGE_UNIT}
+                 "u_brick_occupancy": BRICK_OCCUPANCY_UNIT, "u_brick_range": BRICK_RANGE_UNIT,
+                 "u_step_levels": STEP_LEVELS_UNIT}
 CAM = {"position": [30, -22, 20], "target": [5.5, 4.5, 3.5], "up": [0, 0, 1], "fov_deg": 40}
 TF = {"color": [[0, 0.9, 0.4, 0.1], [200, 0.2, 0.6, 1.0]], "opacity": [[0, 0], [60, 0.05], [200, 0.6]]}
 SHARP = {"color": [[0, 1, 1, 1]], "opacity": [[0, 0], [100, 0], [100, 0.5]]}
@@ -55,6 +57,9 @@ SCENES = [
          light={"direction": [1, -2, 0.5], "shadows": True}, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
     dict(mode="isosurface", iso_value=90.0, shading={}, light={"direction": [0, 0, -1], "shadows": True},
          crop={"min": [1, 1, 1], "max": [9, 8, 6]}),
+    dict(mode="composite", error_target=1e-3),  # per-brick steps (ADAPTIVE)
+    dict(mode="composite", shading={}, transfer_function=SHARP, error_target=1e-3),
+    dict(mode="mip", error_target=1e-3, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
 ]
 
 
@@ -88,6 +93,7 @@ def test_every_uniform_and_sampler_the_program_reads_is_bound(gl, request, dtype
     assert bound.march == march and (bound.name.endswith("/compute") == (march == "compute"))
     if march == "compute":
         assert "u_frame" in uniforms and bound.uniforms["u_frame"] == FRAME_IMAGE_UNIT
+    assert ("adaptive" in bound.name.split("/")) == (sc.error_target is not None)
     frame = gl.call(lambda ctx: renderer.draw(vol, plan))
     assert frame.variant == bound.name
     renderer.schedule_release(vol.id)
@@ -106,5 +112,5 @@ def test_the_corner_texture_is_chosen_by_the_binding_when_it_fits(gl, renderer):
 
 def test_variant_names_are_unique():
     names = [variant_name(d) for d in all_variants()]
-    assert len(set(names)) == len(names) == 388  # every variant a plan can ask for (binding.all_variants)
+    assert len(set(names)) == len(names) == 514  # every variant a plan can ask for (binding.all_variants)
     assert "mip/linear" in names and "isosurface/linear/shaded/exact-values" in names
