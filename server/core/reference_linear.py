@@ -60,25 +60,31 @@ def composite_linear(color, opacity, unit_distance: float, v_enter, v_exit, leng
     for q in range(bounds.shape[1] - 1):
         f0, f1 = bounds[:, q], bounds[:, q + 1]
         ok = np.isfinite(f0) & np.isfinite(f1) & (f1 > f0)
-        if not ok.any():
-            continue
         f0, f1 = np.where(ok, f0, 0.0), np.where(ok, f1, 0.0)
+        # alpha is linear on a part: 0 at both of its ends (just inside) is 0 all along, which adds nothing
+        # (weight 0, depth 0); only the other rays are integrated (most of a spike TF's parts are empty)
+        ends = np.clip(np.stack([f0, f1], axis=1), f0[:, None] + 1e-12 * (f1 - f0)[:, None],
+                       f1[:, None] - 1e-12 * (f1 - f0)[:, None])
+        a_ends = evaluate(color, opacity, v_enter[:, None] + span[:, None] * ends)[..., 3]
+        (r,) = np.nonzero(ok & (a_ends.max(axis=1) > 0))
+        if not len(r):
+            continue
+        f0, f1, ve, sp = f0[r], f1[r], v_enter[r], span[r]
         # the part's sub-interval edges and midpoints as ray fractions (R, parts(+1))
         e = f0[:, None] + (f1 - f0)[:, None] * edges[None, :]
         m = f0[:, None] + (f1 - f0)[:, None] * k[None, :]
         # evaluate just inside the part, so the one-sided limits at a step belong to it
         eps = 1e-12 * (f1 - f0)[:, None]
         inside = np.clip(e, f0[:, None] + eps, f1[:, None] - eps)
-        a_e = evaluate(color, opacity, v_enter[:, None] + span[:, None] * inside)[..., 3]
-        c_m = evaluate(color, opacity, v_enter[:, None] + span[:, None] * m)[..., :3]
-        dl = (length * (f1 - f0))[:, None] / parts * np.ones((1, parts))
+        a_e = evaluate(color, opacity, ve[:, None] + sp[:, None] * inside)[..., 3]
+        c_m = evaluate(color, opacity, ve[:, None] + sp[:, None] * m)[..., :3]
+        dl = (length[r] * (f1 - f0))[:, None] / parts * np.ones((1, parts))
         dtau = _depth(a_e[:, :-1], a_e[:, 1:], dl, unit_distance)
-        dtau = np.where(ok[:, None], dtau, 0.0)
-        before = tau[:, None] + np.concatenate([np.zeros((n, 1)), np.cumsum(dtau[:, :-1], axis=1)], axis=1)
+        before = tau[r, None] + np.concatenate([np.zeros((len(r), 1)), np.cumsum(dtau[:, :-1], axis=1)], axis=1)
         with np.errstate(invalid="ignore"):
             weight = np.exp(-before) * -np.expm1(-dtau)
-        col += np.einsum("rk,rkc->rc", np.nan_to_num(weight), c_m)
-        tau += dtau.sum(axis=1)
+        col[r] += np.einsum("rk,rkc->rc", np.nan_to_num(weight), c_m)
+        tau[r] += dtau.sum(axis=1)
     # a ray of constant value (span 0): homogeneous material
     flat = (span == 0) & (length > 0)
     if flat.any():
