@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from server.core.error_estimate import meets_aim
+
 
 def config_label(r: dict) -> str:
     if r["mode"] != "composite":
@@ -73,17 +75,22 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
 
 
 def estimate_table(rows: list[dict]) -> str:
-    """The error estimate (`estimate_error`) beside the true error, for the rows that have one."""
-    out = ["| scene | d (voxels) | true RMSE | estimate | ratio | true max | estimate | ratio |",
-           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    """The error estimate (`estimate_error`) beside the true error, for the rows that have one: the
+    companion's step, its frame time, estimate / true and whether the contract's aim holds (within 2x, or
+    both below 1e-4), for the RMSE and the max."""
+    out = ["| scene | d (voxels) | companion d | companion ms | true RMSE | estimate | ratio | aim "
+           "| true max | estimate | ratio | aim |",
+           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | :---: | ---: | ---: | ---: | :---: |"]
     for r in rows:
         if "estimate_rmse" not in r:
             continue
-        ratio = [f"{a / b:.2f}" if b > 0 else "-" for a, b in ((r["estimate_rmse"], r["rmse"]),
-                                                                (r["estimate_max"], r["max_abs"]))]
-        cells = [r["scene"], f"{r['sample_distance_voxels']:g}", f"{r['rmse']:.2e}",
-                 f"{r['estimate_rmse']:.2e}", ratio[0], f"{r['max_abs']:.2e}",
-                 f"{r['estimate_max']:.2e}", ratio[1]]
+        cells = [r["scene"], f"{r['sample_distance_voxels']:g}"]
+        ratio = r.get("estimate_ratio")
+        cells += [f"{r['sample_distance_voxels'] / ratio:.3g}" if ratio else "-",
+                  f"{r['estimate_ms']:.0f}" if "estimate_ms" in r else "-"]
+        for est, true in ((r["estimate_rmse"], r["rmse"]), (r["estimate_max"], r["max_abs"])):
+            cells += [f"{true:.2e}", f"{est:.2e}", f"{est / true:.2f}" if true > 0 else "-",
+                      "yes" if meets_aim(est, true) else "**no**"]
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 

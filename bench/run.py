@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.scenes import MRI_PATH, BenchVolume, bench_scenes, ct_phantom, linear_u16, mri_head, scene_of
-from server.core.error_estimate import error_model, estimate
+from server.core.error_estimate import estimate
 from server.core.reference import render_reference
 from server.core.reference_linear import render_linear
 from server.core.scene import Scene
@@ -140,14 +140,15 @@ class GLBench:
 
     def error_estimate(self, volume, scene: Scene, image: np.ndarray) -> dict:
         """The service's estimate of this frame's error (`estimate_error`), as the API computes it."""
-        from server.render.estimate import companion_plan
+        from server.render.estimate import companion_plan, plan_error_model
         from server.render.plan import build_plan
 
         plan = build_plan(scene, volume, self.settings)
         other_plan, ratio = companion_plan(scene, volume, self.settings, plan)
-        other, _ = self.gl.call(lambda ctx: self.renderer.render(volume, other_plan), timeout=600)
-        got = estimate(image, other, ratio, *error_model(plan.mode, plan.shading is not None))
-        return {"estimate_rmse": got.rmse, "estimate_max": got.max}
+        other, ms = self.gl.call(lambda ctx: self.renderer.render(volume, other_plan), timeout=600)
+        got = estimate(image, other, ratio, plan_error_model(plan))
+        return {"estimate_rmse": got.rmse, "estimate_max": got.max, "estimate_ratio": ratio,
+                "estimate_ms": ms}
 
     def close(self):
         self.gl.call(lambda ctx: self.renderer.release())

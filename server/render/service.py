@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from server.config import Settings
-from server.core.error_estimate import ErrorEstimate, error_model, estimate
+from server.core.error_estimate import ErrorEstimate, estimate
 from server.core.scene import Scene
 from server.errors import RendererBusy, RendererUnavailable
-from server.render.estimate import companion_plan
+from server.render.estimate import companion_plan, plan_error_model
 from server.render.gl_thread import GLThread
 from server.render.plan import RenderPlan, build_plan
 from server.render.renderer import Frame, Renderer
@@ -123,8 +123,7 @@ class RenderService:
         other_plan, ratio = await asyncio.to_thread(companion_plan, scene, volume, self.settings, plan,
                                                     labels)
         other = await self.render(volume, other_plan, gone=gone)
-        order, smooth = error_model(plan.mode, plan.shading is not None)
-        return await asyncio.to_thread(estimate, image, other.image, ratio, order, smooth)
+        return await asyncio.to_thread(estimate, image, other.image, ratio, plan_error_model(plan))
 
     def release(self, volume_id: str) -> None:
         """Drop a volume's GPU textures (thread-safe; the store's delete hook). The release is marked at

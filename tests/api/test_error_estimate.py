@@ -12,6 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.api.schemas import Scene
 from server.config import Settings
+from server.core.error_estimate import meets_aim
 from server.core.reference import render_reference
 from server.main import create_app
 from server.volumes.model import Geometry
@@ -71,6 +72,16 @@ SPIKES = {"color": TF["color"], "opacity": [[230, 0], [240, 0.6], [250, 0], [470
     {"sample_distance": 2.0}, {"sample_distance": 1.0}, {"sample_distance": 0.7, "shading": {}},
     {"sample_distance": 0.35, "shading": {}}, {"mode": "mip", "sample_distance": 1.0},
     {"quality": "interactive"}, {"transfer_function": SPIKES, "sample_distance": 1.0},
+    # isosurfaces: silhouette pixels missed at d = 2 (and found at d / 8); at 970 the surface is a lens
+    # thinner than a voxel that d = 1 misses as much as d = 2 (a half-step companion would see nothing)
+    {"mode": "isosurface", "iso_value": 150.0, "sample_distance": 2.0, "shading": {}},
+    {"mode": "isosurface", "iso_value": 150.0, "sample_distance": 0.5, "shading": {}},
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 2.0, "shading": {}, "width": 48, "height": 40,
+     "camera": {**CAM, "fov_deg": 8}},
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 1.0, "shading": {}, "width": 48, "height": 40,
+     "camera": {**CAM, "fov_deg": 8}},
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 0.5, "shading": {}, "width": 48, "height": 40,
+     "camera": {**CAM, "fov_deg": 8}},
 ])
 def test_the_estimate_is_within_a_factor_of_two_of_the_true_error(client, blob_id, extra):
     resp = client.post(f"/volumes/{blob_id}/render", json=body(estimate_error=True, **extra))
@@ -80,10 +91,10 @@ def test_the_estimate_is_within_a_factor_of_two_of_the_true_error(client, blob_i
     exact = render_reference(blob(), Geometry(spacing=SPACING), sc, step=0.02)
     err = np.abs(img - exact)
     true_rmse, true_max = float(np.sqrt(np.mean(err**2))), float(err.max())
-    # measured: estimate / true 1.05 .. 1.34 (RMSE), 0.96 .. 1.34 (max); the contract's "or both below
-    # 1e-4" is not needed here, even for MIP's 8e-7
-    assert true_rmse / 2 <= rmse <= 2 * true_rmse, (extra, rmse, true_rmse)
-    assert true_max / 2 <= worst <= 2 * true_max, (extra, worst, true_max)
+    # measured: estimate / true 0.62 .. 1.34 (RMSE), 0.96 .. 1.34 (max), except the isosurface at 150 and
+    # d = 0.5: 6e-8 / 1.3e-6, float32 rounding both frames share (the contract's "or both below 1e-4")
+    assert meets_aim(rmse, true_rmse), (extra, rmse, true_rmse)
+    assert meets_aim(worst, true_max), (extra, worst, true_max)
 
 
 def test_a_step_whose_half_is_over_the_limit_still_gets_an_estimate(client, blob_id):
