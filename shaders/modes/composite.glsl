@@ -76,68 +76,95 @@ bool mode_begin(out RayState s, float v, vec3 p) {
     return true;
 }
 
-// -ln(1 - a) without cancellation for small a (the first dropped term of the series is a^5 / 5)
-float optical_depth(float a) {
+// -ln(1 - a) without cancellation for small a (the first dropped term of the series is a^5 / 5); nl is
+// -ln(1 - a) as the caller has it (its log is shared, see add_part)
+float optical_depth(float a, float nl) {
     if (a >= 1.0) return SIGMA_OPAQUE;
-    return a < 0.01 ? a * (1.0 + a * (0.5 + a * (1.0 / 3.0 + a * 0.25))) : -log(1.0 - a);
+    return a < 0.01 ? a * (1.0 + a * (0.5 + a * (1.0 / 3.0 + a * 0.25))) : nl;
 }
 
-float xlogx(float b) { return b > 0.0 ? b * log(b) : 0.0; }
+float xlogx(float b, float lnb) { return b > 0.0 ? b * lnb : 0.0; }
 
 // The mean of -ln(1 - alpha) for alpha linear from a0 to a1: with b = 1 - alpha,
 // 1 - (b0 ln b0 - b1 ln b1) / (b0 - b1); its series in r = (b0 - b1) / (b0 + b1) when the ends are close.
-float mean_extinction(float a0, float a1) {
-    float b0 = 1.0 - min(a0, 1.0);
-    float b1 = 1.0 - min(a1, 1.0);
+// am = (a0 + a1) / 2; l0, l1, lm: ln b0, ln b1, ln bm (bm = 1 - am), computed once per part by add_part
+// (llvmpipe runs both sides of a branch for the whole SIMD group, so each log is paid wherever it appears).
+float mean_extinction(float b0, float b1, float am, float l0, float l1, float lm) {
     float bm = 0.5 * (b0 + b1);
     if (!(bm > 0.0)) return SIGMA_OPAQUE;  // opacity 1 along the whole part: opaque at once
     float r = 0.5 * (b0 - b1) / bm;
     if (abs(r) < 0.1) {
         float r2 = r * r;
-        return optical_depth(0.5 * (a0 + a1)) + r2 * (1.0 / 6.0 + r2 * (1.0 / 20.0 + r2 * (1.0 / 42.0)));
+        return optical_depth(am, -lm) + r2 * (1.0 / 6.0 + r2 * (1.0 / 20.0 + r2 * (1.0 / 42.0)));
     }
-    return 1.0 - (xlogx(b0) - xlogx(b1)) / (b0 - b1);
+    return 1.0 - (xlogx(b0, l0) - xlogx(b1, l1)) / (b0 - b1);
 }
 
 float expm1_small(float x) {  // e^x - 1 for |x| <= 1
     return abs(x) < 1e-3 ? x * (1.0 + x * (0.5 + x * (1.0 / 6.0))) : exp(x) - 1.0;
 }
 
-// Where the emission of a part of constant extinction and depth x is centred: 1/x - 1/(e^x - 1).
-float w0(float x) {
-    if (x < 0.5) return 0.5 - x * (1.0 / 12.0 - x * x * (1.0 / 720.0 - x * x * (1.0 / 30240.0)));
-    return x > 80.0 ? 1.0 / x : 1.0 / x - 1.0 / (exp(x) - 1.0);
+// 1 - e^-x from e = e^-x, without cancellation for small x
+float one_minus(float x, float e) {
+    return x < 1e-3 ? x * (1.0 - x * (0.5 - x * (1.0 / 6.0))) : 1.0 - e;
 }
 
-// integral_0^1 t (1 - t) e^(-x t) dt
-float e12(float x) {
+// Where the emission of a part of constant extinction and depth x is centred: 1/x - 1/(e^x - 1), from
+// e = e^-x and a = 1 - e^-x (1/(e^x - 1) = e / a).
+float w0(float x, float e, float a) {
+    if (x < 0.5) return 0.5 - x * (1.0 / 12.0 - x * x * (1.0 / 720.0 - x * x * (1.0 / 30240.0)));
+    return 1.0 / x - e / a;
+}
+
+// integral_0^1 t (1 - t) e^(-x t) dt, from e = e^-x
+float e12(float x, float e) {
     if (x < 1.0) {
         return 1.0 / 6.0 - x * (1.0 / 12.0 - x * (1.0 / 40.0 - x * (1.0 / 180.0 - x * (1.0 / 1008.0
                - x * (1.0 / 6720.0 - x * (1.0 / 51840.0 - x * (1.0 / 453600.0)))))));
     }
-    return x > 1e12 ? 0.0 : (x - 2.0 + (x + 2.0) * exp(-x)) / (x * x * x);
+    return x > 1e12 ? 0.0 : (x - 2.0 + (x + 2.0) * e) / (x * x * x);
 }
 
 // preintegration.colour_weight: the emission of a part is (c0 + (c1 - c0) w) alpha, from the exact
-// depths of the part (tau, alpha = 1 - e^-tau) and of its first half (tau_half).
-float colour_weight(float tau, float tau_half, float alpha) {
+// depths of the part (tau, alpha = 1 - e^-tau, e = e^-tau) and of its first half (tau_half).
+float colour_weight(float tau, float e, float alpha, float tau_half) {
     float tau2 = tau - tau_half;
-    float q = exp(-tau_half) * one_minus_exp(tau2) / alpha;  // the share absorbed in the second half
+    float e_half = exp(-tau_half);
+    float e2 = exp(-tau2);
+    float a_half = one_minus(tau_half, e_half);
+    float a2 = one_minus(tau2, e2);
+    float q = e_half * a2 / alpha;  // the share absorbed in the second half
     if (abs(tau_half - 0.5 * tau) > 1.0) {  // very different halves: constant extinction in each
-        return 0.5 * (1.0 - q) * w0(tau_half) + q * (0.5 + 0.5 * w0(tau2));
+        return 0.5 * (1.0 - q) * w0(tau_half, e_half, a_half) + q * (0.5 + 0.5 * w0(tau2, e2, a2));
     }
     float kappa = expm1_small(0.5 * tau - tau_half);
-    return clamp(w0(tau) + 4.0 * kappa * e12(tau) / alpha, 0.5 * q, 0.5 + 0.5 * q);
+    return clamp(w0(tau, e, alpha) + 4.0 * kappa * e12(tau, e) / alpha, 0.5 * q, 0.5 + 0.5 * q);
 }
 
 // Adds a part (TF fa where the ray enters it, fb where it leaves, world length l) behind the segment's
 // parts so far: c premultiplied, a = 1 - their transmittance (kept as alpha: no 1 - tiny rounding).
+// Four logs (b at the part's ends, middle and first quarter) and four exps (e^-tau of the part, of its
+// halves, and the colour rule's correction) in all.
 void add_part(inout vec3 c, inout float a, vec4 fa, vec4 fb, float l) {
-    float tau = l * mean_extinction(fa.a, fb.a) / u_unit_distance;
+    float a0 = min(fa.a, 1.0);
+    float a1 = min(fb.a, 1.0);
+    float am = 0.5 * (a0 + a1);
+    float aq = 0.5 * (a0 + am);
+    float b0 = 1.0 - a0;
+    float b1 = 1.0 - a1;
+    float bm = 1.0 - am;
+    float bq = 1.0 - aq;
+    float l0 = log(max(b0, 1e-30));  // b = 0 (alpha 1): xlogx and the opaque tests take it, not the log
+    float l1 = log(max(b1, 1e-30));
+    float lm = log(max(bm, 1e-30));
+    float lq = log(max(bq, 1e-30));
+    float k = l / u_unit_distance;
+    float tau = k * mean_extinction(b0, b1, am, l0, l1, lm);
     if (!(tau > 0.0)) return;
-    float tau_half = 0.5 * l * mean_extinction(fa.a, 0.5 * (fa.a + fb.a)) / u_unit_distance;
-    float ap = one_minus_exp(tau);
-    vec3 cp = mix(fa.rgb, fb.rgb, colour_weight(tau, tau_half, ap)) * ap;
+    float tau_half = 0.5 * k * mean_extinction(b0, bm, aq, l0, lm, lq);
+    float e = exp(-tau);
+    float ap = one_minus(tau, e);
+    vec3 cp = mix(fa.rgb, fb.rgb, colour_weight(tau, e, ap, tau_half)) * ap;
     c += (1.0 - a) * cp;
     a += (1.0 - a) * ap;
 }
@@ -146,22 +173,19 @@ bool mode_segment(inout RayState s, float v_data, vec3 p, float len) {
     float v = v_data * u_value_norm;
     vec3 c = vec3(0.0);
     float a = 0.0;
-    if (v == s.v) {  // homogeneous along the segment
-        vec4 f = piece_at(s.q, v);
-        add_part(c, a, f, f, len);
-    } else {
-        bool up = v > s.v;
-        float dv = abs(v - s.v);
-        float x = s.v;
-        for (int guard = 0; guard < u_piece_count; ++guard) {  // the pieces from s.v's to v's
-            float end = up ? min(v, s.q.span.y) : max(v, s.q.span.x);
-            if (end != x) add_part(c, a, piece_at(s.q, x), piece_at(s.q, end), len * (abs(end - x) / dv));
-            bool last = up ? v < s.q.span.y || s.piece >= u_piece_count - 1 : v >= s.q.span.x || s.piece <= 0;
-            if (last) break;
-            x = end;
-            s.piece += up ? 1 : -1;
-            s.q = fetch_piece(s.piece);
-        }
+    // The pieces from s.v's to v's, a part in each; a segment of constant value (dv = 0) is one part of
+    // the whole length. No separate branch for that: llvmpipe would run both for the SIMD group.
+    bool up = v > s.v;
+    float dv = abs(v - s.v);
+    float x = s.v;
+    for (int guard = 0; guard < u_piece_count; ++guard) {
+        float end = up ? min(v, s.q.span.y) : max(v, s.q.span.x);
+        add_part(c, a, piece_at(s.q, x), piece_at(s.q, end), dv > 0.0 ? len * (abs(end - x) / dv) : len);
+        bool last = up ? v < s.q.span.y || s.piece >= u_piece_count - 1 : v >= s.q.span.x || s.piece <= 0;
+        if (last) break;
+        x = end;
+        s.piece += up ? 1 : -1;
+        s.q = fetch_piece(s.piece);
     }
 #if SHADING
     if (a > 0.0) {
