@@ -61,11 +61,18 @@ def composite_linear(color, opacity, unit_distance: float, v_enter, v_exit, leng
         f0, f1 = bounds[:, q], bounds[:, q + 1]
         ok = np.isfinite(f0) & np.isfinite(f1) & (f1 > f0)
         f0, f1 = np.where(ok, f0, 0.0), np.where(ok, f1, 0.0)
-        # alpha is linear on a part: 0 at both of its ends (just inside) is 0 all along, which adds nothing
-        # (weight 0, depth 0); only the other rays are integrated (most of a spike TF's parts are empty)
-        ends = np.clip(np.stack([f0, f1], axis=1), f0[:, None] + 1e-12 * (f1 - f0)[:, None],
-                       f1[:, None] - 1e-12 * (f1 - f0)[:, None])
-        a_ends = evaluate(color, opacity, v_enter[:, None] + span[:, None] * ends)[..., 3]
+        # the part lies between two consecutive TF points (the one-sided limits at a step belong to it):
+        # its values are taken strictly inside that interval, so a value that rounds onto a point (a part
+        # 1e-5 of the ray long ends there to within float64 rounding) still gets the part's own side
+        mid = v_enter + span * 0.5 * (f0 + f1)
+        j = np.searchsorted(knots, mid, side="right")
+        lo_k = np.nextafter(np.where(j > 0, knots[np.maximum(j - 1, 0)], -np.inf), np.inf)
+        hi_k = np.nextafter(np.where(j < len(knots), knots[np.minimum(j, len(knots) - 1)], np.inf), -np.inf)
+        # alpha is linear on a part: 0 at both of its ends is 0 all along, which adds nothing (weight 0,
+        # depth 0); only the other rays are integrated (most of a spike TF's parts are empty)
+        ends = np.clip(v_enter[:, None] + span[:, None] * np.stack([f0, f1], axis=1), lo_k[:, None],
+                       hi_k[:, None])
+        a_ends = evaluate(color, opacity, ends)[..., 3]
         (r,) = np.nonzero(ok & (a_ends.max(axis=1) > 0))
         if not len(r):
             continue
@@ -73,14 +80,13 @@ def composite_linear(color, opacity, unit_distance: float, v_enter, v_exit, leng
         # the part's sub-interval edges and midpoints as ray fractions (R, parts(+1))
         e = f0[:, None] + (f1 - f0)[:, None] * edges[None, :]
         m = f0[:, None] + (f1 - f0)[:, None] * k[None, :]
-        # evaluate just inside the part, so the one-sided limits at a step belong to it
-        eps = 1e-12 * (f1 - f0)[:, None]
-        inside = np.clip(e, f0[:, None] + eps, f1[:, None] - eps)
-        a_e = evaluate(color, opacity, ve[:, None] + sp[:, None] * inside)[..., 3]
+        inside = np.clip(ve[:, None] + sp[:, None] * e, lo_k[r, None], hi_k[r, None])
+        a_e = evaluate(color, opacity, inside)[..., 3]
         c_m = evaluate(color, opacity, ve[:, None] + sp[:, None] * m)[..., :3]
         dl = (length[r] * (f1 - f0))[:, None] / parts * np.ones((1, parts))
         dtau = _depth(a_e[:, :-1], a_e[:, 1:], dl, unit_distance)
-        before = tau[r, None] + np.concatenate([np.zeros((len(r), 1)), np.cumsum(dtau[:, :-1], axis=1)], axis=1)
+        before = tau[r, None] + np.concatenate([np.zeros((len(r), 1)), np.cumsum(dtau[:, :-1], axis=1)],
+                                               axis=1)
         with np.errstate(invalid="ignore"):
             weight = np.exp(-before) * -np.expm1(-dtau)
         col[r] += np.einsum("rk,rkc->rc", np.nan_to_num(weight), c_m)
