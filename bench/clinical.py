@@ -80,7 +80,11 @@ def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, di
                                  ("mri_composite", both, "segment+mask"),
                                  ("mri_composite_shaded", shown, "segment"),
                                  ("mri_composite_shaded", both, "segment+mask"),
-                                 ("mri_iso_skin", masked, "mask")):
+                                 ("mri_iso_skin", masked, "mask"),
+                                 # the same cut by a plane (z <= 30 mm) instead of the mask: what cutting
+                                 # the head open costs without labels
+                                 ("mri_iso_skin", {"clip_planes": [{"point": [0, 0, 30], "normal": [0, 0, -1]}]},
+                                  "clip-z30")):
             if base in scenes:
                 out.append((f"{base}+{tag}", "mri_ch2", scenes[base], extra))
     return out

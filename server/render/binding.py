@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from server.render.bricks import BRICK, skip_every
-from server.render.label_bricks import brick_reach, label_occupancy
+from server.render.label_bricks import brick_reach, label_masked, label_occupancy
 from server.render.plan import ADAPTIVE_MODES, RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
@@ -44,6 +44,7 @@ GRADIENT_OPACITY_UNIT = 6  # composite's G(|grad v|) table (GRADIENT_OPACITY)
 SEGMENT_INDEX_UNIT = 8  # the label volume's segment-index texture (LABELS)
 SEGMENTS_UNIT = 9  # the segments' looks (LABELS)
 STEP_LEVELS_UNIT = 10  # the per-brick step levels (ADAPTIVE: error_target)
+BRICK_MASKED_UNIT = 11  # MIP / MinIP / isosurface with LABELS: the bricks a segmentation masks whole
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
 FRAME_IMAGE_UNIT = 0  # image unit of the compute path's output (shaders/raycast.comp: binding = 0)
 
@@ -168,8 +169,8 @@ def all_variants() -> list[Defines]:
         composite = base["MODE"] == MODES["composite"]
         pre = bool(base.get("PREINTEGRATION"))
         lights = ((False, False), (True, False), (True, True)) if base["SHADING"] else ((False, False),)
-        for clip, gop, labels, (light, shadows) in itertools.product((False, True), (False, True), (False, True),
-                                                                     lights):
+        switches = itertools.product((False, True), (False, True), (False, True), lights)
+        for clip, gop, labels, (light, shadows) in switches:
             if (gop and not composite) or ((gop or labels) and pre):
                 continue
             d = with_features(base, clip, gop, labels, light, shadows)
@@ -382,9 +383,11 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
 def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: Defines,
             units: dict[int, Any]) -> dict[str, Any]:
     """The brick grids the variant marches with (empty-space skipping) and their uniforms: composite
-    reads the per-TF occupancy grid, MIP / MinIP and the isosurface the range grid."""
+    reads the per-TF occupancy grid (per TF and segments with labels), MIP / MinIP and the isosurface the
+    range grid (and with labels the grid of bricks masked whole)."""
     bricks = textures.bricks(volume)
     box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
+    masked = None
     if defines["MODE"] == MODES["composite"]:
         key, refine = plan.tf_key, None
         if plan.labels is not None:
@@ -393,8 +396,11 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
         box = bricks.occupancy_box(key)
     else:
         units[BRICK_RANGE_UNIT] = bricks.range_texture
+        if plan.labels is not None:
+            key, make = _masks_grid(plan, volume, textures, bricks)
+            units[BRICK_MASKED_UNIT], masked = bricks.masked_texture(key, make)
     if defines["MODE"] == MODES["isosurface"]:
-        box = bricks.iso_box(plan.iso_value)
+        box = bricks.iso_box(plan.iso_value, masked)
     adaptive = {}
     if defines.get("ADAPTIVE"):
         units[STEP_LEVELS_UNIT] = bricks.step_texture(plan.step_key, plan.step_levels)
@@ -405,6 +411,7 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
         adaptive = {"u_step_levels": STEP_LEVELS_UNIT, "u_chunk": chunk}
     return {
         **adaptive,
+        "u_brick_masked": BRICK_MASKED_UNIT,
         "u_visible_lo": box[0],
         "u_visible_hi": box[1],
         "u_brick_occupancy": BRICK_OCCUPANCY_UNIT,
@@ -433,3 +440,19 @@ def _segments_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bri
         return label_occupancy(tf_grid, sets, reach, lab.labels, opacity)
 
     return key, refine
+
+
+def _masks_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bricks):
+    """The key and the maker of the grid of bricks a segmentation masks whole (label_bricks.label_masked):
+    it depends on the label volume, which listed labels are masks and the index map, not on the TF."""
+    lab = plan.labels
+    opacity = lab.looks[:, 3].astype(np.float64)
+    what = repr((lab.labels, tuple(bool(a > 0) for a in opacity), lab.to_label.tobytes()))
+    key = f"masks|{lab.volume.id}:{lab.volume.frame}:{hashlib.sha256(what.encode()).hexdigest()[:24]}"
+
+    def make() -> np.ndarray:
+        sets = textures.label_sets(lab.volume)
+        reach = brick_reach(volume.dims, bricks.dims, BRICK, lab.to_label, sets)
+        return label_masked(sets, reach, lab.labels, opacity, bricks.dims[::-1])
+
+    return key, make

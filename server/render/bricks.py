@@ -178,13 +178,26 @@ class BrickSet:
             self._steps[key] = tex
         return tex
 
+    def masked_texture(self, key: str, make: Callable[[], np.ndarray]
+                       ) -> tuple[moderngl.Texture3D, np.ndarray]:
+        """A segmentation's grid of bricks that are all masked (label_bricks.label_masked), made by `make()`
+        on first use, and that grid as booleans; kept with the occupancy grids (key: what `make` uses)."""
+        entry = self._occupancy.get(key)
+        if entry is None:
+            grid = make()
+            tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")
+            entry = (tex, grid > 0)
+            self._occupancy[key] = entry
+        return entry
+
     def occupancy_box(self, key: str):
         """The box of the visible bricks of an occupancy grid made by occupancy_texture(key)."""
         return self._occupancy[key][1]
 
-    def iso_box(self, iso: float):
-        """The box of the bricks an isosurface at `iso` can cross (max + margin >= iso)."""
-        return grid_box(self.hi >= iso, self.volume_dims)
+    def iso_box(self, iso: float, masked: np.ndarray | None = None):
+        """The box of the bricks an isosurface at `iso` can cross (max + margin >= iso), leaving out the
+        bricks a segmentation masks whole (`masked`, from masked_texture)."""
+        return grid_box(self.hi >= iso if masked is None else (self.hi >= iso) & ~masked, self.volume_dims)
 
     def domain_box(self):
         return (0.0, 0.0, 0.0), tuple(float(n - 1) for n in self.volume_dims)

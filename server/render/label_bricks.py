@@ -22,7 +22,9 @@ with opacity > 0 makes it visible whatever the TF says. That needs the labels pr
 
 The result is conservative (a bounding box of a rotated brick reaches a few extra blocks) and exact in
 what it skips: a skipped brick's samples all have sigma = 0, as the march's exactness argument needs
-(common/bricks.glsl). Gradient opacity only lowers alpha and changes nothing here. Pure NumPy.
+(common/bricks.glsl). Gradient opacity only lowers alpha and changes nothing here. The other modes get the
+same grid with a TF that is visible everywhere: a brick left empty then is one whose labels are all masks
+(`label_masked`). Pure NumPy.
 """
 
 from __future__ import annotations
@@ -132,6 +134,13 @@ def brick_reach(volume_dims: tuple[int, int, int], bricks: tuple[int, int, int],
     s_lo = np.clip(np.floor(q_lo + 0.5), 0, top_sample).astype(np.int64)
     s_hi = np.clip(np.floor(q_hi + 0.5), 0, top_sample).astype(np.int64)
     return s_lo // LABEL_BRICK, s_hi // LABEL_BRICK, reads, outside
+
+
+def label_masked(sets: LabelSets, reach, listed: tuple[float, ...], opacity: np.ndarray,
+                 shape: tuple[int, int, int]) -> np.ndarray:
+    """uint8 grid `shape` (bz, by, bx): 1 where every label a point of the brick can read is a mask (its
+    samples are all outside the domain: MIP, MinIP and the isosurface skip it)."""
+    return 1 - label_occupancy(np.ones(shape, np.uint8), sets, reach, listed, opacity)
 
 
 def label_occupancy(tf_grid: np.ndarray, sets: LabelSets, reach, listed: tuple[float, ...],

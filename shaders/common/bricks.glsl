@@ -15,6 +15,11 @@
 //               refinement's neighbours stay the taken samples
 //   isosurface  the brick's max < iso value: no sample in it is at or above the level
 //   average     never (every sample counts); SKIP is off
+// With LABELS, composite's occupancy grid is the scene's (the segments' looks and masks folded in by the
+// host, server/render/label_bricks.py), and MIP / MinIP / isosurface also skip a brick whose points all
+// read masked labels (u_brick_masked): its samples are outside the domain, which those modes pass over
+// (a masked sample only moves the ray's "last sample"; the sample the march lands on is in such a brick
+// too, so the state after it is the full march's).
 // Reads RayState fields of the modes (s.m, s.need_after of modes/extremum.glsl): the coupling is stated
 // here once.
 #if MODE == MODE_AVERAGE
@@ -39,6 +44,15 @@ uniform int u_skip_every;             // samples between brick tests (host: a fr
 uniform usampler3D u_step_levels;     // R8UI: brick b is marched with the step u_step 2^level (error_target)
 uniform int u_chunk;                  // base samples per chunk: a power of two, <= one brick's length
 #endif
+#if LABELS && MODE != MODE_COMPOSITE
+uniform sampler3D u_brick_masked;     // R8, 1 where every label the brick's points can read is a mask
+
+bool brick_masked(ivec3 b) {
+    return texelFetch(u_brick_masked, b, 0).r > 0.5;
+}
+#else
+bool brick_masked(ivec3 b) { return false; }
+#endif
 
 ivec3 brick_of(vec3 p) {
     return clamp(ivec3(floor(p / u_brick_size)), ivec3(0), ivec3(u_brick_dims) - 1);
@@ -62,11 +76,11 @@ bool brick_skippable(RayState s, ivec3 b) {
 #if MODE == MODE_COMPOSITE
     return texelFetch(u_brick_occupancy, b, 0).r < 0.5;
 #elif MODE == MODE_MIP
-    return !s.need_after && texelFetch(u_brick_range, b, 0).g <= s.m;
+    return !s.need_after && (texelFetch(u_brick_range, b, 0).g <= s.m || brick_masked(b));
 #elif MODE == MODE_MINIP
-    return !s.need_after && texelFetch(u_brick_range, b, 0).r >= s.m;
+    return !s.need_after && (texelFetch(u_brick_range, b, 0).r >= s.m || brick_masked(b));
 #elif MODE == MODE_ISOSURFACE
-    return texelFetch(u_brick_range, b, 0).g + u_brick_margin < u_iso_value;
+    return texelFetch(u_brick_range, b, 0).g + u_brick_margin < u_iso_value || brick_masked(b);
 #else
     return false;
 #endif

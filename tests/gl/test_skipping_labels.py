@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import server.render.textures as textures_module
-from server.render.binding import BRICK_OCCUPANCY_UNIT, bind
+from server.render.binding import BRICK_MASKED_UNIT, BRICK_OCCUPANCY_UNIT, bind
 from server.render.plan import build_plan
 from tests.gl.helpers import scene, volume
 from tests.gl.test_skipping import OUTSIDE, assert_same, blobs, ramp_tf
@@ -64,7 +64,8 @@ CASES = {
 
 
 def frames(gl, renderer, vol, labels, sc):
-    """(skipping, full march) frames of the same plan, and the share of bricks the grid skips."""
+    """(skipping, full march) frames of the same plan, and the share of bricks the grid skips (composite:
+    its occupancy grid's empty bricks; the other modes: the bricks masked whole)."""
     plan = build_plan(sc, vol, renderer.settings, labels)
 
     def draw(p):
@@ -73,9 +74,10 @@ def frames(gl, renderer, vol, labels, sc):
 
     skipping, name = gl.call(lambda ctx: draw(plan), timeout=120)
     assert "no-skip" not in name and "labels" in name, name
-    grid = gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture)
-                   .textures[BRICK_OCCUPANCY_UNIT].read())
-    skipped = np.frombuffer(grid, np.uint8).tolist().count(0) / len(grid)
+    unit = BRICK_OCCUPANCY_UNIT if sc.mode == "composite" else BRICK_MASKED_UNIT
+    grid = np.frombuffer(gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture)
+                                 .textures[unit].read()), np.uint8)
+    skipped = float(np.mean(grid == 0 if sc.mode == "composite" else grid > 0))
     full, name = gl.call(lambda ctx: draw(replace(plan, skip_empty_space=False)), timeout=120)
     assert "no-skip" in name
     return skipping.astype(np.float64), full.astype(np.float64), skipped
@@ -93,6 +95,31 @@ def test_segments_same_pixels_with_and_without_skipping(gl, renderer, case, extr
     skipping, full, skipped = frames(gl, renderer, vol, lab, sc)
     assert_same(skipping, full, bg)
     assert skipped > 0.3, skipped  # the blobs volume is mostly empty: most bricks go
+
+
+MASK_CASES = {  # label 0 masked: everything outside the balls, and outside the label box
+    "all-but-1-and-3": segs((0, [0, 0, 0], 0), (2, [0, 0, 0], 0)),
+    "all-but-3": segs((0, [0, 0, 0], 0), (3, [1, 1, 0], 0.2), (1, [0, 0, 0], 0)),
+}
+
+
+@pytest.mark.parametrize("case", MASK_CASES)
+@pytest.mark.parametrize("mode", [{"mode": "mip"}, {"mode": "minip"}, {"mode": "isosurface", "iso_value": 20.0},
+                                  {"mode": "isosurface", "iso_value": 20.0, "shading": {}}],
+                         ids=["mip", "minip", "iso", "iso-shaded"])
+def test_masked_bricks_skip_in_mip_minip_and_isosurface_with_the_same_pixels(gl, renderer, case, mode):
+    data = blobs(np.float32)
+    if mode["mode"] == "minip":
+        data = 200.0 - data  # dark blobs in a bright volume
+    vol = volume(data)
+    lab = label_volume()
+    bg = [0.1, 0.2, 0.3]
+    tf = ramp_tf(0, 200) if mode["mode"] == "isosurface" else ramp_tf(10, 200)
+    sc = scene(width=48, height=40, camera=OUTSIDE, transfer_function=tf, background=bg, sample_distance=0.45,
+               labels=MASK_CASES[case], **mode)
+    skipping, full, masked = frames(gl, renderer, vol, lab, sc)
+    assert_same(skipping, full, bg, min_lit=10)
+    assert masked > 0.05, masked  # some bricks are masked whole: the comparison is not two full marches
 
 
 def test_a_shown_segment_in_tf_empty_space_is_drawn_and_a_mask_removes_a_blob(gl, renderer):
