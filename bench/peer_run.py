@@ -32,6 +32,7 @@ import platform
 import statistics
 import tempfile
 import time
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +107,27 @@ class HTTPVoxcast:
         self.conn.close()
 
 
+def wait_for_programs(service, timeout: float = 600.0) -> float:
+    """Wait until the service has built every shader variant (it builds the v2 ones between renders after
+    boot: their builds and CPU time must not fall into measured frames); returns the seconds waited."""
+    t = time.perf_counter()
+    while time.perf_counter() - t < timeout:
+        if "raycast programs built" in service.log_path.read_text(errors="replace"):
+            return time.perf_counter() - t
+        time.sleep(0.5)
+    raise TimeoutError(f"the service did not finish building its programs in {timeout} s")
+
+
+def march_paths() -> tuple[str, ...]:
+    """The march's shader stages this service offers (Settings.march, VOXCAST_MARCH), fragment first."""
+    from server.config import Settings
+
+    field = Settings.model_fields.get("march")
+    if field is None:
+        return ("fragment",)
+    return tuple(sorted(typing.get_args(field.annotation), key=lambda m: m != "fragment"))
+
+
 def machine() -> str:
     cpu = platform.processor() or "?"
     try:
@@ -171,14 +193,22 @@ def run_peer(args) -> int:
     load_start = load()
     t_start = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="voxcast-peer-"))
-    service = Service(tmp / "data", env={"VOXCAST_DEMO_VOLUME": "false"}).start(timeout=600)
-    vox = HTTPVoxcast(service)
+    # one service per march path (the compute path's frames are extra rows, "compute_still")
+    paths = march_paths() if args.compute else ("fragment",)
+    services = {m: Service(tmp / m / "data", env={"VOXCAST_DEMO_VOLUME": "false", "VOXCAST_MARCH": m})
+                for m in paths}
     results: list[dict] = []
     try:
-        ids = {name: vox.upload(b) for name, b in vols.items()}
+        for svc in services.values():
+            svc.start(timeout=600)
+        waited = {m: wait_for_programs(svc) for m, svc in services.items()}
+        voxes = {m: HTTPVoxcast(svc) for m, svc in services.items()}
+        service = services["fragment"]
+        ids = {m: {name: v.upload(b) for name, b in vols.items()} for m, v in voxes.items()}
         meta = {"machine": machine(), "vtk": version, "sizes": sizes, "repeats": args.repeats,
                 "rounds": args.rounds, "ref_voxel_fraction": args.ref_voxel_fraction,
                 "distances_voxels": distances, "through": "HTTP, format npy (bench/peer_run.py)",
+                "march_paths": list(paths), "programs_built_s": waited,
                 "volumes": {k: list(v.data.shape[::-1]) for k, v in vols.items()}, "load_start": load_start}
         print(f"machine: {meta['machine']}; VTK {version}; sizes {sizes}; {args.rounds} rounds x "
               f"{args.repeats} warm frames; load {load_start}", flush=True)
@@ -187,16 +217,20 @@ def run_peer(args) -> int:
             try:
                 for bs in scenes:
                     results.append(run_scene(args, bs, size, vols[bs.volume], volumes[bs.volume],
-                                             ids[bs.volume], vox, peers, distances))
+                                             {m: i[bs.volume] for m, i in ids.items()}, voxes, peers,
+                                             distances))
             finally:
                 for p in peers.values():
                     p.close()
         meta["voxcast_gl"] = service_gl(service)
-        vox.close()
-        cost = request_cost(50, sizes=(8,), distances=(8.0,), service=service, volume_id=ids.get("mri_ch2"))
+        for v in voxes.values():
+            v.close()
+        cost = request_cost(50, sizes=(8,), distances=(8.0,), service=service,
+                            volume_id=ids["fragment"].get("mri_ch2"))
         meta["fixed_cost"] = fixed_cost(cost)
     finally:
-        service.stop()
+        for svc in services.values():
+            svc.stop()
     meta["march_rates"] = march_rates()
     meta["load_end"] = load()
     meta["seconds"] = time.perf_counter() - t_start
@@ -217,8 +251,8 @@ def service_gl(service) -> str:
     return str(info.get("gl", info).get("gl_renderer", "?")) if isinstance(info.get("gl", info), dict) else "?"
 
 
-def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_id: str, vox: HTTPVoxcast,
-              peers: dict[str, VTKPeer], distances: list[float]) -> dict:
+def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_ids: dict[str, str],
+              voxes: dict[str, HTTPVoxcast], peers: dict[str, VTKPeer], distances: list[float]) -> dict:
     h = min(vol.geometry.spacing)
     base = {**bs.scene, "width": size, "height": size, "samples_per_pixel": 1, "format": "npy"}
     t = time.perf_counter()
@@ -226,14 +260,17 @@ def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_id: str, vox: 
     entry = {"scene": bs.name, "size": size, "reference_seconds": time.perf_counter() - t, "points": {}}
     print(f"{bs.name} {size}x{size}: reference in {entry['reference_seconds']:.0f} s (load {load()})",
           flush=True)
-    vox_points = [(label, desc, json.dumps({**base, **fields}).encode())
+    vox_points = [("fragment", label, desc, json.dumps({**base, **fields}).encode())
                   for label, desc, fields in voxcast_settings(distances, h)]
+    vox_points += [(m, f"{m}_still", {"d_voxels": dv}, json.dumps({**base, "sample_distance": dv * h}).encode())
+                   for m in voxes if m != "fragment" for dv in distances]
     vtk_points = [(isd, dv) for isd in VTK_IMAGE_SAMPLE for dv in distances]
     acc: dict[str, list[dict]] = {}
     for r in range(args.rounds):
         # A B A B: every peer once per round, in the same order, so slow drifts of the machine's load
         # touch all of them alike
-        for i, (label, desc, body) in enumerate(vox_points):
+        for m, label, desc, body in vox_points:
+            vox, volume_id = voxes[m], volume_ids[m]
             vox.frame(volume_id, body)  # warm-up: this setting's first frame
             frames = [vox.frame(volume_id, body) for _ in range(args.repeats)]
             if r == 0:
@@ -296,7 +333,9 @@ def goal(pts: dict, key: str = "ms") -> dict | None:
     cpu_level = LEVEL_ABOVE_FLOOR * min(e for e, _ in cpu)
     v, c = time_at_error(vox, level), time_at_error(cpu, cpu_level)
     still = time_at_error(curve(pts, ["voxcast_still"], key), level)
-    return {"level": level, "voxcast": v, "voxcast_still": still, "vtk_cpu_level": cpu_level, "vtk_cpu": c,
+    compute = time_at_error(curve(pts, ["compute_still"], key), level) if "compute_still" in pts else None
+    return {"level": level, "voxcast": v, "voxcast_still": still, "compute_still": compute,
+            "vtk_cpu_level": cpu_level, "vtk_cpu": c,
             "vtk_gpu": time_at_error(gpu, level),
             "ratio": v / c if v and c else None, "met": bool(v and c and v / c <= GOAL_RATIO)}
 
@@ -363,9 +402,9 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
     out.append("Goal (issue #20): at VTK GPU's error, voxcast's time / VTK CPU's time for its best frame "
                f"<= {GOAL_RATIO} (wall ms through HTTP; CPU ms in brackets)")
     out.append("")
-    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) | VTK CPU ms (its RMSE) | voxcast / "
-               "VTK CPU | met |")
-    out.append("| --- | --- | --- | --- | --- | --- | --- |")
+    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) | compute path still ms | VTK CPU ms "
+               "(its RMSE) | voxcast / VTK CPU | met |")
+    out.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results:
         g, gc = r.get("goal"), r.get("goal_cpu")
         if not g:
@@ -373,7 +412,8 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
         ratio = "-" if g["ratio"] is None else f"{g['ratio']:.2f}"
         ratio_cpu = "-" if not gc or gc["ratio"] is None else f"{gc['ratio']:.2f}"
         out.append(f"| {r['scene']} | {r['size']} | {g['level']:.2e} | {ms(g['voxcast'])} ({ms(g['voxcast_still'])}) "
-                   f"[{ms(gc['voxcast'])}] | {ms(g['vtk_cpu'])} ({g['vtk_cpu_level'] / LEVEL_ABOVE_FLOOR:.2e}) "
+                   f"[{ms(gc['voxcast'])}] | {'-' if g['compute_still'] is None else ms(g['compute_still'])} | "
+                   f"{ms(g['vtk_cpu'])} ({g['vtk_cpu_level'] / LEVEL_ABOVE_FLOOR:.2e}) "
                    f"[{ms(gc['vtk_cpu'])}] | {ratio} [{ratio_cpu}] | {'yes' if g['met'] else 'no'} |")
     for pairs, unit in (("pairs", "ms"), ("pairs_cpu", "cpu-ms")):
         out.append("")

@@ -78,6 +78,9 @@ def parse(argv):
     p.add_argument("--rounds", type=int, default=3,
                    help="--peer: rounds, the peers interleaved in each; a point's time is the median of its "
                         "rounds' medians of --repeats warm frames")
+    p.add_argument("--compute", action="store_true",
+                   help="--peer: also the compute-shader march (VOXCAST_MARCH=compute), still frames, as "
+                        "extra rows (a second service)")
     p.add_argument("--previous", type=Path, default=None,
                    help="--peer: an earlier peer.json to compare voxcast's times with (default "
                         "docs/performance-peer.json)")

@@ -82,7 +82,7 @@
 #include "common/bricks.glsl"
 
 float next_t(float t0, int k, int n, float t1) {
-    return k == n ? t1 : t0 + float(k) * u_step;
+    return min(t0 + float(k) * u_step, t1);  // k = n: t1 (n = ceil((t1 - t0) / u_step)); one min, no select
 }
 
 // Jitter (composite; u_jitter = 0 turns it off): the sample grid of a ray starts jitter * u_step before

@@ -2,6 +2,7 @@
 // closed box [0, n-1]; "world" = the contract's world frame. Ray parameters t are WORLD lengths.
 uniform sampler3D u_volume;      // the volume at its native precision, GL_LINEAR, clamp to edge
 uniform vec3 u_dims;             // (nx, ny, nz)
+uniform vec3 u_inv_dims;         // 1 / u_dims: a product per sample instead of a division
 uniform vec2 u_value_affine;     // data value = texel * x + y (undoes normalisation, and int bias)
 uniform vec2 u_value_bounds;     // (min, max) of the data: lets MIP / MinIP stop early
 uniform float u_value_norm;      // 1 / max|v| (1 for all-zero data): keeps sums of values finite

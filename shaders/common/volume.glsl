@@ -17,7 +17,7 @@
 float to_data(float texel) { return texel * u_value_affine.x + u_value_affine.y; }
 
 float value_linear(vec3 p) {
-    return to_data(texture(u_volume, (p + 0.5) / u_dims).r);
+    return to_data(texture(u_volume, (p + 0.5) * u_inv_dims).r);
 }
 
 float value_nearest(vec3 p) {
