@@ -68,6 +68,12 @@ def parse(argv):
     p.add_argument("--fps", action="store_true",
                    help="warm frames per second of every scene, still and interactive, at --size (default "
                         "1024) with the CT phantom at --ct-size (the GPU-host check; bench/fps.py)")
+    p.add_argument("--march", default="fragment", metavar="fragment,compute",
+                   help="--fps: the ray march's shader stages to time, comma-separated, interleaved in one "
+                        "run (VOXCAST_MARCH; default fragment)")
+    p.add_argument("--ct-depth", type=int, default=None,
+                   help="--fps: the CT phantom's depth in slices (default 0.75 x --ct-size; 512 with "
+                        "--ct-size 512 makes a 512^3 volume)")
     p.add_argument("--ct-size", type=int, default=None,
                    help="--peer / --fps: the CT phantom's width (n x n x 0.75 n voxels; default 256 for "
                         "--peer, 512 for --fps)")
@@ -87,13 +93,14 @@ def parse(argv):
     return p.parse_args(argv)
 
 
-def load_bench(ct_size: int, mri: Path, names: str = "", spikes: bool = False):
-    """The benchmark's volumes and scenes: the CT phantom of width ct_size, the MRI when `mri` exists, with
+def load_bench(ct_size: int, mri: Path, names: str = "", spikes: bool = False, ct_depth: int | None = None):
+    """The benchmark's volumes and scenes: the CT phantom of width ct_size (and ct_depth slices, default
+    0.75 ct_size), the MRI when `mri` exists, with
     `spikes` the linear uint16 field of the spike TF, and the scenes on them (only the comma-separated
     `names`, when given). Returns (BenchVolume by name, the scenes, the service's Volume by name)."""
     from server.volumes.model import Volume
 
-    vols: dict[str, BenchVolume] = {"ct_phantom": ct_phantom(ct_size)}
+    vols: dict[str, BenchVolume] = {"ct_phantom": ct_phantom(ct_size, ct_depth)}
     if spikes:
         vols["linear_u16"] = linear_u16()
     if mri.exists():
@@ -108,9 +115,10 @@ def load_bench(ct_size: int, mri: Path, names: str = "", spikes: bool = False):
 
 
 class GLBench:
-    """The GL renderer on its own thread, as the service runs it."""
+    """The GL renderer on its own thread, as the service runs it: one renderer per march (shader stage,
+    VOXCAST_MARCH) on the same context, each compiling its programs at start-up; `renderer` is the first."""
 
-    def __init__(self):
+    def __init__(self, marches: tuple[str, ...] = ("fragment",)):
         import tempfile
 
         from server.config import Settings
@@ -120,8 +128,26 @@ class GLBench:
         self.settings = Settings(data_dir=Path(tempfile.mkdtemp(prefix="voxcast-bench-")), demo_volume=False)
         self.gl = GLThread(queue_size=4, device_index=self.settings.gl_device)
         self.gl.start()
-        self.renderer = self.gl.call(lambda ctx: Renderer(ctx, self.settings), timeout=300)
+        self.renderers = {m: self.gl.call(lambda ctx, m=m: Renderer(ctx, self.settings.model_copy(
+            update={"march": m})), timeout=300) for m in marches}
+        self.renderer = self.renderers[marches[0]]
         self.device = self.gl.call(lambda ctx: ctx.info.get("GL_RENDERER", "?"))
+
+    def interleaved(self, volume, plan, marches,
+                    repeats: int) -> dict[str, tuple[float, list[float], list[float]]]:
+        """Per march: (the first frame's ms, the `repeats` warm frames' ms, their process CPU ms), the
+        marches' frames taken in turn (A B A B ...) after each one's first frame."""
+        def frame(m: str) -> tuple[float, float]:
+            r, c = self.renderers[m], time.process_time()
+            _, ms = self.gl.call(lambda ctx: r.render(volume, plan), timeout=600)
+            return ms, (time.process_time() - c) * 1e3
+
+        first = {m: frame(m)[0] for m in marches}
+        warm: dict[str, list[tuple[float, float]]] = {m: [] for m in marches}
+        for _ in range(repeats):
+            for m in marches:
+                warm[m].append(frame(m))
+        return {m: (first[m], [w for w, _ in warm[m]], [c for _, c in warm[m]]) for m in marches}
 
     def render(self, volume, scene: Scene, repeats: int) -> tuple[np.ndarray, list[float], float]:
         from server.render.plan import build_plan
@@ -154,7 +180,8 @@ class GLBench:
                 "estimate_ms": ms}
 
     def close(self):
-        self.gl.call(lambda ctx: self.renderer.release())
+        for r in self.renderers.values():
+            self.gl.call(lambda ctx, r=r: r.release())
         self.gl.stop()
 
 

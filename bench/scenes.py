@@ -43,12 +43,15 @@ class BenchScene:
     scene: dict  # a Scene body without width/height/sample_distance/samples_per_pixel
 
 
-def ct_phantom(n: int = 96) -> BenchVolume:
-    """A CT-like head in Hounsfield units (int16): air, scalp, bone shell, brain, ventricles, calcifications.
+def ct_phantom(n: int = 96, nz: int | None = None) -> BenchVolume:
+    """A CT-like head in Hounsfield units (int16): air, scalp, bone shell, brain, ventricles, calcifications;
+    n x n x nz samples (nz default 0.75 n, spacing 1 x 1 x 1.5; another nz keeps the head's extent: the
+    slice spacing becomes 1.5 * 0.75 n / nz).
 
     Edges are smooth over ~1 voxel (a logistic profile), as a scanner's point spread makes them.
     """
-    nz = int(n * 0.75)
+    default_nz = int(n * 0.75)
+    nz = nz or default_nz
     z, y, x = np.meshgrid(np.linspace(-1, 1, nz), np.linspace(-1, 1, n), np.linspace(-1, 1, n), indexing="ij")
     r = np.sqrt((x / 0.85) ** 2 + (y / 0.95) ** 2 + (z / 0.9) ** 2)
     edge = 1.5 / n  # ~1 voxel in these units
@@ -66,7 +69,8 @@ def ct_phantom(n: int = 96) -> BenchVolume:
     for cx, cy, cz in ((0.3, -0.2, 0.2), (-0.25, 0.35, -0.1), (0.05, 0.1, 0.45)):
         d = np.sqrt((x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2)
         hu += 700.0 * inside(d, 0.05)  # calcifications
-    return BenchVolume("ct_phantom", np.round(hu).astype(np.int16), Geometry(spacing=(1.0, 1.0, 1.5)))
+    dz = 1.5 if nz == default_nz else 1.5 * default_nz / nz
+    return BenchVolume("ct_phantom", np.round(hu).astype(np.int16), Geometry(spacing=(1.0, 1.0, dz)))
 
 
 def mri_head(path: Path | None = None) -> BenchVolume:

@@ -20,7 +20,7 @@ die() { say "error: $*"; exit 64; }
 # Every setting the server reads (server/config.py Settings, prefix VOXCAST_) plus VOXCAST_LOG_LEVEL, which
 # only this script reads. tests/unit/test_docker.py keeps this list equal to Settings' fields.
 KNOWN="HOST PORT DATA_DIR MAX_VOLUME_BYTES MAX_UPLOAD_BYTES DEMO_VOLUME MAX_IMAGE_PIXELS MAX_SAMPLES_PER_RAY \
-MAX_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE TOKEN CORS_ORIGINS LOG_LEVEL \
+MAX_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE MARCH TOKEN CORS_ORIGINS LOG_LEVEL \
 STORE_URL S3_ENDPOINT_URL CACHE_BYTES CACHE_TTL_S REPLICA_NAME"
 
 # Empty means unset, for every VOXCAST_* variable.
@@ -92,6 +92,13 @@ fi
 
 if [ -n "${VOXCAST_GL_DEVICE-}" ] && ! is_uint "$VOXCAST_GL_DEVICE"; then
   die "VOXCAST_GL_DEVICE='$VOXCAST_GL_DEVICE' must be an EGL device index (0, 1, ...); leave it unset for the first"
+fi
+
+if [ -n "${VOXCAST_MARCH-}" ]; then
+  case "$VOXCAST_MARCH" in
+    fragment | compute) ;;
+    *) die "VOXCAST_MARCH='$VOXCAST_MARCH' must be fragment or compute (the ray march's shader stage)" ;;
+  esac
 fi
 
 if [ -n "${VOXCAST_CORS_ORIGINS-}" ]; then

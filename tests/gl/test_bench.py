@@ -28,6 +28,25 @@ def test_fps_reports_every_ct_scene_in_both_qualities(tmp_path):
         assert inter["sample_distance"] == pytest.approx(2 * still["sample_distance"])
 
 
+def test_fps_times_both_marches_interleaved_and_a_cube_phantom(tmp_path):
+    rc = main(["--fps", "--size", "20", "--ct-size", "16", "--ct-depth", "16", "--repeats", "3",
+               "--march", "fragment,compute", "--scenes", "ct_composite_shaded,ct_mip",
+               "--out", str(tmp_path), "--mri", str(tmp_path / "no-mri.nii.gz")])
+    assert rc == 0
+    out = json.loads((tmp_path / "fps.json").read_text())
+    meta = out["meta"]
+    assert meta["volumes"] == {"ct_phantom": [16, 16, 16]} and meta["marches"] == ["fragment", "compute"]
+    assert meta["gl_version"] and set(meta["goal"]) == {"fragment", "compute"}
+    assert not any(g["met"] for g in meta["goal"].values())  # a goal at 1024x1024 is not judged at 20x20
+    rows = {(r["scene"], r["quality"], r["march"]): r for r in out["rows"]}
+    assert set(rows) == {(s, q, m) for s in ("ct_composite_shaded", "ct_mip")
+                         for q in ("still", "interactive") for m in ("fragment", "compute")}
+    for r in rows.values():
+        assert len(r["warm_ms"]) == len(r["cpu_ms"]) == 3 and r["median_cpu_ms"] > 0
+    with pytest.raises(SystemExit, match="--march: vulkan is not one of fragment, compute"):
+        main(["--fps", "--size", "8", "--ct-size", "16", "--march", "vulkan", "--out", str(tmp_path)])
+
+
 def test_pareto_and_time_at_error():
     pts = [(1e-2, 10.0), (5e-3, 40.0), (2e-3, 100.0), (6e-3, 50.0)]  # (6e-3, 50) is beaten by (5e-3, 40)
     assert pareto(pts) == [(2e-3, 100.0), (5e-3, 40.0), (1e-2, 10.0)]

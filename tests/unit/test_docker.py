@@ -306,6 +306,7 @@ def test_entrypoint_treats_empty_as_unset_and_keeps_valid_settings(entrypoint):
         VOXCAST_DEMO_VOLUME="FALSE",
         VOXCAST_CORS_ORIGINS='["https://a.example"]',
         VOXCAST_RENDER_QUEUE_SIZE="4",
+        VOXCAST_MARCH="compute",
         VOXCAST_GL_DEVICE_X="1",
     )
     assert served(ok)[3:5] == ["--port", "8000"]
@@ -332,6 +333,7 @@ def test_entrypoint_treats_empty_as_unset_and_keeps_valid_settings(entrypoint):
         ("VOXCAST_MAX_SAMPLES_PER_FRAME", "0e5"),
         ("VOXCAST_DEMO_VOLUME", "maybe"),
         ("VOXCAST_GL_DEVICE", "gpu0"),
+        ("VOXCAST_MARCH", "vulkan"),
         ("VOXCAST_CORS_ORIGINS", "https://a"),
         ("VOXCAST_CORS_ORIGINS", '{"a": 1}'),
     ],
