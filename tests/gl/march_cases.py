@@ -1,10 +1,12 @@
-"""Scenes that together build every program variant of the ray march, for tests that compare two ways of
-running the same march (the fragment and the compute path, tests/gl/test_march_paths.py).
+"""Scenes that together build every start-up program variant of the ray march and every v2 switch, for
+tests that compare two ways of running the same march (the fragment and the compute path,
+tests/gl/test_march_paths.py).
 
 Every mode, composite's three models, both interpolations, shaded and not, pre-integrated or not, 8-bit
 data (exact values, the corner texture) and float data, then the v2 switches (clip, labels with colours
-and masks, gradient opacity, a directional light, shadows), several rays per pixel, jitter, and interactive
-frames at a reduced resolution scale (the upscale pass). Small frames: the point is coverage, not pixels.
+and masks, gradient opacity, a directional light, shadows, error_target's per-brick steps), several rays
+per pixel, jitter, and interactive frames at a reduced resolution scale (the upscale pass). Small frames:
+the point is coverage, not pixels.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ class MarchCase:
     volume: str  # "f32" | "u8": the blob at that precision
     scene: Scene
     labels: bool = False  # draw with label_volume()
+    step_level: int | None = None  # ADAPTIVE: every brick's step level forced to this (coarser steps)
 
 
 def volumes() -> dict[str, Volume]:
@@ -62,47 +65,58 @@ def cases() -> list[MarchCase]:
     models = ("emission_absorption", "emission", "absorption")
     for dtype, model, interp, shaded, pre in itertools.product(
             ("f32", "u8"), models, ("linear", "nearest"), (False, True), (False, True)):
-        out.append(MarchCase(f"composite-{dtype}-{model}-{interp}-{'shaded' if shaded else 'flat'}"
-                             f"{'-preint' if pre else ''}", dtype,
-                             _base(dtype, volume_model=model, interpolation=interp, shading={} if shaded else None,
-                                   preintegration=pre)))
+        look = ("shaded" if shaded else "flat") + ("-preint" if pre else "")
+        out.append(MarchCase(f"composite-{dtype}-{model}-{interp}-{look}", dtype,
+                             _base(dtype, volume_model=model, interpolation=interp,
+                                   shading={} if shaded else None, preintegration=pre)))
     for dtype, interp, shaded in itertools.product(("f32", "u8"), ("linear", "nearest"), (False, True)):
+        level = 400 * (1 if dtype == "f32" else U8)
         out.append(MarchCase(f"isosurface-{dtype}-{interp}-{'shaded' if shaded else 'flat'}", dtype,
-                             _base(dtype, mode="isosurface", camera=NEAR_CAM, iso_value=400 * (1 if dtype == "f32" else U8),
+                             _base(dtype, mode="isosurface", camera=NEAR_CAM, iso_value=level,
                                    interpolation=interp, shading={} if shaded else None)))
+    opaque = _tf("f32", OPAQUE)
     for mode, interp in itertools.product(("mip", "minip", "average"), ("linear", "nearest")):
-        out.append(MarchCase(f"{mode}-f32-{interp}", "f32", _base("f32", mode=mode, interpolation=interp,
-                                                                  transfer_function=_tf("f32", OPAQUE))))
+        out.append(MarchCase(f"{mode}-f32-{interp}", "f32",
+                             _base("f32", mode=mode, interpolation=interp, transfer_function=opaque)))
     planes = [{"point": [9.5, 14.25, 7.6], "normal": [0.3, 1.0, 0.2]}]
     crop = {"min": [2, 3, 1], "max": [17, 16, 18]}
+    shadow = {"direction": [-1, 0.2, -0.3], "shadows": True}
+    f32, u8 = (lambda **kw: _base("f32", **kw)), (lambda **kw: _base("u8", **kw))
     out += [
-        MarchCase("clip-composite-shaded", "f32", _base("f32", shading={}, crop=crop, clip_planes=planes)),
-        MarchCase("clip-mip", "f32", _base("f32", mode="mip", clip_planes=planes, transfer_function=_tf("f32", OPAQUE))),
-        MarchCase("clip-isosurface", "f32", _base("f32", mode="isosurface", camera=NEAR_CAM, iso_value=400,
-                                                  shading={}, crop=crop)),
-        MarchCase("labels-composite", "f32", _base("f32", shading={}, labels=segs((1, [1, 0, 0], 0.5),
-                                                                                 (2, [0, 1, 0], 0.2))), True),
-        MarchCase("labels-mask-mip", "f32", _base("f32", mode="mip", labels=segs((1, [0, 0, 0], 0)),
-                                                  transfer_function=_tf("f32", OPAQUE)), True),
-        MarchCase("gradient-opacity", "f32", _base("f32", shading={}, gradient_opacity=[[0, 0], [150, 0.2], [400, 1]])),
-        MarchCase("gradient-opacity-preint", "u8", _base("u8", gradient_opacity=[[0, 0], [40, 1]],
-                                                         preintegration=True)),
-        MarchCase("light", "f32", _base("f32", shading={}, light={"direction": [1, 2, -0.5]})),
-        MarchCase("light-shadows", "f32", _base("f32", shading={}, light={"direction": [-1, 0.2, -0.3],
-                                                                          "shadows": True})),
-        MarchCase("light-shadows-isosurface", "u8", _base("u8", mode="isosurface", camera=NEAR_CAM,
-                                                          iso_value=100, shading={},
-                                                          light={"direction": [0, 0, -1], "shadows": True})),
-        MarchCase("spp4-jitter", "f32", _base("f32", shading={}, samples_per_pixel=4, jitter=True)),
-        MarchCase("jitter-preint", "u8", _base("u8", preintegration=True, jitter=True)),
-        MarchCase("spp9-mip", "f32", _base("f32", mode="mip", samples_per_pixel=9, transfer_function=_tf("f32", OPAQUE))),
-        MarchCase("interactive", "f32", _base("f32", width=51, height=40, shading={}, quality="interactive",
-                                              sample_distance=None)),
-        MarchCase("interactive-scale", "u8", _base("u8", width=45, height=33, quality="interactive",
-                                                   resolution_scale=0.3, sample_distance=None)),
-        MarchCase("odd-size", "f32", _base("f32", width=13, height=7, shading={})),  # not a work-group multiple
+        MarchCase("clip-composite-shaded", "f32", f32(shading={}, crop=crop, clip_planes=planes)),
+        MarchCase("clip-mip", "f32", f32(mode="mip", clip_planes=planes, transfer_function=opaque)),
+        MarchCase("clip-isosurface", "f32", f32(mode="isosurface", camera=NEAR_CAM, iso_value=400, shading={},
+                                                crop=crop)),
+        MarchCase("labels-composite", "f32",
+                  f32(shading={}, labels=segs((1, [1, 0, 0], 0.5), (2, [0, 1, 0], 0.2))), True),
+        MarchCase("labels-mask-mip", "f32",
+                  f32(mode="mip", labels=segs((1, [0, 0, 0], 0)), transfer_function=opaque), True),
+        MarchCase("gradient-opacity", "f32",
+                  f32(shading={}, gradient_opacity=[[0, 0], [150, 0.2], [400, 1]])),
+        MarchCase("gradient-opacity-preint", "u8",
+                  u8(gradient_opacity=[[0, 0], [40, 1]], preintegration=True)),
+        MarchCase("light", "f32", f32(shading={}, light={"direction": [1, 2, -0.5]})),
+        MarchCase("light-shadows", "f32", f32(shading={}, light=shadow)),
+        MarchCase("light-shadows-isosurface", "u8",
+                  u8(mode="isosurface", camera=NEAR_CAM, iso_value=100, shading={},
+                     light={"direction": [0, 0, -1], "shadows": True})),
+        MarchCase("spp4-jitter", "f32", f32(shading={}, samples_per_pixel=4, jitter=True)),
+        MarchCase("jitter-preint", "u8", u8(preintegration=True, jitter=True)),
+        MarchCase("spp9-mip", "f32", f32(mode="mip", samples_per_pixel=9, transfer_function=opaque)),
+        MarchCase("interactive", "f32",
+                  f32(width=51, height=40, shading={}, quality="interactive", sample_distance=None)),
+        MarchCase("interactive-scale", "u8",
+                  u8(width=45, height=33, quality="interactive", resolution_scale=0.3, sample_distance=None)),
+        MarchCase("odd-size", "f32", f32(width=13, height=7, shading={})),  # not a work-group multiple
+        MarchCase("adaptive", "f32", f32(shading={}, sample_distance=None, error_target=1e-3)),
+        MarchCase("adaptive-levels", "u8", u8(sample_distance=None, error_target=1e-3, jitter=True),
+                  step_level=1),
+        MarchCase("adaptive-mip-levels", "f32",
+                  f32(mode="mip", sample_distance=None, error_target=1e-3, transfer_function=opaque),
+                  step_level=2),
     ]
     return out
+
 
 # A GPU budget that holds both blobs, their brick grids and the label volume but not a corner texture
 # (4x the volume's bytes): the renderer then runs the 8-fetch gradient twins of the corner variants.

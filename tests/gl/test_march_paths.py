@@ -12,6 +12,8 @@ the v2 switches; the test first checks that they do.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -28,9 +30,9 @@ TOL = 1e-6  # max |compute - fragment| over every channel of every pixel
 def no_corner_renderers(gl, gl_settings):
     """A fragment and a compute renderer whose GPU budget holds no corner texture."""
     small = gl_settings.model_copy(update={"gpu_budget_bytes": march_cases.NO_CORNERS_BUDGET})
+    compute = small.model_copy(update={"march": "compute"})
     pair = gl.call(lambda ctx: (Renderer(ctx, small, compile_all=False),
-                                Renderer(ctx, small.model_copy(update={"march": "compute"}), compile_all=False)),
-                   timeout=120)
+                                Renderer(ctx, compute, compile_all=False)), timeout=120)
     yield pair
     gl.call(lambda ctx: (pair[0].release(), pair[1].release()))
 
@@ -38,6 +40,9 @@ def no_corner_renderers(gl, gl_settings):
 def draw_both(gl, fragment, compute, case, vols, labels):
     vol = vols[case.volume]
     plan = build_plan(case.scene, vol, fragment.settings, labels if case.labels else None)
+    if case.step_level is not None:  # coarser steps in every brick, so the adaptive march really varies
+        plan = dataclasses.replace(plan, step_levels=np.full_like(plan.step_levels, case.step_level),
+                                   step_key=f"level-{case.step_level}")
     a = gl.call(lambda ctx: fragment.draw(vol, plan), timeout=120)
     b = gl.call(lambda ctx: compute.draw(vol, plan), timeout=120)
     return plan, a, b
@@ -54,7 +59,8 @@ def test_compute_and_fragment_paths_give_the_same_frames(gl, renderer, compute_r
         assert b.variant == a.variant + "/compute", (case.name, a.variant, b.variant)
         assert a.image.shape == b.image.shape == (case.scene.height, case.scene.width, 4)
         # the case draws something: not a frame of background (that would compare nothing)
-        assert np.abs(a.image - [*case.scene.background, 0.0]).max() > 0.05, f"{case.name}: the frame is empty"
+        background = [*case.scene.background, 0.0]
+        assert np.abs(a.image - background).max() > 0.05, f"{case.name}: the frame is empty"
         err = float(np.abs(a.image.astype(np.float64) - b.image).max())
         if not err <= TOL:
             worst = np.unravel_index(np.argmax(np.abs(a.image - b.image)), a.image.shape)
@@ -72,7 +78,8 @@ def test_compute_and_fragment_paths_give_the_same_frames(gl, renderer, compute_r
     else:
         must = {variant_name(d) for d in boot_variants() if "GRADIENT_CORNERS" not in d}
     assert must <= drawn, f"variants no case drew: {sorted(must - drawn)}"
-    for switch in ("clip", "labels", "gradient-opacity", "light", "shadows", "preintegrated", "exact-values"):
+    for switch in ("clip", "labels", "gradient-opacity", "light", "shadows", "preintegrated", "exact-values",
+                   "adaptive"):
         assert any(switch in name.split("/") for name in drawn), switch
 
 
