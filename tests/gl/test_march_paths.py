@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from server.render.binding import boot_variants, variant_name
+from server.render.binding import all_variants, boot_variants, variant_name
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
 from tests.gl import march_cases
@@ -101,3 +101,19 @@ def test_compute_frames_of_every_size_cover_the_frame_exactly(gl, renderer, comp
         renderer.schedule_release(vol.id)
         compute_renderer.schedule_release(vol.id)
     gl.call(lambda ctx: (renderer.release_pending(), compute_renderer.release_pending()))
+
+
+def test_every_variant_a_plan_can_ask_for_compiles_as_a_compute_shader(gl, gl_settings):
+    """All of binding.all_variants (the v2 combinations too, which a compute service builds after boot):
+    the march holds nothing a compute stage refuses (a fragment built-in, a GLSL 3.30-only construct)."""
+    settings = gl_settings.model_copy(update={"march": "compute"})
+
+    def build(ctx):
+        r = Renderer(ctx, settings, compile_all=False)
+        try:
+            r.programs.compile_all(all_variants())  # raises ShaderError naming shaders/<file>:<line>
+            return len(r.programs)
+        finally:
+            r.release()
+
+    assert gl.call(build, timeout=600) == len(all_variants())
