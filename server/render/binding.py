@@ -105,14 +105,17 @@ def corners_variant(defines: Defines, itemsize: int) -> Defines | None:
     shaded composites (the exact gradient from 2 fetches; trapezoidal ones exact linear values too), and
     unshaded trapezoidal linear composites of 8-bit data (exact linear values, where llvmpipe's filter has
     ~8-bit weights: 15 % faster at the default step, docs/performance.md; for 16-bit data it measured
-    5-14 % slower), and pre-integrated composites with EXACT_VALUES (the same 8 samples from 2 fetches
-    instead of 8). None for every other variant (an isosurface takes one gradient per pixel: not worth
+    5-14 % slower), pre-integrated composites with EXACT_VALUES (the same 8 samples from 2 fetches
+    instead of 8), and gradient opacity (a gradient at every visible sample, as shading: the CT bench's
+    unshaded scene 1.51x -> 1.09x its cost without the field, docs/performance.md). None for every other
+    variant (an isosurface takes one gradient per pixel: not worth
     the memory)."""
     if defines.get("MODE") != MODES["composite"]:
         return None
     exact_values = defines["INTERPOLATION"] == INTERPOLATIONS["linear"] and (
         not defines.get("PREINTEGRATION") or bool(defines.get("EXACT_VALUES")))
-    if not defines.get("SHADING") and not (itemsize == 1 and exact_values):
+    gradient = defines.get("SHADING") or defines.get("GRADIENT_OPACITY")  # a gradient at visible samples
+    if not gradient and not (itemsize == 1 and exact_values):
         return None
     return {**defines, "GRADIENT_CORNERS": 1}
 
@@ -162,8 +165,9 @@ def all_variants() -> list[Defines]:
     """Every distinct program a plan can ask for: each v1 variant (_v1_variants) with every combination of
     the v2 fields its scene can have, by the plan's rules: a light (and shadows, which need it) only where
     the variant is shaded; gradient opacity only in composite; neither gradient opacity nor labels with
-    pre-integration (plan.use_preintegration turns it off for them). 514 programs (126 of them ADAPTIVE); the GL tests compile
-    all of them, the service the boot set at start-up and the rest right after (boot_variants)."""
+    pre-integration (plan.use_preintegration turns it off for them); unshaded gradient opacity also has
+    a corner-texture twin. 526 programs (126 of them ADAPTIVE); the GL tests compile all of them, the
+    service the boot set at start-up and the rest right after (boot_variants)."""
     seen: dict[tuple, Defines] = {}
     for base in _v1_variants():
         composite = base["MODE"] == MODES["composite"]
@@ -175,6 +179,9 @@ def all_variants() -> list[Defines]:
                 continue
             d = with_features(base, clip, gop, labels, light, shadows)
             seen.setdefault(tuple(sorted(d.items())), d)
+            twin = corners_variant(d, 1) if gop and "GRADIENT_CORNERS" not in d else None
+            if twin is not None:  # unshaded gradient opacity reads the corner texture too
+                seen.setdefault(tuple(sorted(twin.items())), twin)
             if base["MODE"] in ADAPTIVE_DEFINES and not (gop or labels):  # plan.adaptive_applies
                 d = with_features(base, clip, gop, labels, light, shadows, adaptive=True)
                 seen.setdefault(tuple(sorted(d.items())), d)
@@ -183,7 +190,7 @@ def all_variants() -> list[Defines]:
 
 def boot_variants() -> list[Defines]:
     """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
-    without v2 fields, what every v1 client and the page's default views draw. The other 471 (the v2
+    without v2 fields, what every v1 client and the page's default views draw. The other 483 (the v2
     fields' combinations) would take ~9x as long again on llvmpipe (docs/performance.md, "Shader
     variants"); the service builds them on the GL thread right after boot, between renders
     (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
