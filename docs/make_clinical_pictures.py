@@ -1,4 +1,5 @@
-"""Render the README's pictures of crop, clip planes and a segmentation of the demo head through the HTTP API.
+"""Render the README's pictures of crop, clip planes, gradient opacity and a segmentation of the demo head
+through the HTTP API.
 
     .venv/bin/python docs/make_clinical_pictures.py
 
@@ -29,6 +30,8 @@ CAM = {"position": [260, 330, 190], "target": [0, -17, 19], "up": [0, 0, 1], "fo
 SKIN = {"color": [[0, 0.0, 0.0, 0.0], [50, 0.75, 0.5, 0.4], [120, 0.95, 0.8, 0.7], [254, 1, 1, 1]],
         "opacity": [[0, 0], [35, 0], [60, 0.25], [254, 0.9]]}
 FAINT = {"color": SKIN["color"], "opacity": [[0, 0], [35, 0], [60, 0.02], [254, 0.05]]}
+DENSE = {"color": SKIN["color"], "opacity": [[0, 0], [35, 0], [60, 0.3], [254, 0.6]]}  # a solid head ...
+EDGES = [[0, 0], [8, 0], [30, 1]]  # ... until gradient opacity keeps only where |grad v| is large
 SHADE = {"ambient": 0.25, "diffuse": 0.7, "specular": 0.25, "shininess": 24}
 CENTRE = [0, -17, 19]
 
@@ -58,6 +61,9 @@ def scenes(seg_id: str) -> dict:
                       "crop": {"min": [0, 0, 0], "max": [180, 108, 180]}},  # y <= -17: the face is off
         "demo-clip": {"camera": CAM, "transfer_function": SKIN, "mode": "isosurface", "iso_value": 45,
                       "shading": SHADE, "clip_planes": [{"point": CENTRE, "normal": [-0.55, -0.7, -0.45]}]},
+        "demo-gradient-opacity": {"camera": CAM, "transfer_function": DENSE, "shading": SHADE,
+                                  "gradient_opacity": EDGES,
+                                  "clip_planes": [{"point": CENTRE, "normal": [-1, 0, 0]}]},
         "demo-segmentation": {"camera": CAM, "transfer_function": FAINT, "shading": SHADE,
                               "clip_planes": [{"point": CENTRE, "normal": [-1, 0, 0]}],
                               "labels": {"volume_id": seg_id, "segments": [

@@ -191,7 +191,7 @@ def all_variants() -> list[Defines]:
 def boot_variants() -> list[Defines]:
     """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
     without v2 fields, what every v1 client and the page's default views draw. The other 483 (the v2
-    fields' combinations) would take ~9x as long again on llvmpipe (docs/performance.md, "Shader
+    fields' combinations) would take ~15x the boot's CPU again on llvmpipe (docs/performance.md, "Shader
     variants"); the service builds them on the GL thread right after boot, between renders
     (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
     return _v1_variants()
