@@ -51,7 +51,7 @@ VOXCAST_CURVES = (("voxcast_still", {"quality": "still"}),
                   ("voxcast_interactive_s8", {"quality": "interactive", "resolution_scale": 0.125}))
 # The service's error-controlled frames (issue #20, levers 2-3): sample_distance null and an RMSE target;
 # a curve of its own when the Scene has the field.
-ERROR_TARGETS = (3e-2, 1e-2, 3e-3, 1e-3)
+ERROR_TARGETS = (3e-2, 1e-2, 3e-3, 1e-3, 3e-4)
 VTK_IMAGE_SAMPLE = (1.0, 2.0, 4.0, 8.0)  # VTK's ImageSampleDistance: 1 / voxcast's resolution_scale
 # The common level sits this much above the larger of the two error floors: at the floor itself the
 # time would be that of whichever noisy point happens to be lowest.
@@ -88,6 +88,15 @@ class HTTPVoxcast:
 
     def frame(self, volume_id: str, body: bytes) -> dict:
         """One render request: image (float64 H x W x 4), wall ms, CPU ms (service + client), render ms."""
+        try:
+            return self._frame(volume_id, body)
+        except (BrokenPipeError, ConnectionResetError, http.client.RemoteDisconnected):
+            # the service closes a connection idle for 5 s (uvicorn's keep-alive), e.g. while the
+            # reference renders: a new one, and this frame again
+            self.conn.close()
+            return self._frame(volume_id, body)
+
+    def _frame(self, volume_id: str, body: bytes) -> dict:
         c0, s0, t0 = time.process_time(), time.clock_gettime(self.clock), time.perf_counter()
         self.conn.request("POST", f"/volumes/{volume_id}/render", body, {"Content-Type": "application/json"})
         resp = self.conn.getresponse()
@@ -151,7 +160,7 @@ def voxcast_settings(distances: list[float], h: float) -> list[tuple[str, dict, 
     if "error_target" in SceneBody.model_fields:
         for e in ERROR_TARGETS:
             out.append(("voxcast_error_target", {"error_target": e},
-                        {"quality": "interactive", "sample_distance": None, "error_target": e}))
+                        {"quality": "still", "sample_distance": None, "error_target": e}))
     return out
 
 
@@ -225,8 +234,9 @@ def run_peer(args) -> int:
         meta["voxcast_gl"] = service_gl(service)
         for v in voxes.values():
             v.close()
-        cost = request_cost(50, sizes=(8,), distances=(8.0,), service=service,
-                            volume_id=ids["fragment"].get("mri_ch2"))
+        # issue 20's "where the time goes" table, on the same service (bench/request_cost.py)
+        cost = request_cost(20, service=service, volume_id=ids["fragment"].get("mri_ch2"))
+        meta["request_cost"] = cost
         meta["fixed_cost"] = fixed_cost(cost)
     finally:
         for svc in services.values():
@@ -384,6 +394,12 @@ def versus_previous(entry: dict, previous: dict | None) -> dict | None:
     return {"worst_point": worst, "points": len(ratios), "front_ratio": [min(front), max(front)] if front else None}
 
 
+def cost_table(cost: dict) -> str:
+    from bench.request_cost import table
+
+    return table(cost)
+
+
 def render_report(results: list[dict], kinds: list[str], meta: dict, previous: dict | None) -> str:
     def ms(v):
         return "not reached" if v is None else f"{v:.1f}" if v < 10 else f"{v:.0f}"
@@ -397,7 +413,11 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
         out.append(f"per-request fixed cost (8x8, d = 8 voxels, through HTTP): {fc['fixed_ms']:.2f} ms "
                    f"(request {fc['wall_ms']:.2f} ms, render {fc['render_ms']:.2f} ms)")
     if rates:
-        out.append("march samples/s: " + ", ".join(f"{k} {v / 1e6:.0f} M" for k, v in rates.items()))
+        out.append("march samples/s (bench/march_rate.py, CPU time / cores): "
+                   + ", ".join(f"{k} {v / 1e6:.0f} M" for k, v in rates.items()))
+    if meta.get("request_cost"):
+        out += ["", ("Where the time of a request goes (Colin27 MRI composite, npy; wall / render ms, "
+                "bench/request_cost.py):"), "", cost_table(meta["request_cost"])]
     out.append("")
     out.append("Goal (issue #20): at VTK GPU's error, voxcast's time / VTK CPU's time for its best frame "
                f"<= {GOAL_RATIO} (wall ms through HTTP; CPU ms in brackets)")

@@ -74,6 +74,13 @@ class Client:
 
     def render(self, volume_id: str, body: bytes) -> tuple[float, float, int]:
         """(wall ms, Server-Timing render ms, body bytes) of one render request."""
+        try:
+            return self._render(volume_id, body)
+        except (BrokenPipeError, ConnectionResetError, http.client.RemoteDisconnected):
+            self.conn.close()  # closed by the service after 5 s idle (uvicorn's keep-alive): reconnect
+            return self._render(volume_id, body)
+
+    def _render(self, volume_id: str, body: bytes) -> tuple[float, float, int]:
         t = time.perf_counter()
         self.conn.request("POST", f"/volumes/{volume_id}/render", body,
                           {"Content-Type": "application/json"})

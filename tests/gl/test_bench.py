@@ -9,7 +9,7 @@ import math
 import pytest
 
 from bench.peer import pareto, time_at_error
-from bench.peer_run import aggregate, compare, goal
+from bench.peer_run import aggregate, compare, goal, versus_previous
 from bench.run import main
 
 
@@ -88,3 +88,17 @@ def test_aggregate_takes_the_median_of_round_medians_and_their_spread():
     p = aggregate({"rmse": 1e-3, "rounds": [{"ms": 10.0, "ms_all": [9.0, 10.0, 12.0]},
                                             {"ms": 14.0, "ms_all": [14.0]}, {"ms": 12.0, "ms_all": [11.0, 13.0]}]})
     assert p["ms"] == 12.0 and p["ms_spread"] == pytest.approx(4.0 / 12.0) and p["ms_min"] == 9.0
+
+
+def test_versus_previous_compares_the_same_curve_step_and_size():
+    entry = {"scene": "ct_mip", "size": 512, "points": {
+        "voxcast_still": [{"d_voxels": 1.0, "rmse": 1e-3, "render_ms_min": 60.0},
+                          {"d_voxels": 2.0, "rmse": 2e-3, "render_ms_min": 30.0}],
+        "vtk_cpu": [{"d_voxels": 1.0, "rmse": 5e-3, "ms": 10.0}]}}
+    previous = {"meta": {"size": 512}, "scenes": [{"scene": "ct_mip", "points": {
+        "voxcast_still": [{"d_voxels": 1.0, "rmse": 1e-3, "ms": 50.0}, {"d_voxels": 2.0, "rmse": 2e-3, "ms": 40.0}],
+        "vtk_cpu": [{"d_voxels": 1.0, "rmse": 5e-3, "ms": 1.0}]}}]}
+    v = versus_previous(entry, previous)
+    assert v["points"] == 2 and v["worst_point"] == (pytest.approx(1.2), "voxcast_still", 1.0)
+    assert v["front_ratio"] == [pytest.approx(0.75), pytest.approx(1.2)]
+    assert versus_previous({**entry, "size": 192}, previous) is None  # the previous run had 512 only
