@@ -116,17 +116,6 @@ class HTTPVoxcast:
         self.conn.close()
 
 
-def wait_for_programs(service, timeout: float = 600.0) -> float:
-    """Wait until the service has built every shader variant (it builds the v2 ones between renders after
-    boot: their builds and CPU time must not fall into measured frames); returns the seconds waited."""
-    t = time.perf_counter()
-    while time.perf_counter() - t < timeout:
-        if "raycast programs built" in service.log_path.read_text(errors="replace"):
-            return time.perf_counter() - t
-        time.sleep(0.5)
-    raise TimeoutError(f"the service did not finish building its programs in {timeout} s")
-
-
 def march_paths() -> tuple[str, ...]:
     """The march's shader stages this service offers (Settings.march, VOXCAST_MARCH), fragment first."""
     from server.config import Settings
@@ -210,7 +199,7 @@ def run_peer(args) -> int:
     try:
         for svc in services.values():
             svc.start(timeout=600)
-        waited = {m: wait_for_programs(svc) for m, svc in services.items()}
+        waited = {m: svc.wait_programs() for m, svc in services.items()}
         voxes = {m: HTTPVoxcast(svc) for m, svc in services.items()}
         service = services["fragment"]
         ids = {m: {name: v.upload(b) for name, b in vols.items()} for m, v in voxes.items()}

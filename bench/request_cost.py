@@ -131,6 +131,7 @@ def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None, vol
     own = service is None
     if own:
         service = Service(Path(tempfile.mkdtemp(prefix="voxcast-cost-")) / "data").start(timeout=300)
+        service.wait_programs()  # no shader build between the measured requests
     load_before = os.getloadavg()
     client = Client(service.port)
     try:
@@ -185,6 +186,7 @@ def profile(size: int, seconds: float, rate: int = 500, top: int = 25) -> str:
     if not Path(spy).exists():
         raise SystemExit("--profile needs py-spy (the `bench` extra: pip install -e '.[bench]')")
     service = Service(Path(tempfile.mkdtemp(prefix="voxcast-prof-")) / "data").start(timeout=300)
+    service.wait_programs()
     client = Client(service.port)
     out = Path(tempfile.mkdtemp(prefix="voxcast-prof-")) / "stacks.txt"
     try:

@@ -46,6 +46,19 @@ class Service:
         self.stop()
         raise TimeoutError(f"service did not answer in {timeout} s: {self.log_path.read_text()[-2000:]}")
 
+    def wait_programs(self, timeout: float = 600.0) -> float:
+        """Wait until the service has built every shader variant: after boot it builds the ones beyond the
+        boot set between renders (one per idle turn), so a benchmark's frames would wait for builds and its
+        CPU times hold them. Returns the seconds waited."""
+        t = time.monotonic()
+        while time.monotonic() - t < timeout:
+            if "raycast programs built" in self.log_path.read_text(errors="replace"):
+                return time.monotonic() - t
+            if self.proc is not None and self.proc.poll() is not None:
+                raise RuntimeError(f"service exited with {self.proc.returncode}")
+            time.sleep(0.5)
+        raise TimeoutError(f"the service did not build its programs in {timeout} s")
+
     def stop(self, sig: int = signal.SIGTERM) -> int | None:
         if self.proc and self.proc.poll() is None:
             self.proc.send_signal(sig)
