@@ -116,6 +116,9 @@ def parse(argv):
     p.add_argument("--scenes", default=SCENES)
     p.add_argument("--targets", default="3e-3,1e-3,3e-4", help="error_target values")
     p.add_argument("--distances", default="2,1,0.5,0.25", help="fixed sample distances, voxels")
+    p.add_argument("--scales", default="0.5,0.25",
+                   help="resolution scales of the reduced (uniform) and refined (image-space adaptive) frames")
+    p.add_argument("--reduced-distances", default="2,1,0.5", help="fixed sample distances of reduced frames")
     p.add_argument("--truth-voxel-fraction", type=float, default=32.0)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", type=Path, default=Path("bench-results"))
@@ -165,6 +168,13 @@ def run(args) -> dict:
                 points += [("adaptive", float(e), build_plan(scene_of({**base, "error_target": float(e)}), vol,
                                                              gl.settings))
                            for e in args.targets.split(",")]
+                scales = [float(x) for x in args.scales.split(",") if x]
+                points += [(f"reduced {s:g}", float(d), build_plan(scene_of(
+                    {**base, "resolution_scale": s, "sample_distance": float(d) * spacing}), vol, gl.settings))
+                           for s in scales for d in args.reduced_distances.split(",")]
+                points += [(f"refined {s:g}", float(e), build_plan(scene_of(
+                    {**base, "resolution_scale": s, "error_target": float(e)}), vol, gl.settings))
+                           for s in scales for e in args.targets.split(",")]
                 rows = []
                 for kind, x, plan in points:
                     img, _ = gl.gl.call(lambda ctx, p=plan, v=vol: gl.renderer.render(v, p), timeout=600)  # warm
@@ -179,11 +189,16 @@ def run(args) -> dict:
                         gl.gl.call(lambda ctx, p=plan, v=vol: gl.renderer.render(v, p), timeout=600)
                         row["wall_ms"].append((time.perf_counter() - t) * 1e3)
                         row["cpu_ms"].append((time.process_time() - c) * 1e3)
-                front = [(r["rmse"], statistics.median(r["cpu_ms"])) for r in rows if r["kind"] == "fixed"]
                 for r in rows:
                     r["cpu_median"] = statistics.median(r["cpu_ms"])
                     r["wall_median"] = statistics.median(r["wall_ms"])
-                    if r["kind"] == "adaptive":
+                # the service's present fronts: one fixed step at full resolution (for adaptive), and
+                # uniform reduced resolution too (for refined: what `quality: "interactive"` does)
+                full = [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"] == "fixed"]
+                uniform = full + [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"].startswith("reduced")]
+                for r in rows:
+                    front = full if r["kind"] == "adaptive" else uniform if r["kind"].startswith("refined") else None
+                    if front is not None:
                         fixed = at_equal_error(front, r["rmse"])
                         r["fixed_cpu_at_equal_error"] = fixed
                         r["ratio"] = fixed / r["cpu_median"] if fixed else None
@@ -197,13 +212,15 @@ def run(args) -> dict:
 
 def print_scene(s: dict, flush: bool = False) -> None:
     print(f"\n{s['scene']} {s['size']}x{s['size']}")
-    print("| setting | steps (voxels) | RMSE | CPU ms | fixed step's CPU ms at this error | fixed / adaptive |")
+    print("| setting | steps (voxels) | RMSE | CPU ms | uniform CPU ms at this error | uniform / this |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
     for r in s["rows"]:
-        if r["kind"] == "fixed":
-            name, steps, eq, ratio = f"fixed d = {r['x']:g}", f"{r['step_min_voxels']:g}", "", ""
+        if r["kind"] == "fixed" or r["kind"].startswith("reduced"):
+            scale = "" if r["kind"] == "fixed" else f", scale {r['kind'].split()[1]}"
+            name, steps, eq, ratio = f"fixed d = {r['x']:g}{scale}", f"{r['step_min_voxels']:g}", "", ""
         else:
-            name = f"error_target {r['x']:g}" + (" (over!)" if r["rmse"] > r["x"] else "")
+            scale = "" if r["kind"] == "adaptive" else f", refined from scale {r['kind'].split()[1]}"
+            name = f"error_target {r['x']:g}{scale}" + (" (over!)" if r["rmse"] > r["x"] else "")
             steps = f"{r['step_min_voxels']:g} - {r['step_max_voxels']:g}"
             eq = f"{r['fixed_cpu_at_equal_error']:.1f}" if r.get("fixed_cpu_at_equal_error") else "-"
             ratio = f"{r['ratio']:.2f}" if r.get("ratio") else "-"

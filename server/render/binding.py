@@ -166,8 +166,9 @@ def all_variants() -> list[Defines]:
     the v2 fields its scene can have, by the plan's rules: a light (and shadows, which need it) only where
     the variant is shaded; gradient opacity only in composite; neither gradient opacity nor labels with
     pre-integration (plan.use_preintegration turns it off for them); unshaded gradient opacity also has
-    a corner-texture twin. 526 programs (126 of them ADAPTIVE); the GL tests compile all of them, the
-    service the boot set at start-up and the rest right after (boot_variants)."""
+    a corner-texture twin; error_target's ADAPTIVE variants (126) and their REFINE twins (126). 652
+    programs; the GL tests compile all of them, the service the boot set at start-up and the rest right
+    after (boot_variants)."""
     seen: dict[tuple, Defines] = {}
     for base in _v1_variants():
         composite = base["MODE"] == MODES["composite"]
@@ -185,12 +186,14 @@ def all_variants() -> list[Defines]:
             if base["MODE"] in ADAPTIVE_DEFINES and not (gop or labels):  # plan.adaptive_applies
                 d = with_features(base, clip, gop, labels, light, shadows, adaptive=True)
                 seen.setdefault(tuple(sorted(d.items())), d)
+                d = {**d, "REFINE": 1}  # its output-size pass at reduced resolution (refine_binding)
+                seen.setdefault(tuple(sorted(d.items())), d)
     return list(seen.values())
 
 
 def boot_variants() -> list[Defines]:
     """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
-    without v2 fields, what every v1 client and the page's default views draw. The other 483 (the v2
+    without v2 fields, what every v1 client and the page's default views draw. The other 609 (the v2
     fields' combinations) would take ~15x the boot's CPU again on llvmpipe (docs/performance.md, "Shader
     variants"); the service builds them on the GL thread right after boot, between renders
     (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
@@ -209,7 +212,8 @@ def variant_name(defines: Defines, march: str = "fragment") -> str:
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
                          ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels"),
-                         ("LIGHT", "light"), ("SHADOWS", "shadows"), ("ADAPTIVE", "adaptive")):
+                         ("LIGHT", "light"), ("SHADOWS", "shadows"), ("ADAPTIVE", "adaptive"),
+                         ("REFINE", "refined")):
         if defines.get(define):
             parts.append(word)
     if defines.get("SKIP", 1) == 0:
@@ -463,3 +467,14 @@ def _masks_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bricks
         return label_masked(sets, reach, lab.labels, opacity, bricks.dims[::-1])
 
     return key, make
+
+
+def refine_binding(bound: Binding, plan: RenderPlan, coarse_unit: int) -> Binding:
+    """The output-size pass of a refined frame (plan.refine_threshold): the coarse frame's program with
+    REFINE, at the output size, reading the coarse frame (already drawn by `bound`) from `coarse_unit`."""
+    out_w, out_h = plan.output_size
+    defines = {**bound.defines, "REFINE": 1}
+    uniforms = {**bound.uniforms, "u_resolution": (float(out_w), float(out_h)), "u_coarse": coarse_unit,
+                "u_coarse_size": (float(plan.width), float(plan.height)),
+                "u_refine_threshold": float(plan.refine_threshold)}
+    return Binding(defines, variant_name(defines, bound.march), uniforms, bound.textures, bound.march)

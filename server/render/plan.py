@@ -83,6 +83,10 @@ DEFAULT_JITTER = True
 # (ATTENUATION: what the model's strict per-ray error over-estimates the measured frame RMSE by, with a
 # factor of 2 to spare; docs/accuracy.md, "Adaptive sampling") per kind of error.
 ADAPTIVE_MODES = ("composite", "mip", "minip")
+# error_target with fewer rays than pixels: the output-size pass marches a pixel when a channel of its four
+# coarse texels spreads by more than REFINE_THRESHOLD * error_target, and interpolates them otherwise
+# (measured, docs/performance.md, "Adaptive sampling")
+REFINE_THRESHOLD = 1.0
 ADAPTIVE_STATS_KEPT = 8  # volumes whose brick statistics are kept (a second each for 256^3)
 
 
@@ -213,6 +217,8 @@ class RenderPlan:
     step_levels: np.ndarray | None = None  # error_target: uint8 (bz, by, bx), brick b marched with the
     # step sample_distance * 2^level (server/core/adaptive.py); None: sample_distance everywhere
     step_key: str | None = None  # names step_levels (the texture cache)
+    refine_threshold: float | None = None  # error_target with fewer rays than pixels: the output-size
+    # pass marches the pixels whose coarse neighbours differ by more than this (raycast.frag, REFINE)
 
     @property
     def sample_distance_max(self) -> float:
@@ -397,6 +403,8 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         shadow_step=max(d, plain_d) if shaded and scene.casts_shadows else None,
         step_levels=levels,
         step_key=step_key,
+        refine_threshold=(REFINE_THRESHOLD * scene.error_target if levels is not None and
+                          (width, height) != (scene.width, scene.height) else None),
     )
 
 

@@ -14,6 +14,7 @@ as an image; everything after that (the upscale pass, the read-back) is the same
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -22,13 +23,13 @@ import moderngl
 import numpy as np
 
 from server.config import Settings
-from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind
+from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind, refine_binding
 from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
 from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
-from server.render.upscale import Upscaler
+from server.render.upscale import UPSCALE_UNIT, Upscaler
 from server.volumes.model import Volume
 
 log = logging.getLogger("voxcast.gl")
@@ -135,6 +136,11 @@ class Renderer:
     def draw(self, volume: Volume, plan: RenderPlan) -> Frame:
         """Draw one frame: the binding (server/render/binding.py) picks the program and its inputs."""
         t0 = time.perf_counter()
+        if plan.refine_threshold is not None and plan.output_size is not None and self.march != "fragment":
+            # the refine pass is a fragment program: the compute path casts every pixel's ray instead
+            # (the error target holds, at the full frame's cost)
+            plan = dataclasses.replace(plan, width=plan.output_size[0], height=plan.output_size[1],
+                                       output_size=None, refine_threshold=None)
         bound = bind(plan, volume, self.textures, self._table_texture, self.march)
         program = self.programs.get(bound.defines)
         prog = program.program
@@ -145,13 +151,7 @@ class Renderer:
 
         for unit, texture in bound.textures.items():
             texture.use(location=unit)
-        for name, value in bound.uniforms.items():
-            if name not in prog:  # compiled out of this variant
-                continue
-            if name in ("u_offsets", "u_clip_planes"):
-                prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
-            else:
-                prog[name].value = value
+        _set_uniforms(prog, bound.uniforms)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         if bound.march == "compute":
             image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
@@ -164,14 +164,40 @@ class Renderer:
             fbo.use()
             fbo.viewport = (0, 0, plan.width, plan.height)
             program.vao.render(moderngl.TRIANGLES, vertices=3)
-        if upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
+        name = bound.name
+        if upscaled and plan.refine_threshold is not None:
+            name = self._refine(plan, bound, out, out_w, out_h)  # error_target: march where it is not smooth
+        elif upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
             self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = out.read(components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
-        return Frame(image, (time.perf_counter() - t0) * 1e3, bound.name)
+        return Frame(image, (time.perf_counter() - t0) * 1e3, name)
+
+    def _refine(self, plan: RenderPlan, bound, out: moderngl.Framebuffer, out_w: int, out_h: int) -> str:
+        """The output-size pass of a refined frame (binding.refine_binding): interpolate the coarse frame
+        where it is smooth, march elsewhere. Returns the variant name."""
+        refined = refine_binding(bound, plan, UPSCALE_UNIT)
+        program = self.programs.get(refined.defines)
+        prog = program.program
+        self.upscaler.low_res_texture().use(location=UPSCALE_UNIT)
+        _set_uniforms(prog, refined.uniforms)
+        out.use()
+        out.viewport = (0, 0, out_w, out_h)
+        program.vao.render(moderngl.TRIANGLES, vertices=3)
+        return refined.name
 
     def render(self, volume: Volume, plan: RenderPlan) -> tuple[np.ndarray, float]:
         """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
         frame = self.draw(volume, plan)
         return frame.image, frame.ms
+
+
+def _set_uniforms(prog, uniforms: dict) -> None:
+    for name, value in uniforms.items():
+        if name not in prog:  # compiled out of this variant
+            continue
+        if name in ("u_offsets", "u_clip_planes"):
+            prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
+        else:
+            prog[name].value = value

@@ -42,6 +42,10 @@ class Upscaler:
                 old[1].release()
         return self._target[2]
 
+    def low_res_texture(self) -> moderngl.Texture:
+        """The texture of the last low_res_target (the refine pass reads it)."""
+        return self._target[1]
+
     def draw(self, into: moderngl.Framebuffer, width: int, height: int) -> None:
         """Resample the low-resolution target into `into` (width x height)."""
         self._target[1].use(location=UPSCALE_UNIT)

@@ -138,6 +138,17 @@ def test_error_target_chooses_per_brick_steps_on_a_nested_ladder():
     assert iso.step_levels is None and iso.sample_distance == d
 
 
+def test_reduced_resolution_with_a_target_is_refined():
+    vol, settings = _volume(), Settings(demo_volume=False)
+    assert build_plan(_scene(quality="interactive"), vol, settings).refine_threshold is None  # v1: upscaled
+    assert build_plan(_scene(error_target=1e-3), vol, settings).refine_threshold is None  # every ray cast
+    inter = build_plan(_scene(quality="interactive", error_target=1e-3), vol, settings)
+    assert inter.output_size == (16, 16) and (inter.width, inter.height) == (8, 8)
+    assert inter.refine_threshold == pytest.approx(1e-3)
+    given = build_plan(_scene(quality="interactive", error_target=1e-3, sample_distance=0.5), vol, settings)
+    assert given.refine_threshold is None and given.sample_distance == 0.5  # the client chose the sampling
+
+
 def test_error_target_is_range_checked():
     with pytest.raises(ValueError, match="error_target"):
         _scene(error_target=5e-5)
