@@ -333,7 +333,9 @@ def goal(pts: dict, key: str = "ms") -> dict | None:
     v, c = time_at_error(vox, level), time_at_error(cpu, cpu_level)
     still = time_at_error(curve(pts, ["voxcast_still"], key), level)
     compute = time_at_error(curve(pts, ["compute_still"], key), level) if "compute_still" in pts else None
-    return {"level": level, "voxcast": v, "voxcast_still": still, "compute_still": compute,
+    render = time_at_error(curve(pts, voxcast_labels(pts), "render_ms"), level) if key == "ms" else None
+    return {"level": level, "voxcast": v, "voxcast_render": render, "voxcast_still": still,
+            "compute_still": compute,
             "vtk_cpu_level": cpu_level, "vtk_cpu": c,
             "vtk_gpu": time_at_error(gpu, level),
             "ratio": v / c if v and c else None, "met": bool(v and c and v / c <= GOAL_RATIO)}
@@ -411,19 +413,21 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
     out.append("Goal (issue #20): at VTK GPU's error, voxcast's time / VTK CPU's time for its best frame "
                f"<= {GOAL_RATIO} (wall ms through HTTP; CPU ms in brackets)")
     out.append("")
-    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) | compute path still ms | VTK CPU ms "
-               "(its RMSE) | voxcast / VTK CPU | met |")
-    out.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) [cpu] | of it the render | compute path "
+               "still ms | VTK CPU ms (its RMSE) [cpu] | voxcast / VTK CPU [cpu] | met (else: x to go) |")
+    out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results:
         g, gc = r.get("goal"), r.get("goal_cpu")
         if not g:
             continue
         ratio = "-" if g["ratio"] is None else f"{g['ratio']:.2f}"
         ratio_cpu = "-" if not gc or gc["ratio"] is None else f"{gc['ratio']:.2f}"
+        togo = "yes" if g["met"] else ("-" if g["ratio"] is None else f"no ({g['ratio'] / GOAL_RATIO:.1f}x)")
         out.append(f"| {r['scene']} | {r['size']} | {g['level']:.2e} | {ms(g['voxcast'])} ({ms(g['voxcast_still'])}) "
-                   f"[{ms(gc['voxcast'])}] | {'-' if g['compute_still'] is None else ms(g['compute_still'])} | "
+                   f"[{ms(gc['voxcast'])}] | {ms(g['voxcast_render'])} | "
+                   f"{'-' if g['compute_still'] is None else ms(g['compute_still'])} | "
                    f"{ms(g['vtk_cpu'])} ({g['vtk_cpu_level'] / LEVEL_ABOVE_FLOOR:.2e}) "
-                   f"[{ms(gc['vtk_cpu'])}] | {ratio} [{ratio_cpu}] | {'yes' if g['met'] else 'no'} |")
+                   f"[{ms(gc['vtk_cpu'])}] | {ratio} [{ratio_cpu}] | {togo} |")
     for pairs, unit in (("pairs", "ms"), ("pairs_cpu", "cpu-ms")):
         out.append("")
         out.append(f"At equal error with each VTK mapper ({unit}):")
