@@ -333,7 +333,8 @@ def goal(pts: dict, key: str = "ms") -> dict | None:
     v, c = time_at_error(vox, level), time_at_error(cpu, cpu_level)
     still = time_at_error(curve(pts, ["voxcast_still"], key), level)
     compute = time_at_error(curve(pts, ["compute_still"], key), level) if "compute_still" in pts else None
-    render = time_at_error(curve(pts, voxcast_labels(pts), "render_ms"), level) if key == "ms" else None
+    with_render = [k for k in voxcast_labels(pts) if all("render_ms" in p for p in pts[k])]
+    render = time_at_error(curve(pts, with_render, "render_ms"), level) if key == "ms" and with_render else None
     return {"level": level, "voxcast": v, "voxcast_render": render, "voxcast_still": still,
             "compute_still": compute,
             "vtk_cpu_level": cpu_level, "vtk_cpu": c,
