@@ -11,13 +11,15 @@ neighbour's load changes both alike. Per point and stage: the first frame (textu
 corner texture, TF tables) and the median of `--repeats` warm frames of the renderer (draw + read-back,
 as the service runs it; no encoding), with the process's CPU time per warm frame beside it (on a CPU
 host the honest figure when others share the machine). Prints a table, whether the goal (>= 60 frames/s
-still, composite shaded, at 1024x1024) is met per stage, and writes fps.json with the GL device's vendor,
+still, composite shaded, at 1024x1024) is met per stage, the compute stage's speed over the fragment
+stage's (geometric mean over the scenes), and writes fps.json with the GL device's vendor,
 renderer and version strings (on NVIDIA the version names the driver).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import statistics
 import time
 
@@ -87,8 +89,18 @@ def run_fps(args) -> int:
             verdict = "met" if goal[m]["met"] else "NOT met" if size >= 1024 else "n/a below 1024x1024"
             print(f"goal (>= {GOAL_FPS:.0f} frames/s, {GOAL_SCENE} still at 1024x1024): {m} "
                   f"{row['fps']:.1f} frames/s at {size}x{size}: {verdict}")
+    speedup = {}
+    if set(marches) == {"fragment", "compute"}:  # which path this host should run (VOXCAST_MARCH)
+        for quality in ("still", "interactive"):
+            ms = {(r["scene"], r["march"]): r["median_ms"] for r in rows if r["quality"] == quality}
+            ratios = [ms[(s, "fragment")] / ms[(s, "compute")] for s, m in ms if m == "fragment"]
+            speedup[quality] = math.exp(statistics.fmean(math.log(x) for x in ratios))
+        print("compute path's speed over the fragment path's (geometric mean over scenes): "
+              + ", ".join(f"{q} {x:.2f}x" for q, x in speedup.items())
+              + f"; the faster here: {'compute' if speedup['still'] > 1 else 'fragment'} (VOXCAST_MARCH)")
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"gl_vendor": info["GL_VENDOR"], "gl_renderer": info["GL_RENDERER"],
+    meta = {"speedup_compute_over_fragment": speedup,
+            "gl_vendor": info["GL_VENDOR"], "gl_renderer": info["GL_RENDERER"],
             "gl_version": info["GL_VERSION"], "size": size, "repeats": args.repeats, "marches": list(marches),
             "goal": goal,
             "volumes": {k: list(v.data.shape[::-1]) for k, v in vols.items()}}

@@ -38,6 +38,7 @@ def test_fps_times_both_marches_interleaved_and_a_cube_phantom(tmp_path):
     assert meta["volumes"] == {"ct_phantom": [16, 16, 16]} and meta["marches"] == ["fragment", "compute"]
     assert meta["gl_version"] and set(meta["goal"]) == {"fragment", "compute"}
     assert not any(g["met"] for g in meta["goal"].values())  # a goal at 1024x1024 is not judged at 20x20
+    assert set(meta["speedup_compute_over_fragment"]) == {"still", "interactive"}
     rows = {(r["scene"], r["quality"], r["march"]): r for r in out["rows"]}
     assert set(rows) == {(s, q, m) for s in ("ct_composite_shaded", "ct_mip")
                          for q in ("still", "interactive") for m in ("fragment", "compute")}
