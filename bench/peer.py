@@ -15,13 +15,14 @@ Fairness rules:
   with `resolution_scale` 1/2, 1/4 and 1/8 (upscaled bilinearly on the server), VTK's
   ImageSampleDistance 2, 4 and 8 (every mapper; VTK upscales its own way). The still-only voxcast time is
   shown as well.
-- Times are the fastest of `--repeats` warm frames (the host is shared; load only adds time): VTK's
-  Render() plus the read-back; voxcast's renderer frame (draw + read-back, and the upscale when
-  interactive). Also the CPU time of the process (all threads: llvmpipe's and VTK's workers) per frame,
-  which load inflates far less than wall time; both renderers use every core, so on an idle host the
-  two ratios agree.
-  VTK's first frame (upload, its gradient pre-computation) and voxcast's (upload, brick grids) are not
-  counted; both are reported in peer.json.
+- Times (bench/peer_run.py has the protocol: rounds, the peers interleaved, medians): VTK's Render()
+  plus the read-back; voxcast's whole HTTP request (the service plans, draws, reads back, upscales when
+  interactive, encodes npy; the client reads and parses the body). Also the CPU time per frame (VTK: the
+  bench process, all threads: VTK's workers and llvmpipe's; voxcast: the service process, all threads,
+  plus the client's), which load inflates far less than wall time; both renderers use every core, so on
+  an idle host the two ratios agree.
+  The first frame after a setting changes (VTK: upload, its gradient pre-computation; voxcast: upload,
+  brick grids) is not counted; VTK's is reported in peer.json.
 - VTK's CPU mapper is vtkFixedPointVolumeRayCastMapper (all cores; 8-bit-quantised gradients, space
   leaping, early termination at 1 - 1/255 opacity); the GPU mapper is vtkOpenGLGPUVolumeRayCastMapper,
   on whatever GL the wheel's EGL finds (llvmpipe on a CPU-only host). Both render offscreen through the
@@ -248,16 +249,3 @@ def time_at_error(points: list[tuple[float, float]], level: float) -> float | No
             w = (math.log(level) - math.log(e0)) / (math.log(e1) - math.log(e0))
             return math.exp(math.log(t0) + w * (math.log(t1) - math.log(t0)))
     return front[-1][1]
-
-
-def warm_min(fn, repeats: int) -> tuple[np.ndarray, float, float, float]:
-    """(last image, first-frame wall ms, fastest warm frame wall ms, least warm frame CPU ms): minima,
-    not medians, because the 2-core host is shared and other processes only ever add time. fn returns
-    (image, wall ms, CPU ms)."""
-    img, first, _ = fn()
-    walls, cpus = [], []
-    for _ in range(repeats):
-        img, ms, cpu = fn()
-        walls.append(ms)
-        cpus.append(cpu)
-    return img, first, min(walls), min(cpus)
