@@ -20,13 +20,14 @@ The model, per brick crossing of a ray (docs/accuracy.md, "Adaptive sampling", h
   first-order error, per crossing ~BRICK faces times h / 2 sigma_max (diffuse + specular shininess).
 - MIP / MinIP: the extreme between two samples is missed by at most G h / 2 and the pixel moves by the
   TF's slope S1 times that (once per ray: an extreme, not a sum).
-- A composite ray crosses up to L / (BRICK s) bricks (L the domain's diagonal, s the smallest spacing)
-  and adds their errors with T = 1 and no cancellation: that bound is 10^3 - 10^5 times the measured RMSE
-  (transmittance, pixels that miss, errors of both signs). The budget per crossing is therefore
-  eps / (ATTENUATION crossings), with ATTENUATION the largest measured
-  ratio RMSE / bound per kind of error, times ~2, over the benchmark's CT-like phantom (48^3 - 256^3), the
-  Colin27 MRI and a smooth blob (tests/gl/test_adaptive.py holds every one under its target). It is a
-  measured calibration, not a proof: a scene unlike these can miss its target.
+- The budget: every brick's modelled error per crossing must stay within eps / ATTENUATION[kind]. A ray
+  crosses several bricks and adds their errors, but what it adds is weighted by the transmittance in
+  front and cancels along the ray (errors of both signs); the strict sum (T = 1, every crossing, the
+  frame's worst pixel) is 10^3 - 10^5 times the measured RMSE, and it grows with the volume's size where
+  the measured error does not. ATTENUATION is therefore measured: the largest ratio of the measured RMSE
+  to one brick's bound per kind of error, times 1.4 - 3, over the benchmark's CT-like phantom (48^3 -
+  128^3), the Colin27 MRI and a smooth blob (tests/gl/test_adaptive.py holds every one under its
+  targets). It is a calibration on these scenes, not a proof: a scene unlike them can miss its target.
 
 A brick's exponent is the largest j whose modelled error is within budget, and the grid is eroded (each
 brick takes the smallest exponent of itself and its 26 neighbours): the march's chunks (at most a brick
@@ -46,9 +47,9 @@ import numpy as np
 BRICK = 8  # cells per brick edge: server/render/bricks.py's grid (tests/unit/test_adaptive.py checks)
 FINEST = -3  # the finest step is the service's default step times 2^FINEST (an eighth of it); the
 # coarsest is at most one brick of the smallest spacing (a segment then reaches one neighbouring brick)
-# The measured RMSE / the model's bound, per kind of error: the largest ratio over the calibration scenes
-# (module docstring) times ~2 (docs/accuracy.md, "Adaptive sampling")
-ATTENUATION = {"trapezoid": 1.2e-3, "preintegrated": 3e-4, "shaded": 3e-5, "extremum": 2e-2}
+# What one brick's bound is divided by, per kind of error: the largest measured RMSE / bound over the
+# calibration scenes times 1.4 - 3 (module docstring; docs/accuracy.md, "Adaptive sampling")
+ATTENUATION = {"trapezoid": 1e-2, "preintegrated": 3.3e-3, "shaded": 3.3e-4, "extremum": 2e-2}
 ALPHA_CAP = 1.0 - 1e-4  # alpha = 1 has infinite extinction: the model stops at optical depth ~9 per unit
 
 
@@ -178,10 +179,6 @@ class ErrorModel:
     c1: np.ndarray
     kind: str  # the ATTENUATION entry: trapezoid, preintegrated, shaded (composite), extremum (MIP, MinIP)
 
-    @property
-    def per_length(self) -> bool:
-        """Composite: errors add over the bricks a ray crosses; MIP / MinIP: once per ray."""
-        return self.kind != "extremum"
 
 
 def error_model(stats: BrickStats, tf: TFSlopes, mode: str, integrator: str,
@@ -208,11 +205,10 @@ def error_model(stats: BrickStats, tf: TFSlopes, mode: str, integrator: str,
     return ErrorModel(c2, c1, kind)
 
 
-def budget(error_target: float, model: ErrorModel, crossings: float) -> float:
-    """The modelled error allowed per brick crossing: a composite ray crosses up to `crossings` bricks and
-    adds their errors; a MIP / MinIP pixel takes one extreme. Scaled by the kind's measured ATTENUATION."""
-    allowed = error_target / ATTENUATION[model.kind]
-    return allowed / crossings if model.per_length else allowed
+def budget(error_target: float, model: ErrorModel) -> float:
+    """The modelled error a brick may have (per crossing in composite, per ray in MIP / MinIP): the target
+    over the kind's measured ATTENUATION (module docstring)."""
+    return error_target / ATTENUATION[model.kind]
 
 
 def step_exponents(model: ErrorModel, d: float, budget: float, j_lo: int, j_hi: int) -> np.ndarray:

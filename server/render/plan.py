@@ -471,8 +471,7 @@ def _adaptive_steps(scene: Scene, volume: Volume, settings: Settings, d: float, 
     while d * 2.0**j_lo < finest * (1 - 1e-9):
         j_lo += 1
     j_hi = max(j_lo, math.floor(math.log2(adaptive.BRICK * min(volume.geometry.spacing) / d) + 1e-9))
-    crossings = diag / (adaptive.BRICK * min(volume.geometry.spacing))  # bricks a ray crosses, at most ~
-    exps = adaptive.step_exponents(model, d, adaptive.budget(scene.error_target, model, crossings), j_lo, j_hi)
+    exps = adaptive.step_exponents(model, d, adaptive.budget(scene.error_target, model), j_lo, j_hi)
     j_min = int(exps.min())
     levels = np.ascontiguousarray(exps - j_min, dtype=np.uint8)
     levels.setflags(write=False)  # shared by the plans of this (volume, TF, target)
