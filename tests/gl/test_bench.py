@@ -5,12 +5,18 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from bench.peer import pareto, time_at_error
 from bench.peer_run import aggregate, compare, goal, versus_previous
 from bench.run import main
+
+GPU_CHECK = Path(__file__).resolve().parents[2] / "scripts" / "gpu-check.sh"
 
 
 def test_fps_reports_every_ct_scene_in_both_qualities(tmp_path):
@@ -103,3 +109,19 @@ def test_versus_previous_compares_the_same_curve_step_and_size():
     assert v["points"] == 2 and v["worst_point"] == (pytest.approx(1.2), "voxcast_still", 1.0)
     assert v["front_ratio"] == [pytest.approx(0.75), pytest.approx(1.2)]
     assert versus_previous({**entry, "size": 192}, previous) is None  # the previous run had 512 only
+
+
+def test_the_local_dry_run_times_both_paths_and_records_the_card(tmp_path):
+    """scripts/gpu-check.sh --local at a tiny size: the GPU run's command on llvmpipe, end to end."""
+    env = {**os.environ, "OUT": str(tmp_path), "PYTHON": sys.executable}
+    cmd = ["bash", str(GPU_CHECK), "--local", "--size", "16", "--ct-size", "16", "--ct-depth", "16",
+           "--repeats", "1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, check=False)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert {p.name for p in tmp_path.iterdir()} >= {"card.txt", "fps.json", "fps.log"}
+    fps = json.loads((tmp_path / "fps.json").read_text())
+    assert fps["meta"]["marches"] == ["fragment", "compute"] and fps["meta"]["gl_version"]
+    assert fps["meta"]["volumes"]["ct_phantom"] == [16, 16, 16]
+    assert "mri_ch2" in fps["meta"]["volumes"]  # the real MRI from the repository
+    assert {r["march"] for r in fps["rows"]} == {"fragment", "compute"}
+    assert "goal (>= 60 frames/s" in (tmp_path / "fps.log").read_text()
