@@ -123,10 +123,12 @@ class GLBench:
 
         from server.config import Settings
         from server.render.gl_thread import GLThread
+        from server.render.programs import gl_version_for
         from server.render.renderer import Renderer
 
         self.settings = Settings(data_dir=Path(tempfile.mkdtemp(prefix="voxcast-bench-")), demo_volume=False)
-        self.gl = GLThread(queue_size=4, device_index=self.settings.gl_device)
+        self.gl = GLThread(queue_size=4, device_index=self.settings.gl_device,
+                           require=max(gl_version_for(m) for m in marches))
         self.gl.start()
         self.renderers = {m: self.gl.call(lambda ctx, m=m: Renderer(ctx, self.settings.model_copy(
             update={"march": m})), timeout=300) for m in marches}

@@ -30,9 +30,10 @@ from server.errors import RendererBusy, RendererUnavailable
 log = logging.getLogger("voxcast.gl")
 
 
-def create_context(device_index: str | None = None):
-    """A headless EGL context (GL 3.3 core at least): NVIDIA's EGL on GPU hosts, Mesa llvmpipe elsewhere."""
-    kwargs: dict[str, Any] = {"standalone": True, "backend": "egl", "require": 330}
+def create_context(device_index: str | None = None, require: int = 330):
+    """A headless EGL context (GL 3.3 core at least; 4.3 for the compute march): NVIDIA's EGL on GPU hosts,
+    Mesa llvmpipe elsewhere."""
+    kwargs: dict[str, Any] = {"standalone": True, "backend": "egl", "require": require}
     if device_index is not None:
         kwargs["device_index"] = int(device_index)
     return moderngl.create_context(**kwargs)
@@ -46,9 +47,11 @@ class GLThread:
     """Runs callables `fn(ctx)` on the thread that owns the GL context, one at a time, in order."""
 
     def __init__(self, queue_size: int = 8, device_index: str | None = None,
-                 setup: Callable[[Any], Any] | None = None, teardown: Callable[[Any], None] | None = None):
+                 setup: Callable[[Any], Any] | None = None, teardown: Callable[[Any], None] | None = None,
+                 require: int = 330):
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._device_index = device_index
+        self._require = require  # the GL version asked of EGL (430 for VOXCAST_MARCH=compute)
         self._setup, self._teardown = setup, teardown
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="voxcast-gl", daemon=True)
@@ -70,7 +73,7 @@ class GLThread:
             raise RendererUnavailable(f"the GL context could not be created: {self.error}")
 
     def _open(self) -> None:
-        self.ctx = create_context(self._device_index or os.environ.get("VOXCAST_GL_DEVICE"))
+        self.ctx = create_context(self._device_index or os.environ.get("VOXCAST_GL_DEVICE"), self._require)
         self.info = {
             "gl_renderer": self.ctx.info["GL_RENDERER"],
             "gl_version": self.ctx.info["GL_VERSION"],

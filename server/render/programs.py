@@ -27,6 +27,12 @@ log = logging.getLogger("voxcast.gl")
 Key = tuple[str, tuple[tuple[str, str | int], ...]]
 STAGES = {"fragment": "raycast", "compute": "raycast-compute"}  # march -> the cache key's stage
 COMPUTE_VERSION = 430  # compute shaders and image load/store are core in OpenGL 4.3
+
+
+def gl_version_for(march: str) -> int:
+    """The OpenGL version (moderngl's `require`) a context must have for this march: 3.3 core for the
+    fragment path, 4.3 for the compute path (asked of EGL, so a driver that would give 3.3 gives 4.3)."""
+    return COMPUTE_VERSION if march == "compute" else 330
 _LOCAL_SIZE = re.compile(r"layout\s*\(\s*local_size_x\s*=\s*(\d+)\s*,\s*local_size_y\s*=\s*(\d+)\s*\)\s*in")
 
 

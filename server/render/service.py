@@ -31,6 +31,7 @@ from server.errors import RendererBusy, RendererUnavailable
 from server.render.estimate import companion_plan, plan_error_model
 from server.render.gl_thread import GLThread
 from server.render.plan import RenderPlan, build_plan
+from server.render.programs import gl_version_for
 from server.render.renderer import Frame, Renderer
 from server.volumes.model import Volume
 
@@ -65,7 +66,8 @@ class RenderService:
         self.settings = settings
         self._snapshot = RendererSnapshot()
         self.gl = GLThread(settings.render_queue_size, settings.gl_device, setup=self._setup,
-                           teardown=lambda renderer: renderer.release())
+                           teardown=lambda renderer: renderer.release(),
+                           require=gl_version_for(settings.march))  # 4.3 for the compute march
 
     # -- life ---------------------------------------------------------------------------------------
     def _setup(self, ctx) -> Renderer:
