@@ -1,11 +1,14 @@
 """Warm frame time of benchmark scenes in wall AND process-CPU milliseconds: `python -m bench.frame_cpu
-ct_composite_shaded,mri_composite,ct_mip 6`.
+ct_composite_shaded,mri_composite,ct_mip 6 [true,false]`.
 
 For before/after comparisons on a shared machine: the process's CPU time (llvmpipe's threads included)
 is far less disturbed by other processes than wall time, which mostly measures the queue for the cores.
 Renders each scene at 256 x 256 (the CT phantom at 128: 128 x 128 x 96 int16; the embedded Colin27 MRI),
 two warm-up frames, then `repeats` frames; prints one line: scene, median wall ms, median CPU ms, per scene.
-Run it from each tree to compare (docs/performance.md, "The render-path refactor").
+Run it from each tree to compare (docs/performance.md, "The render-path refactor"; it only needs
+bench.run's GLBench and load_bench, so a copy runs in older trees too). The optional third argument
+renders each scene once per `preintegration` value given (true, false, null), `scene/pre=<value>` in the
+output: the integrators side by side, each its own control.
 """
 
 from __future__ import annotations
@@ -23,14 +26,17 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     names = argv[0] if argv else "ct_composite_shaded,mri_composite,ct_mip"
     repeats = int(argv[1]) if len(argv) > 1 else 6
+    words = argv[2].split(",") if len(argv) > 2 else [None]  # None: the scene's own (no override)
     _, scenes, volumes = load_bench(128, MRI_PATH, names)
     gl = GLBench()
     out = []
     try:
-        for bs in scenes:
+        for bs, word in ((bs, w) for bs in scenes for w in words):
             vol = volumes[bs.volume]
-            plan = build_plan(scene_of({**bs.scene, "width": 256, "height": 256, "format": "png"}), vol,
-                              gl.settings)
+            body = {**bs.scene, "width": 256, "height": 256, "format": "png"}
+            if word is not None:
+                body["preintegration"] = {"true": True, "false": False, "null": None}[word]
+            plan = build_plan(scene_of(body), vol, gl.settings)
 
             def frame(vol=vol, plan=plan) -> tuple[float, float]:
                 c, t = time.process_time(), time.perf_counter()
@@ -39,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
 
             frame(), frame()
             res = [frame() for _ in range(repeats)]
-            out.append(f"{bs.name} {statistics.median(r[0] for r in res):.1f} "
+            name = bs.name if word is None else f"{bs.name}/pre={word}"
+            out.append(f"{name} {statistics.median(r[0] for r in res):.1f} "
                        f"{statistics.median(r[1] for r in res):.1f}")
     finally:
         gl.close()

@@ -268,8 +268,9 @@ class Scene(BaseModel):
     estimate_error: bool = Field(
         default=False,
         description="v2: the response carries X-Error-Estimate: rmse=...; max=..., this frame's estimated "
-        "error against the exact frame (a second frame at half the step, Richardson-scaled; the image is "
-        "unchanged; docs/accuracy.md)")
+        "error against the exact frame (a second frame at a finer step, half of it or an eighth for "
+        "isosurfaces, the difference scaled by the mode's measured error model; the image is unchanged; "
+        "docs/api.md, docs/accuracy.md)")
     error_target: Annotated[float, Field(ge=core.ERROR_TARGET_MIN, le=core.ERROR_TARGET_MAX,
                                          allow_inf_nan=False)] | None = Field(
         default=None,
