@@ -31,7 +31,8 @@ router = APIRouter(tags=["render"])
             "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance (the smallest "
             "step used), X-Sample-Distance-Max (the largest: more than X-Sample-Distance only with "
             "error_target's per-brick steps), "
-            "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran), "
+            "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran; "
+            "ending in /compute on a host with VOXCAST_MARCH=compute), "
             "ETag; X-Error-Estimate (rmse=...; max=...) when the scene asks for estimate_error",
         },
         304: {"description": "If-None-Match matched the image's ETag"},
