@@ -317,7 +317,8 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         uniforms["u_half"] = plan.light[1]
     if plan.shadow_step is not None:
         light = np.asarray(plan.light[0] if plan.light is not None else -cam.forward)
-        uniforms.update(u_light_dir=tuple(inv[:3, :3] @ light), u_shadow_step=plan.shadow_step)
+        uniforms.update(u_light_dir=tuple(inv[:3, :3] @ light), u_shadow_step=plan.shadow_step,
+                        u_shadow_max_samples=plan.shadow_max_samples)
     if plan.clip is not None:
         planes = np.zeros((6, 4))
         if plan.clip.planes:
@@ -388,6 +389,8 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
         uniforms["u_frame"] = FRAME_IMAGE_UNIT  # the image the compute path stores into
     if skips(defines):
         uniforms.update(_bricks(plan, volume, textures, defines, units))
+        if plan.shadow_step is not None:  # the shadow rays skip with the same grids (common/shadow.glsl)
+            uniforms["u_shadow_skip_every"] = skip_every(volume, plan.shadow_step, str(defines["MODE"]))
     return Binding(defines, variant_name(defines, march), uniforms, units, march)
 
 

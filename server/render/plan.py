@@ -47,6 +47,19 @@ DEFAULT_SAMPLES_PER_VOXEL = 2.0
 # without shadows, and the isosurface (its hit is refined), keep the plain default.
 SHADOW_SAMPLES_PER_VOXEL = 4.0
 
+# llvmpipe (the CPU rasteriser these frames are measured on) ends every loop of a fragment once all of
+# them together have run LOOP_ITERATIONS (Mesa's LP_MAX_TGSI_LOOP_ITERATIONS), silently: shadow rays from
+# every shaded sample of a long primary ray used it up and the primary ray stopped early (a wrong alpha,
+# up to 0.5 on the MRI). A shadow ray therefore takes at most shadow_sample_cap() samples (it marches at
+# the coarser step that fits, common/shadow.glsl), sized so that the primary march's worst case stays
+# within LOOP_SHARE of the budget. Per shadow ray: one iteration per SHADOW_UNROLL samples, one per chunk
+# and one per brick crossed (SHADOW_ITERATIONS_PER_SAMPLE, conservatively); per primary sample about
+# PRIMARY_ITERATIONS_PER_SAMPLE. The same cap on every device, so a scene gives the same frame everywhere.
+LOOP_ITERATIONS = 65535
+LOOP_SHARE = 0.9
+SHADOW_ITERATIONS_PER_SAMPLE = 0.5  # 1/4 (unrolled by 4) + 1/16 (chunks) + ~1/8 (bricks of 8 at 1/2 voxel)
+PRIMARY_ITERATIONS_PER_SAMPLE = 1.25
+
 # The gradient counts as vanishing (shading falls back to min(c (ambient + diffuse), 1)) when
 # |grad v| (world) <= GRADIENT_EPSILON_REL * max|v| / max(spacing): a change of one millionth of the
 # data's magnitude per voxel. The gradient comes from exactly fetched samples, so a constant region has
@@ -211,6 +224,7 @@ class RenderPlan:
     gradient_opacity_key: str | None = None
     labels: LabelPlan | None = None  # v2 segmentation (None: off)
     shadow_step: float | None = None  # world step of the shadow rays (None: no shadows)
+    shadow_max_samples: int = 1 << 20  # samples a shadow ray may take at most (shadow_sample_cap)
     light: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # v2 (L, H), world
     # unit vectors of a directional light; None: the headlight L = V = H = -camera.forward (and for
     # scenes without shading, where no light is seen)
@@ -405,7 +419,16 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         step_key=step_key,
         refine_threshold=(REFINE_THRESHOLD * scene.error_target if levels is not None and
                           (width, height) != (scene.width, scene.height) else None),
+        shadow_max_samples=shadow_sample_cap(math.ceil(domain_diagonal(volume) / d) + 1,
+                                             scene.samples_per_pixel),
     )
+
+
+def shadow_sample_cap(per_ray: int, samples_per_pixel: int) -> int:
+    """The most samples one shadow ray may take (see LOOP_ITERATIONS): what is left of the loop budget
+    after the primary rays of a pixel, shared among their samples, each of which may cast a shadow ray."""
+    budget = LOOP_ITERATIONS * LOOP_SHARE / samples_per_pixel - PRIMARY_ITERATIONS_PER_SAMPLE * per_ray
+    return max(8, int((budget / per_ray - 2) / SHADOW_ITERATIONS_PER_SAMPLE))
 
 
 def shadowed_composite(scene: Scene) -> bool:

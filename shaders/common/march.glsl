@@ -77,9 +77,9 @@
 #include "common/transfer.glsl"
 #include "common/labels.glsl"
 #include "common/material.glsl"
-#include "common/shadow.glsl"
 #include "modes/hooks.glsl"
 #include "common/bricks.glsl"
+#include "common/shadow.glsl"
 
 float next_t(float t0, int k, int n, float t1) {
     return min(t0 + float(k) * u_step, t1);  // k = n: t1 (n = ceil((t1 - t0) / u_step)); one min, no select
