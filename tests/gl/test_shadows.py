@@ -3,6 +3,8 @@ float64 reference (tests/unit/test_shadows.py checks the reference itself)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -129,3 +131,136 @@ def test_a_clip_plane_removes_the_occluder_from_the_light_path(gl, renderer):
     assert np.abs(img - render(gl, renderer, cut, sc)).max() <= 1e-3
     unclipped = render_reference(vol.data, vol.geometry, scene(**{**kw, "clip_planes": []}), step=0.05)
     assert np.abs(unclipped - ref).max() > 0.05  # not vacuous: without the plane the picture differs
+
+
+# ---- consistency with the other v2 features, empty-space skipping, long shadow rays ------------------
+
+ABOVE = {"direction": [0.0, 0.0, -1.0], "shadows": True}  # the upper blob shadows the slab
+BLOB_KW = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING)
+
+
+def draw(gl, renderer, vol, sc, labels=None, **replace):
+    plan = build_plan(sc, vol, renderer.settings, labels)
+    if replace:
+        plan = dataclasses.replace(plan, **replace)
+    image, _ = gl.call(lambda ctx: renderer.render(vol, plan), timeout=300)
+    return image.astype(np.float64)
+
+
+def upper_labels():
+    """Label 1 in a ball around the upper blob (whose data there is under 2 % of its peak), 0 elsewhere."""
+    k, j, i = np.mgrid[0:N, 0:N, 0:N]
+    lab = np.zeros((N, N, N), np.uint8)
+    lab[(i - 5.5) ** 2 + (j - 5.5) ** 2 + (k - 8.5) ** 2 <= 12.25] = 1
+    return volume(lab)
+
+
+def test_a_crop_removes_the_occluder_from_the_light_path(gl, renderer):
+    """Crop to z <= 6: as the clip plane above, the frame equals that of the data with every k >= 7 zeroed,
+    and the shadow of the upper blob is gone."""
+    data = two_blobs()
+    zeroed = data.copy()
+    zeroed[7:] = 0
+    sc = scene(**BLOB_KW, light=ABOVE, crop={"min": [0, 0, 0], "max": [11, 11, 6.0]})
+    vol, cut = volume(data), volume(zeroed)
+    img = draw(gl, renderer, vol, sc)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.05)
+    rmse, worst = errors(img, ref)
+    assert rmse <= TARGET_RMSE and worst <= TARGET_MAX, (rmse, worst)
+    assert np.abs(img - draw(gl, renderer, cut, sc)).max() <= 1e-3
+    uncropped = render_reference(vol.data, vol.geometry, scene(**BLOB_KW, light=ABOVE), step=0.05)
+    assert np.abs(uncropped - ref).max() > 0.05  # not vacuous: the shadow was there
+
+
+@pytest.mark.parametrize("look, darker", [((1, [0, 0, 0], 0.0), False), ((1, [0.2, 0.4, 1.0], 0.5), True)],
+                         ids=["masked", "shown"])
+def test_segments_enter_the_shadow_extinction(gl, renderer, look, darker):
+    """A masked segment casts no shadow (its extinction is 0 along the light's path); a shown segment casts
+    the shadow of its own opacity, not the TF's. Against the reference with tests/gl/test_labels.py's
+    tolerances and its sample distance, 0.1: the GL samples labels at its samples, the reference cuts at
+    label faces, so a primary ray crossing the ball's face is off by up to sigma d (0.18 at the default
+    0.25 on the shown ball: a primary-ray error, the same without shadows)."""
+    vol, labels = volume(two_blobs()), upper_labels()
+    segs = {"volume_id": labels.id, "segments": [{"label": look[0], "color": look[1], "opacity": look[2]}]}
+    sc = scene(**BLOB_KW, light=ABOVE, labels=segs, sample_distance=0.1)
+    img = draw(gl, renderer, vol, sc, labels)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.05, labels=(labels.data, labels.geometry))
+    plain = scene(**BLOB_KW, light={"direction": ABOVE["direction"]}, labels=segs, sample_distance=0.1)
+    img0 = draw(gl, renderer, vol, plain, labels)
+    ref0 = render_reference(vol.data, vol.geometry, plain, step=0.05, labels=(labels.data, labels.geometry))
+    rmse, worst = errors(img, ref)
+    rmse0, worst0 = errors(img0, ref0)  # the primary rays' own error at the label faces
+    assert rmse <= 5e-3 and worst <= max(4e-2, worst0 + 5e-3), (rmse, worst, rmse0, worst0)
+    # the shadow term itself follows the segment: shadowed minus unshadowed, GL against the reference
+    term_ref = ref - ref0
+    assert np.abs((img - img0) - term_ref).max() <= TARGET_MAX, np.abs((img - img0) - term_ref).max()
+    # not vacuous: against the TF's own shadow (no labels), the segment's is weaker (masked) or stronger
+    tf_term = (render_reference(vol.data, vol.geometry, scene(**BLOB_KW, light=ABOVE), step=0.05)
+               - render_reference(vol.data, vol.geometry, scene(**BLOB_KW, light={"direction": [0, 0, -1]}),
+                                  step=0.05))
+    ratio = np.abs(term_ref[..., :3]).sum() / np.abs(tf_term[..., :3]).sum()
+    assert (ratio > 1.2) if darker else (ratio < 0.8), ratio
+
+
+def test_gradient_opacity_enters_the_shadow_extinction(gl, renderer):
+    vol = volume(two_blobs())
+    gop = [[0, 0], [150, 0.2], [400, 1]]
+    sc = scene(**BLOB_KW, light=ABOVE, gradient_opacity=gop)
+    img = draw(gl, renderer, vol, sc)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.05)
+    rmse, worst = errors(img, ref)
+    assert rmse <= TARGET_RMSE and worst <= TARGET_MAX, (rmse, worst)
+    plain = scene(**BLOB_KW, light={"direction": ABOVE["direction"]}, gradient_opacity=gop,
+                  sample_distance=0.25)
+    term_gl = img - draw(gl, renderer, vol, plain)
+    term_ref = ref - render_reference(vol.data, vol.geometry, plain, step=0.05)
+    assert np.abs(term_ref).max() > 0.05  # the shadow is there
+    assert np.abs(term_gl - term_ref).max() <= TARGET_MAX, np.abs(term_gl - term_ref).max()
+
+
+@pytest.mark.parametrize("mode", ["composite", "isosurface"])
+def test_shadow_rays_skip_empty_space_without_changing_the_frame(gl, renderer, mode):
+    """Two small blobs in a 40^3 grid of zeros: the shadow rays jump TF-transparent bricks (isosurface:
+    bricks below the level) and stop past the visible bricks' box; the frame equals the full march's."""
+    n = 40
+    k, j, i = np.mgrid[0:n, 0:n, 0:n].astype(np.float64)
+    data = 1000 * (np.exp(-((i - 14) ** 2 + (j - 20) ** 2 + (k - 28) ** 2) / 8.0)
+                   + np.exp(-((i - 24) ** 2 + (j - 20) ** 2 + (k - 10) ** 2) / 30.0))
+    vol = volume(data.astype(np.float32))
+    tf = {"color": [[0, 1, 0.7, 0.4], [1000, 1, 1, 1]], "opacity": [[0, 0], [100, 0], [1000, 0.6]]}
+    extra = {"mode": "isosurface", "iso_value": 300.0} if mode == "isosurface" else {}
+    cam = {"position": [100, -60, 60], "target": [19.5, 19.5, 19.5], "up": [0, 0, 1], "fov_deg": 30}
+    sc = scene(width=32, height=32, camera=cam, transfer_function=tf, shading=SHADING,
+               light={"direction": [-0.6, 0.1, -1.0], "shadows": True}, **extra)
+    assert build_plan(sc, vol, renderer.settings).skip_empty_space
+    fast, full = draw(gl, renderer, vol, sc), draw(gl, renderer, vol, sc, skip_empty_space=False)
+    plain = draw(gl, renderer, vol, scene(width=32, height=32, camera=cam, transfer_function=tf,
+                                          shading=SHADING, light={"direction": [-0.6, 0.1, -1.0]},
+                                          sample_distance=build_plan(sc, vol, renderer.settings)
+                                          .sample_distance, **extra))
+    assert np.abs(fast - plain).max() > 0.05  # the lower blob lies in the upper one's shadow
+    np.testing.assert_allclose(fast, full, rtol=0, atol=2e-6)
+
+
+def test_long_shadow_rays_on_the_demo_head_keep_every_primary_ray_whole(gl, renderer):
+    """llvmpipe ends all of a fragment's loops after 65535 iterations in total: shadow rays from every
+    shaded sample of the 181 x 217 x 181 head used to exhaust it and cut primary rays short (alpha up to
+    0.5 off). Shadows change colour, never opacity; and the capped shadow rays still meet the targets."""
+    from bench.scenes import SHADING as HEAD_SHADING
+    from bench.scenes import camera_for, mri_head
+
+    head = mri_head()
+    vol = volume(head.data, spacing=head.geometry.spacing, origin=head.geometry.origin,
+                 direction=head.geometry.direction)
+    tf = {"color": [[0, 0, 0, 0], [60, 0.9, 0.6, 0.5], [120, 1, 0.9, 0.8], [255, 1, 1, 1]],
+          "opacity": [[0, 0], [30, 0], [70, 0.05], [140, 0.15], [255, 0.5]]}
+    kw = dict(width=16, height=16, camera=camera_for(head), transfer_function=tf, shading=HEAD_SHADING)
+    sc = scene(**kw, light={"direction": [0.5, 0.4, -1.0], "shadows": True})
+    img = draw(gl, renderer, vol, sc)
+    d = build_plan(sc, vol, renderer.settings).sample_distance
+    plain = draw(gl, renderer, vol, scene(**kw, light={"direction": [0.5, 0.4, -1.0]}, sample_distance=d))
+    assert img[..., 3].max() > 0.9
+    np.testing.assert_allclose(img[..., 3], plain[..., 3], rtol=0, atol=1e-6)
+    ref = render_reference(vol.data, vol.geometry, sc, step=0.5)
+    rmse, worst = errors(img, ref)
+    assert rmse <= TARGET_RMSE and worst <= TARGET_MAX, (rmse, worst)
