@@ -382,6 +382,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     vmin, vmax = volume.value_range
     iso = scene.iso_value if scene.iso_value is not None else 0.0
     pieces = _pieces(color, opacity) if pre else None  # server/core/preintegration.py
+    per_ray_at_d = math.ceil(domain_diagonal(volume) / d) + 1  # the primary march's worst case
     return RenderPlan(
         volume_id=volume.id,
         domain=Domain(tuple(int(n) for n in volume.dims), g.index_to_world_matrix(), tuple(g.spacing),
@@ -419,16 +420,17 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         step_key=step_key,
         refine_threshold=(REFINE_THRESHOLD * scene.error_target if levels is not None and
                           (width, height) != (scene.width, scene.height) else None),
-        shadow_max_samples=shadow_sample_cap(math.ceil(domain_diagonal(volume) / d) + 1,
-                                             scene.samples_per_pixel),
+        shadow_max_samples=shadow_sample_cap(per_ray_at_d, scene.samples_per_pixel,
+                                             per_ray_at_d if scene.mode == "composite" else 1),
     )
 
 
-def shadow_sample_cap(per_ray: int, samples_per_pixel: int) -> int:
+def shadow_sample_cap(per_ray: int, samples_per_pixel: int, shadow_rays: int) -> int:
     """The most samples one shadow ray may take (see LOOP_ITERATIONS): what is left of the loop budget
-    after the primary rays of a pixel, shared among their samples, each of which may cast a shadow ray."""
+    after the primary rays of a pixel, shared among the shadow rays each of them may cast (composite: one
+    per sample; isosurface: one, from the hit)."""
     budget = LOOP_ITERATIONS * LOOP_SHARE / samples_per_pixel - PRIMARY_ITERATIONS_PER_SAMPLE * per_ray
-    return max(8, int((budget / per_ray - 2) / SHADOW_ITERATIONS_PER_SAMPLE))
+    return max(8, int((budget / shadow_rays - 2) / SHADOW_ITERATIONS_PER_SAMPLE))
 
 
 def shadowed_composite(scene: Scene) -> bool:
