@@ -15,6 +15,9 @@ LIGHTS = {
     "parallel-to-a-face": [0.0, 0.0, -1.0],  # from above: along the k faces of the grid
     "from-behind-the-camera": [-24.5, 25.5, -19.5],  # along the camera's forward: L = V
     "towards-the-camera": [24.5, -25.5, 19.5],
+    # along a face diagonal: the shadow rays of the points with x = z leave the box through its edge
+    # (x, z) = (11, 11), and those of the upper blob's top graze the edge on their way out
+    "grazing-an-edge": [-1.0, 0.0, -1.0],
 }
 
 

@@ -37,7 +37,7 @@ from server.volumes.model import Volume
 DEFAULT_SAMPLES_PER_VOXEL = 2.0
 
 # Shadows (issue 19). A shaded composite's error is first order in the sample distance (the contract's
-# normal jumps at every cell face), and at two samples per voxel its largest pixel error, 2.5e-2 - 3.4e-2
+# normal jumps at every cell face), and at two samples per voxel its largest pixel error, 1.8e-2 - 3.4e-2
 # with shadows on the hard cases of tests/gl/test_shadows.py, misses the targets (RMSE <= 4e-3, max <=
 # 2e-2); at four it is 0.9e-2 - 1.5e-2 (docs/accuracy.md, bench/shadow_step.py). So a shadowed composite's
 # DEFAULT sample distance is the smallest spacing / SHADOW_SAMPLES_PER_VOXEL (the per-frame limit may

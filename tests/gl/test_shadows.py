@@ -53,7 +53,7 @@ def test_a_homogeneous_slab_casts_exp_of_its_depth_towards_the_light(gl, rendere
 @pytest.mark.parametrize("mode", ["composite", "isosurface"])
 def test_shadows_match_the_reference(gl, renderer, light, mode):
     """At the default quality the targets hold: a shadowed composite's default step is a quarter voxel
-    (its shaded error is first order; at the plain half voxel the max is 2.5e-2 - 3.4e-2 here) and its
+    (its shaded error is first order; at the plain half voxel the max is 1.8e-2 - 3.4e-2 here) and its
     shadow rays march at half a voxel (halving that changes no error by more than 1e-4), measured with
     bench/shadow_step.py (docs/accuracy.md). An explicit sample_distance is honoured."""
     vol = volume(two_blobs())
