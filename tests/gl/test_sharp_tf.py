@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from server.core.reference import render_reference
@@ -226,6 +226,10 @@ def narrow_tf(kind, drawn):
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(kind=st.sampled_from(list(RANGES)), drawn=NARROW_TFS)
+# found by Hypothesis: an opacity-1 plateau 0.5 units wide on a field of 2727 units per voxel, which one
+# ray crosses in 2e-5 of its length (the exact frame took it as empty: reference_linear's step ends)
+@example(kind="float", drawn=([0.5, 0.5, 0.5], [1.0, 1.0, 0.5], [1.0, 1.0, 1.0], ["spike", "spike", "step"],
+                              [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]))
 def test_hypothesis_narrow_tfs_against_the_exact_frame(gl, renderer, kind, drawn):
     vol, v0, g = linear_volume(kind)
     tf = narrow_tf(kind, drawn)
