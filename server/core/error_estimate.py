@@ -36,9 +36,10 @@ Isosurfaces: the refined hit converges far faster than the step (alternating sec
 pixel that hits in both frames differs by float32 rounding only; the error is pixels whose ray crosses a
 part of the surface thinner than the step (a chord c < d is missed with probability 1 - c / d), so the
 squared error is linear in d (p = 1/2 for the RMSE) and the misses of the finer frame are, mostly, among
-the coarser one's. A companion at half the step misses most of what the frame misses (measured: 0.0-0.8
-of the true error on the bench's CT bone and MRI skin); at d / 8 it finds the thin parts (0.9-1.0), for
-about 8x the frame's samples. Where d / 8 is over the service's limits the companion takes the finest
+the coarser one's. A companion at half the step often misses what the frame misses (|F - F2| was 0.0-1.0
+of the true error on the bench's CT bone and MRI skin, 0.0 where both step over the same thin bone); at
+d / 8 it finds the thin parts (0.9-1.0; `python -m bench.iso_companion`), for about 8x the frame's
+samples. Where d / 8 is over the service's limits the companion takes the finest
 step that fits (d / 4, d / 2, else 2 d).
 """
 
