@@ -12,8 +12,10 @@ Every point's error is the RMSE over R, G, B and A of the float32 frame against 
 error_target bounds). Time: process CPU time per frame (the GL thread and llvmpipe's workers are in this
 process), the median of `--repeats` warm frames taken INTERLEAVED over all the points of a scene (round
 robin), so a change in the machine's load hits every point alike; the load average is printed.
-"At equal error": the fixed step's CPU time interpolated (log-log, along its error-vs-time front) at the
-error the adaptive frame reached; ratio = fixed / adaptive (> 1: adaptive is faster).
+"At equal error": the CPU time of the service's present settings interpolated (log-log, along their
+error-vs-time front) at the error the error_target frame reached: for full-resolution frames the fixed
+step's front, for refined ones the fixed step's and uniform reduced resolution's together (the sweep's
+coarsest point where the frame's error is beyond it); ratio = present / error_target (> 1: faster).
 """
 
 from __future__ import annotations
@@ -122,6 +124,8 @@ def parse(argv):
     p.add_argument("--truth-voxel-fraction", type=float, default=32.0)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", type=Path, default=Path("bench-results"))
+    p.add_argument("--summary", type=Path, default=None,
+                   help="only print the summary table of an earlier adaptive.json")
     p.add_argument("--calibration", action="store_true",
                    help="only the error model's calibration scenes against the float64 reference")
     return p.parse_args(argv)
@@ -142,6 +146,8 @@ def at_equal_error(front: list[tuple[float, float]], err: float) -> float | None
         if e0 <= err <= e1:
             w = (np.log(err) - np.log(e0)) / (np.log(e1) - np.log(e0)) if e1 > e0 else 0.0
             return float(np.exp(np.log(t0) + w * (np.log(t1) - np.log(t0))))
+    if best and err >= best[-1][0]:  # beyond the front's coarsest point: that point (an upper bound)
+        return best[-1][1]
     return None
 
 
@@ -192,22 +198,27 @@ def run(args) -> dict:
                 for r in rows:
                     r["cpu_median"] = statistics.median(r["cpu_ms"])
                     r["wall_median"] = statistics.median(r["wall_ms"])
-                # the service's present fronts: one fixed step at full resolution (for adaptive), and
-                # uniform reduced resolution too (for refined: what `quality: "interactive"` does)
-                full = [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"] == "fixed"]
-                uniform = full + [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"].startswith("reduced")]
-                for r in rows:
-                    front = full if r["kind"] == "adaptive" else uniform if r["kind"].startswith("refined") else None
-                    if front is not None:
-                        fixed = at_equal_error(front, r["rmse"])
-                        r["fixed_cpu_at_equal_error"] = fixed
-                        r["ratio"] = fixed / r["cpu_median"] if fixed else None
+                compare(rows)
                 out["scenes"].append({"scene": bs.name, "size": size, "rows": rows})
                 print_scene(out["scenes"][-1], flush=True)
     finally:
         gl.close()
     out["load_after"] = os.getloadavg()
     return out
+
+
+def compare(rows: list[dict]) -> None:
+    """Each error_target row's present CPU time at its error, and the ratio (module docstring)."""
+    # the service's present fronts: one fixed step at full resolution (for adaptive), and uniform
+    # reduced resolution too (for refined: what `quality: "interactive"` does)
+    full = [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"] == "fixed"]
+    uniform = full + [(r["rmse"], r["cpu_median"]) for r in rows if r["kind"].startswith("reduced")]
+    for r in rows:
+        front = full if r["kind"] == "adaptive" else uniform if r["kind"].startswith("refined") else None
+        if front is not None:
+            present = at_equal_error(front, r["rmse"])
+            r["fixed_cpu_at_equal_error"] = present
+            r["ratio"] = present / r["cpu_median"] if present else None
 
 
 def print_scene(s: dict, flush: bool = False) -> None:
@@ -228,14 +239,37 @@ def print_scene(s: dict, flush: bool = False) -> None:
     sys.stdout.flush() if flush else None
 
 
+def summary(out: dict) -> None:
+    """One table: every error_target frame beside the cheapest frame of the service's present settings at
+    the same error (adaptive: the fixed step at full resolution; refined: that or uniform reduced
+    resolution), CPU ms per frame."""
+    print("\n| scene | size | error_target | rays from | RMSE | CPU ms | present CPU ms at this error | "
+          "present / error_target |")
+    print("| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |")
+    for s in out["scenes"]:
+        compare(s["rows"])
+        for r in s["rows"]:
+            if r["kind"] == "adaptive" or r["kind"].startswith("refined"):
+                rays = "all pixels" if r["kind"] == "adaptive" else f"scale {r['kind'].split()[1]}, refined"
+                eq = r.get("fixed_cpu_at_equal_error")
+                ratio = f"{r['ratio']:.2f}" if r.get("ratio") else "-"
+                print(f"| {s['scene']} | {s['size']} | {r['x']:g} | {rays} | {r['rmse']:.2e} | "
+                      f"{r['cpu_median']:.1f} | {f'{eq:.1f}' if eq else '-'} | "
+                      f"{ratio} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     if args.calibration:
         calibration()
         return 0
+    if args.summary:
+        summary(json.loads(args.summary.read_text()))
+        return 0
     out = run(args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "adaptive.json").write_text(json.dumps(out, indent=1))
+    summary(out)
     print(f"\nload average before {out['load_before']}, after {out['load_after']}; wrote {args.out / 'adaptive.json'}")
     return 0
 
