@@ -219,6 +219,8 @@ def compare(rows: list[dict]) -> None:
             present = at_equal_error(front, r["rmse"])
             r["fixed_cpu_at_equal_error"] = present
             r["ratio"] = present / r["cpu_median"] if present else None
+            under = [t for e, t in front if e <= r["x"]]  # the cheapest present frame meeting the target
+            r["cheapest_under_target"] = min(under) if under else None
 
 
 def print_scene(s: dict, flush: bool = False) -> None:
@@ -244,8 +246,8 @@ def summary(out: dict) -> None:
     the same error (adaptive: the fixed step at full resolution; refined: that or uniform reduced
     resolution), CPU ms per frame."""
     print("\n| scene | size | error_target | rays from | RMSE | CPU ms | present CPU ms at this error | "
-          "present / error_target |")
-    print("| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |")
+          "present / error_target | cheapest present frame under the target, CPU ms |")
+    print("| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
     for s in out["scenes"]:
         compare(s["rows"])
         for r in s["rows"]:
@@ -253,9 +255,10 @@ def summary(out: dict) -> None:
                 rays = "all pixels" if r["kind"] == "adaptive" else f"scale {r['kind'].split()[1]}, refined"
                 eq = r.get("fixed_cpu_at_equal_error")
                 ratio = f"{r['ratio']:.2f}" if r.get("ratio") else "-"
+                cheap = r.get("cheapest_under_target")
                 print(f"| {s['scene']} | {s['size']} | {r['x']:g} | {rays} | {r['rmse']:.2e} | "
                       f"{r['cpu_median']:.1f} | {f'{eq:.1f}' if eq else '-'} | "
-                      f"{ratio} |")
+                      f"{ratio} | {f'{cheap:.1f}' if cheap else '-'} |")
 
 
 def main(argv: list[str] | None = None) -> int:
