@@ -19,6 +19,12 @@ uniform vec2 u_coarse_size;        // its (width, height)
 uniform float u_refine_threshold;  // max - min of a channel over the four texels above which we march
 #endif
 
+#if !REFINE
+// where the frame's pixel (0, 0) sits in its target: llvmpipe draws a frame centred on a corner of its
+// 64x64 tiles, so their threads share the work (server/render/centre.py); (0, 0) elsewhere
+uniform vec2 u_origin;
+#endif
+
 out vec4 f_color;
 
 void main() {
@@ -38,5 +44,9 @@ void main() {
         return;
     }
 #endif
+#if REFINE
     f_color = march_pixel(floor(gl_FragCoord.xy));
+#else
+    f_color = march_pixel(floor(gl_FragCoord.xy) - u_origin);
+#endif
 }

@@ -342,10 +342,11 @@ class Binding:
 
 
 def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture,
-         march: str = "fragment") -> Binding:
+         march: str = "fragment", origin: tuple[int, int] = (0, 0)) -> Binding:
     """The program, uniforms and textures of one frame of `plan` (GL thread). `table_texture(key, rgba)`
     gives a TF table's texture (the renderer's cache); `march` is the host's stage (Settings.march): the
-    same defines, uniforms and textures on both."""
+    same defines, uniforms and textures on both. `origin`: where the fragment path's frame starts in its
+    target (the renderer's tile centring, server/render/centre.py)."""
     vol = textures.get(volume)
     defines = plan_variant(plan)
     units: dict[int, Any] = {VOLUME_UNIT: vol.texture, TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
@@ -387,6 +388,8 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
     )
     if march == "compute":
         uniforms["u_frame"] = FRAME_IMAGE_UNIT  # the image the compute path stores into
+    else:
+        uniforms["u_origin"] = (float(origin[0]), float(origin[1]))  # raycast.frag: px = frag - origin
     if skips(defines):
         uniforms.update(_bricks(plan, volume, textures, defines, units))
         if plan.shadow_step is not None:  # the shadow rays skip with the same grids (common/shadow.glsl)

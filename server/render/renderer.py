@@ -24,6 +24,7 @@ import numpy as np
 
 from server.config import Settings
 from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind, refine_binding
+from server.render.centre import TileCentring
 from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
@@ -58,6 +59,7 @@ class Renderer:
                          moderngl.Framebuffer] | None = None
         self._finish = gil_free_finish()
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
+        self.centring = TileCentring(ctx)  # llvmpipe: the frame's centre on a tile corner (centre.py)
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
         # every other variant, built between renders right after boot (compile_next)
         self._unbuilt = self.programs.pending() if compile_all else []
@@ -69,7 +71,7 @@ class Renderer:
         frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
-        return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes
+        return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes + self.centring.nbytes
 
     # -- lifetimes ----------------------------------------------------------------------------------
     def schedule_release(self, volume_id: str) -> None:
@@ -87,6 +89,7 @@ class Renderer:
             self._fbo[1].release()
             self._fbo = None
         self.upscaler.release()
+        self.centring.release()
         self.programs.release()
 
     def compile_next(self, _ctx=None) -> bool:
@@ -141,7 +144,9 @@ class Renderer:
             # (the error target holds, at the full frame's cost)
             plan = dataclasses.replace(plan, width=plan.output_size[0], height=plan.output_size[1],
                                        output_size=None, refine_threshold=None)
-        bound = bind(plan, volume, self.textures, self._table_texture, self.march)
+        # llvmpipe: the fragment path's frame centred on a corner of its tiles (server/render/centre.py)
+        origin = self.centring.origin(plan.width, plan.height) if self.march == "fragment" else (0, 0)
+        bound = bind(plan, volume, self.textures, self._table_texture, self.march, origin)
         program = self.programs.get(bound.defines)
         prog = program.program
         out_w, out_h = plan.output_size or (plan.width, plan.height)
@@ -149,6 +154,7 @@ class Renderer:
         out = self._framebuffer(out_w, out_h)
         fbo = self.upscaler.low_res_target(plan.width, plan.height) if upscaled else out
 
+        read_from, read_at = out, (0, 0)
         for unit, texture in bound.textures.items():
             texture.use(location=unit)
         _set_uniforms(prog, bound.uniforms)
@@ -161,16 +167,24 @@ class Renderer:
             # image stores are incoherent: make them visible to the upscaler's fetches and the read-back
             self.ctx.memory_barrier()
         else:
-            fbo.use()
-            fbo.viewport = (0, 0, plan.width, plan.height)
+            target = fbo
+            if origin != (0, 0):  # drawn at an offset in a larger target (server/render/centre.py)
+                target = self.centring.target(plan.width + origin[0], plan.height + origin[1])
+            target.use()
+            target.viewport = (*origin, plan.width, plan.height)
             program.vao.render(moderngl.TRIANGLES, vertices=3)
+            if origin != (0, 0):
+                if upscaled:  # the low-resolution frame where the upscaler and the refine pass read it
+                    self.centring.copy(fbo, plan.width, plan.height, origin)
+                else:  # the still frame is read back from its rectangle of the target
+                    read_from, read_at = target, origin
         name = bound.name
         if upscaled and plan.refine_threshold is not None:
             name = self._refine(plan, bound, out, out_w, out_h)  # error_target: march where it is not smooth
         elif upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
             self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
-        raw = out.read(components=4, dtype="f4", alignment=1)
+        raw = read_from.read(viewport=(*read_at, out_w, out_h), components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
         return Frame(image, (time.perf_counter() - t0) * 1e3, name)
 
