@@ -49,8 +49,8 @@ VOXCAST_CURVES = (("voxcast_still", {"quality": "still"}),
                   ("voxcast_interactive", {"quality": "interactive"}),  # resolution scale 0.5
                   ("voxcast_interactive_s4", {"quality": "interactive", "resolution_scale": 0.25}),
                   ("voxcast_interactive_s8", {"quality": "interactive", "resolution_scale": 0.125}))
-# The service's error-controlled frames (issue #20, levers 2-3): sample_distance null and an RMSE target;
-# a curve of its own when the Scene has the field.
+# The service's error-controlled frames (issue #20, levers 2-3): sample_distance null and an RMSE target,
+# still and interactive; curves of their own when the Scene has the field.
 ERROR_TARGETS = (3e-2, 1e-2, 3e-3, 1e-3, 3e-4)
 VTK_IMAGE_SAMPLE = (1.0, 2.0, 4.0, 8.0)  # VTK's ImageSampleDistance: 1 / voxcast's resolution_scale
 # The common level sits this much above the larger of the two error floors: at the floor itself the
@@ -147,9 +147,11 @@ def voxcast_settings(distances: list[float], h: float) -> list[tuple[str, dict, 
         for dv in distances:
             out.append((label, {"d_voxels": dv}, {**extra, "sample_distance": dv * h}))
     if "error_target" in SceneBody.model_fields:
-        for e in ERROR_TARGETS:
+        for e in ERROR_TARGETS:  # per-brick steps (lever 2), and with half the rays the refine pass (3)
             out.append(("voxcast_error_target", {"error_target": e},
                         {"quality": "still", "sample_distance": None, "error_target": e}))
+            out.append(("voxcast_error_target_interactive", {"error_target": e},
+                        {"quality": "interactive", "sample_distance": None, "error_target": e}))
     return out
 
 
