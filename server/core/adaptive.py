@@ -34,8 +34,9 @@ brick takes the smallest exponent of itself and its 26 neighbours): the march's 
 long, shaders/common/march.glsl) then stay inside bricks that all allow their step. Bricks the TF makes
 transparent have error 0 and take the largest step (the march skips them anyway).
 
-Pure NumPy; the per-volume statistics take ~0.1 s for 128^3 and ~0.8 s for the 181x217x181 MRI (once per
-volume), the grid per (TF, target) milliseconds.
+Pure NumPy; the per-volume statistics take 0.08 s for the 128 x 128 x 96 phantom, 0.22 s for the
+181 x 217 x 181 MRI and 0.78 s for 256 x 256 x 192 (load ~2; once per volume, a slab of bricks at a time),
+the grid per (TF, target) milliseconds.
 """
 
 from __future__ import annotations
@@ -93,20 +94,29 @@ def _reduce(a: np.ndarray, cell_axes: tuple[int, ...], dims: tuple[int, int, int
 
 
 def brick_stats(data: np.ndarray, spacing: tuple[float, float, float], brick: int = BRICK) -> BrickStats:
-    """The statistics of a (nz, ny, nx) volume with `spacing` (x, y, z)."""
-    dims = data.shape
+    """The statistics of a (nz, ny, nx) volume with `spacing` (x, y, z), one slab of bricks at a time (a
+    slab's float32 copy and differences instead of the whole volume's: 512^3 would need ~2 GB at once)."""
     s = np.asarray(spacing, dtype=np.float64)[::-1]  # (z, y, x) like the array
+    nz = data.shape[0]
+    slabs = [_slab_stats(data[z:min(z + brick + 1, nz)], s, brick) for z in _starts(nz, brick)]
+    lo, hi, grad = (np.concatenate([slab[i] for slab in slabs], axis=0) for i in range(3))
+    return BrickStats(lo, hi, grad, float(s.min()))
+
+
+def _slab_stats(data: np.ndarray, s: np.ndarray, brick: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, gradient) of one slab of bricks: at most brick + 1 samples along z (the next slab's first
+    sample shared)."""
+    dims = data.shape
     f = data.astype(np.float32)
     lo, hi = -f, f
     for axis in (0, 1, 2):
         lo = _over_samples(lo, axis, brick)
         hi = _over_samples(hi, axis, brick)
-    lo, hi = -lo.astype(np.float64), hi.astype(np.float64)
     grad2 = 0.0
     for axis in (0, 1, 2):  # the trilinear gradient's component along an axis is an edge difference
         d = np.abs(np.diff(f, axis=axis)) / np.float32(s[axis])
         grad2 = grad2 + _reduce(d, (axis,), dims, brick).astype(np.float64) ** 2
-    return BrickStats(lo, hi, np.sqrt(grad2), float(s.min()))
+    return -lo.astype(np.float64), hi.astype(np.float64), np.sqrt(grad2)
 
 
 @dataclass(frozen=True)
