@@ -67,7 +67,8 @@ async def render_volume(volume_id: str, scene: Scene, request: Request) -> Respo
         "Server-Timing": f"render;dur={render_ms:.2f}, encode;dur={encode_ms:.2f}",
         "X-Sample-Distance": repr(float(plan.sample_distance)),  # the smallest step (v1: the one step)
         "X-Sample-Distance-Max": repr(float(plan.sample_distance_max)),  # the largest (error_target)
-        "X-Render-Size": f"{plan.width}x{plan.height}",  # the rays cast (resolution_scale < 1: fewer)
+        # the rays cast (resolution_scale < 1: fewer; the compute path refines by casting every pixel's ray)
+        "X-Render-Size": "{}x{}".format(*frame.rays),
         "X-Render-Variant": frame.variant,  # the shader variant that drew it (server/render/binding.py)
         "ETag": etag,
         "Cache-Control": "no-cache",

@@ -43,6 +43,7 @@ class Frame:
     image: np.ndarray  # float32 (H, W, 4) linear RGB + alpha, row 0 at the top
     ms: float  # draw + read-back on the GL thread
     variant: str  # the program that ran (binding.variant_name: ".../compute" on the compute path)
+    rays: tuple[int, int]  # (width, height) of the rays cast: fewer than the image's at resolution_scale < 1
 
 
 class Renderer:
@@ -186,7 +187,7 @@ class Renderer:
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
         raw = read_from.read(viewport=(*read_at, out_w, out_h), components=4, dtype="f4", alignment=1)
         image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
-        return Frame(image, (time.perf_counter() - t0) * 1e3, name)
+        return Frame(image, (time.perf_counter() - t0) * 1e3, name, (plan.width, plan.height))
 
     def _refine(self, plan: RenderPlan, bound, out: moderngl.Framebuffer, out_w: int, out_h: int) -> str:
         """The output-size pass of a refined frame (binding.refine_binding): interpolate the coarse frame

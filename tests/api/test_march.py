@@ -67,6 +67,23 @@ def test_a_service_started_with_compute_marches_with_compute_shaders(tmp_path, m
         assert np.abs(image.astype(np.float64) - want).max() <= 1e-6, name
 
 
+def test_the_compute_path_says_it_cast_every_ray_of_a_refined_frame(tmp_path, monkeypatch):
+    # error_target at reduced resolution: the fragment path casts the coarse frame then refines; the compute
+    # path has no refine pass and casts every output pixel's ray, and X-Render-Size must say so
+    body = {"width": 40, "height": 32, "camera": CAM, "transfer_function": TF, "format": "npy",
+            "quality": "interactive", "resolution_scale": 0.5, "error_target": 1e-3}
+    sizes = {}
+    for march in ("fragment", "compute"):
+        monkeypatch.setenv("VOXCAST_MARCH", march)
+        with TestClient(create_app(Settings(data_dir=tmp_path / march, demo_volume=False))) as client:
+            vid = upload_array(client, data()).json()["id"]
+            r = client.post(f"/volumes/{vid}/render", json=body)
+            assert r.status_code == 200, r.text
+            sizes[march] = (r.headers["x-render-size"], r.headers["x-render-variant"])
+    assert sizes["fragment"][0] == "20x16" and sizes["fragment"][1].endswith("/refined")
+    assert sizes["compute"][0] == "40x32" and sizes["compute"][1].endswith("/compute")
+
+
 def test_an_unknown_march_names_the_setting(tmp_path, monkeypatch):
     monkeypatch.setenv("VOXCAST_MARCH", "vulkan")
     with pytest.raises(pydantic.ValidationError, match=r"march[\s\S]*'fragment' or 'compute'"):
