@@ -24,6 +24,7 @@ import numpy as np
 from bench.run import GLBench, errors, load_bench
 from bench.scenes import MRI_PATH, scene_of
 from server.core.reference import render_reference
+from server.render.plan import covered_pixels, shadow_samples_of
 
 LIGHT = [0.5, 0.4, -1.0]  # travels down and towards +x, +y
 SCENES = ("ct_composite_shaded", "ct_iso_bone", "mri_composite_shaded", "mri_iso_skin")
@@ -37,6 +38,14 @@ def timed(bench: GLBench, vol, plan, repeats: int) -> tuple[np.ndarray, float, f
     image, _, ms = bench.frames(vol, plan, repeats)
     cpu_ms = (time.process_time() - cpu) * 1e3 / (repeats + 1)  # frames() renders a warm-up frame too
     return image.astype(np.float64), statistics.median(ms), cpu_ms
+
+
+def shadow_count(sc, vol, plan) -> int:
+    """The shadow samples this frame counts against max_shadow_samples_per_frame (0 without shadows)."""
+    if plan.shadow_step is None:
+        return 0
+    rays, per = shadow_samples_of(sc, vol, plan.max_samples_per_ray, plan.shadow_step)
+    return covered_pixels(sc, vol) * sc.samples_per_pixel * rays * per
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                        "sample_distance_voxels": plan.sample_distance / voxel,
                        "shadow_step_voxels": None if plan.shadow_step is None else plan.shadow_step / voxel,
                        "ms_median": ms, "cpu_ms": cpu_ms, **errors(image, refs[key]),
+                       "shadow_samples": shadow_count(sc, vol, plan),
                        "reference_s": time.perf_counter() - t}
                 rows.append(row)
                 print(f"{name:22s} {key:9s} d {row['sample_distance_voxels']:.3g}{' (default)' * (d is None)}"
@@ -99,12 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"{args.size}x{args.size} frames on {device}; median of {args.repeats} warm frames; light "
              f"{LIGHT}; error against the reference at spacing / {args.ref_voxel_fraction:g}; load average "
              f"{meta['load_average'][0]:.1f}", "",
-             "| scene | config | d (voxels) | shadow step | ms (median) | CPU ms / frame | RMSE | max |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| scene | config | d (voxels) | shadow step | ms (median) | CPU ms / frame | RMSE | max "
+             "| shadow samples (counted) |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         s = "-" if r["shadow_step_voxels"] is None else f"{r['shadow_step_voxels']:g}"
         cells = [r["scene"], r["config"], f"{r['sample_distance_voxels']:g}", s, f"{r['ms_median']:.1f}",
-                 f"{r['cpu_ms']:.1f}", f"{r['rmse']:.1e}", f"{r['max_abs']:.1e}"]
+                 f"{r['cpu_ms']:.1f}", f"{r['rmse']:.1e}", f"{r['max_abs']:.1e}", f"{r['shadow_samples']:.2g}"]
         if r["default"]:
             cells = [f"**{c}**" for c in cells]
         lines.append("| " + " | ".join(cells) + " |")

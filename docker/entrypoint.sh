@@ -20,7 +20,7 @@ die() { say "error: $*"; exit 64; }
 # Every setting the server reads (server/config.py Settings, prefix VOXCAST_) plus VOXCAST_LOG_LEVEL, which
 # only this script reads. tests/unit/test_docker.py keeps this list equal to Settings' fields.
 KNOWN="HOST PORT DATA_DIR MAX_VOLUME_BYTES MAX_UPLOAD_BYTES DEMO_VOLUME MAX_IMAGE_PIXELS MAX_SAMPLES_PER_RAY \
-MAX_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE MARCH TOKEN CORS_ORIGINS LOG_LEVEL \
+MAX_SAMPLES_PER_FRAME MAX_SHADOW_SAMPLES_PER_FRAME GPU_BUDGET_BYTES RENDER_QUEUE_SIZE GL_DEVICE MARCH TOKEN CORS_ORIGINS LOG_LEVEL \
 STORE_URL S3_ENDPOINT_URL CACHE_BYTES CACHE_TTL_S REPLICA_NAME"
 
 # Empty means unset, for every VOXCAST_* variable.
@@ -66,15 +66,16 @@ for name in VOXCAST_MAX_VOLUME_BYTES VOXCAST_MAX_UPLOAD_BYTES VOXCAST_MAX_IMAGE_
   positive_int "$name"
 done
 
-if [ -n "${VOXCAST_MAX_SAMPLES_PER_FRAME-}" ]; then
+for name in VOXCAST_MAX_SAMPLES_PER_FRAME VOXCAST_MAX_SHADOW_SAMPLES_PER_FRAME; do
   # A positive decimal or scientific number, as pydantic reads a float (4e9, 4000000000, 2.5e9); the
   # mantissa needs a non-zero digit, since 0 or 0e5 is no limit anyone means.
-  v=$VOXCAST_MAX_SAMPLES_PER_FRAME
+  eval "v=\${$name-}"
+  [ -n "$v" ] || continue
   if ! printf '%s\n' "$v" | grep -Eq '^[+]?([0-9]+[.]?[0-9]*|[.][0-9]+)([eE][+-]?[0-9]+)?$' ||
     ! printf '%s\n' "${v%%[eE]*}" | grep -q '[1-9]'; then
-    die "VOXCAST_MAX_SAMPLES_PER_FRAME='$v' must be a positive number (e.g. 4e9)"
+    die "$name='$v' must be a positive number (e.g. 4e9)"
   fi
-fi
+done
 
 if [ -n "${VOXCAST_DEMO_VOLUME-}" ]; then
   case "$(printf '%s' "$VOXCAST_DEMO_VOLUME" | tr '[:upper:]' '[:lower:]')" in

@@ -29,6 +29,12 @@ class Settings(BaseSettings):
     max_image_pixels: int = Field(4096 * 4096, description="width*height limit of one render")
     max_samples_per_ray: int = Field(20000, description="longest ray march allowed (422 above)")
     max_samples_per_frame: float = Field(4e9, description="pixels*rays*samples per ray, 422 above")
+    # Shadow samples (issue 19) have their own limit: counted as a worst case (a shadow ray from every shaded
+    # sample, each as long as the cap allows, no early stop or skipping), the README's 384x384 shadowed demo
+    # head counts 1.7e10 and took 22 s on llvmpipe at a load of ~9; 4e10 lets the page's shadowed stills
+    # (up to 640 px) through and refuses what would hold the GL thread for minutes (docs/performance.md).
+    max_shadow_samples_per_frame: float = Field(4e10, description="pixels*rays*shadow rays per ray*samples "
+                                                "per shadow ray, 422 above")
     gpu_budget_bytes: int = Field(2 << 30, description="GPU texture memory before LRU eviction")
     render_queue_size: int = Field(8, description="renders waiting for the GL thread; 503 when full")
     gl_device: str | None = Field(None, description="EGL device index to use; None picks the first")

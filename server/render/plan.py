@@ -246,8 +246,11 @@ class RenderPlan:
         return len(self.subpixel_offsets)
 
 
-def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, given: bool) -> int:
-    """Refuse (InvalidRequest = 422) a scene over the service's limits; returns samples per ray (max)."""
+def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, given: bool,
+                 shadow_step: float | None = None) -> int:
+    """Refuse (InvalidRequest = 422) a scene over the service's limits; returns samples per ray (max).
+    shadow_step (world; None: no shadow rays): the shadow rays' samples, most of a shadowed frame's work,
+    are counted too (shadow_samples_of), against max_shadow_samples_per_frame."""
     pixels = scene.width * scene.height
     if pixels > settings.max_image_pixels:
         raise InvalidRequest(
@@ -273,7 +276,27 @@ def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, giv
             f"{settings.max_samples_per_frame:.4g} per frame (max_samples_per_frame); lower the image size "
             "or samples_per_pixel, or raise sample_distance"
         )
+    if shadow_step is not None:
+        rays, per_shadow = shadow_samples_of(scene, volume, per_ray, shadow_step)
+        shadow_frame = covered * scene.samples_per_pixel * rays * per_shadow
+        if shadow_frame > settings.max_shadow_samples_per_frame:
+            raise InvalidRequest(
+                f"light.shadows casts pixels covered by the volume * samples_per_pixel * shadow rays per ray * "
+                f"samples per shadow ray = {covered} (of width * height = {pixels}) * {scene.samples_per_pixel}"
+                f" * {rays} * {per_shadow} = {shadow_frame:.4g} shadow samples, over this service's limit of "
+                f"{settings.max_shadow_samples_per_frame:.4g} per frame (max_shadow_samples_per_frame); lower "
+                "the image size or samples_per_pixel, raise sample_distance, or set light.shadows to false"
+            )
     return per_ray
+
+
+def shadow_samples_of(scene: Scene, volume: Volume, per_ray: int, shadow_step: float) -> tuple[int, int]:
+    """(shadow rays per primary ray, the most samples one of them takes): a composite casts one from every
+    shaded sample, an isosurface one from its hit; a shadow ray marches the domain's diagonal at most, at
+    shadow_step, and never more than shadow_sample_cap samples (common/shadow.glsl)."""
+    rays = per_ray if scene.mode == "composite" else 1
+    cap = shadow_sample_cap(per_ray, scene.samples_per_pixel, rays)
+    return rays, min(math.ceil(domain_diagonal(volume) / shadow_step) + 1, cap)
 
 
 def covered_pixels(scene: Scene, volume: Volume) -> int:
@@ -359,16 +382,20 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         scene.mode == "isosurface" or (scene.mode == "composite" and scene.volume_model != "absorption")
     )  # absorption shows no colour; MIP, MinIP and average have no surface
     levels = step_key = per_ray = None
+
+    def shadow_step_at(d: float) -> float | None:  # the shadow rays' step beside a primary step d
+        return max(d, plain_d) if shaded and scene.casts_shadows else None
+
     if adaptive_applies(scene):  # the client left the step to the service and gave an error target
         d, levels, step_key = adaptive_steps(scene, volume, settings, d, table, key, pre, shaded)
     elif not given and shadowed_composite(scene):
         d = default_sample_distance(volume, settings.max_samples_per_ray, SHADOW_SAMPLES_PER_VOXEL)
         try:
-            per_ray = check_limits(scene, volume, settings, d, given)
+            per_ray = check_limits(scene, volume, settings, d, given, shadow_step_at(d))
         except InvalidRequest:  # over the per-frame limit at the finer step: the plain default's check
             d = plain_d
     if per_ray is None:
-        per_ray = check_limits(scene, volume, settings, d, given)
+        per_ray = check_limits(scene, volume, settings, d, given, shadow_step_at(d))
     width, height = render_size(scene)
     if scene.quality == "interactive" and not given and levels is None:
         d *= INTERACTIVE_STEP
@@ -415,7 +442,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         **gradient_opacity_of(scene),
         labels=labels_of(scene, volume, label_volume),
         light=light_of(scene, cam) if shaded else None,
-        shadow_step=max(d, plain_d) if shaded and scene.casts_shadows else None,
+        shadow_step=shadow_step_at(d),
         step_levels=levels,
         step_key=step_key,
         refine_threshold=(REFINE_THRESHOLD * scene.error_target if levels is not None and

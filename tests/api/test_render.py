@@ -364,3 +364,31 @@ def test_shadows_render_and_darken_what_the_light_cannot_reach(client):
 def test_a_light_with_shadows_is_ignored_in_modes_without_shading(client, constant_id):
     r = post(client, constant_id, mode="mip", light={"direction": [1, 0, 0], "shadows": True})
     assert r.status_code == 200, r.text
+
+
+def test_shadow_samples_count_towards_their_own_frame_limit(tmp_path):
+    """A shadowed frame's shadow rays (one per shaded sample) are counted against
+    max_shadow_samples_per_frame: over it the service first drops a shadowed composite's finer default step,
+    then answers 422 naming the limit and what to lower; unshadowed frames are not affected."""
+    settings = Settings(data_dir=tmp_path, demo_volume=False, max_image_pixels=128 * 128,
+                        max_samples_per_frame=2e7, max_shadow_samples_per_frame=1e6)
+    with TestClient(create_app(settings)) as c:
+        vid = upload_array(c, np.full((N, N, N), 7, np.uint8)).json()["id"]
+        lit = {"shading": {}, "light": {"direction": [0, 0, -1]}}
+        shadowed = {"shading": {}, "light": {"direction": [0, 0, -1], "shadows": True}}
+        # 16x16: 256 rays of 105 samples (a quarter voxel through the 26-unit diagonal), each casting 53
+        # shadow samples (half a voxel): 1.4e6, over; at the plain half-voxel step 256 * 53 * 53 = 7.2e5
+        r = post(c, vid, **shadowed)
+        assert r.status_code == 200, r.text
+        assert float(r.headers["x-sample-distance"]) == 0.5
+        r = post(c, vid, **shadowed, sample_distance=0.25)  # an explicit step is honoured, or refused
+        assert r.status_code == 422, r.text
+        detail = r.json()["detail"]
+        for w in ["light.shadows", "max_shadow_samples_per_frame", "256", "105 * 53", "samples_per_pixel",
+                  "sample_distance"]:
+            assert w in detail, (w, detail)
+        r = post(c, vid, **shadowed, width=32, height=32)  # 1024 * 53 * 53 = 2.9e6 even at the plain step
+        assert r.status_code == 422 and "max_shadow_samples_per_frame" in r.json()["detail"], r.text
+        assert post(c, vid, **lit, width=32, height=32).status_code == 200  # no shadow rays, no count
+        iso = {"mode": "isosurface", "iso_value": 3, **shadowed}  # one shadow ray per pixel ray
+        assert post(c, vid, **iso, width=32, height=32).status_code == 200
