@@ -51,7 +51,7 @@ VOXCAST_CURVES = (("voxcast_still", {"quality": "still"}),
                   ("voxcast_interactive_s8", {"quality": "interactive", "resolution_scale": 0.125}))
 # The service's error-controlled frames (issue #20, levers 2-3): sample_distance null and an RMSE target,
 # still and interactive; curves of their own when the Scene has the field.
-ERROR_TARGETS = (3e-2, 1e-2, 3e-3, 1e-3, 3e-4)
+ERROR_TARGETS = (3e-2, 1e-2, 3e-3, 1e-3)
 VTK_IMAGE_SAMPLE = (1.0, 2.0, 4.0, 8.0)  # VTK's ImageSampleDistance: 1 / voxcast's resolution_scale
 # The common level sits this much above the larger of the two error floors: at the floor itself the
 # time would be that of whichever noisy point happens to be lowest.
@@ -219,6 +219,8 @@ def run_peer(args) -> int:
                     results.append(run_scene(args, bs, size, vols[bs.volume], volumes[bs.volume],
                                              {m: i[bs.volume] for m, i in ids.items()}, voxes, peers,
                                              distances))
+                    args.out.mkdir(parents=True, exist_ok=True)  # what is done so far, should the run stop
+                    (args.out / "peer.partial.json").write_text(json.dumps({"meta": meta, "scenes": results}))
             finally:
                 for p in peers.values():
                     p.close()
