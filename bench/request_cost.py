@@ -44,10 +44,9 @@ MRI_TF = {"color": [[0, 0, 0, 0], [60, 0.9, 0.6, 0.5], [120, 1, 0.9, 0.8], [255,
 
 
 def process_cpu_s(pid: int) -> float:
-    """utime + stime of a process, all its threads, in seconds (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU seconds of another process, all its threads, to the nanosecond (Linux: the process's CPU-time
+    clock, clock_getcpuclockid(pid); /proc's utime and stime count 10 ms ticks)."""
+    return time.clock_gettime(((~pid) << 3) | 2)
 
 
 def server_timing(header: str, name: str = "render") -> float:
