@@ -12,6 +12,7 @@ source of the per-frame uniforms (basis vectors, sub-pixel offsets).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -63,10 +64,22 @@ def camera_basis(
 
 
 def basis_of(camera: Camera) -> CameraBasis:
-    """CameraBasis of a scene's camera (server/core/scene.py)."""
-    return camera_basis(
+    """CameraBasis of a scene's camera (server/core/scene.py). The same camera gives the same (shared,
+    read-only) basis: a plan asks twice (the frame limit's pixel count, then the plan)."""
+    try:
+        return _basis(camera)
+    except TypeError:  # built by hand with lists (unhashable): no cache
+        return _basis.__wrapped__(camera)
+
+
+@functools.lru_cache(maxsize=16)
+def _basis(camera: Camera) -> CameraBasis:
+    basis = camera_basis(
         camera.position, camera.target, camera.up, camera.projection, camera.fov_deg, camera.ortho_height
     )
+    for v in (basis.position, basis.forward, basis.right, basis.up):
+        v.setflags(write=False)
+    return basis
 
 
 def pixel_xy(rows, cols, width: int, height: int, offset=(0.5, 0.5)) -> tuple[np.ndarray, np.ndarray]:

@@ -114,8 +114,19 @@ def default_sample_distance(volume: Volume, max_samples_per_ray: int | None = No
 
 def domain_diagonal(volume: Volume) -> float:
     """World length of the domain's diagonal: no ray inside the domain is longer."""
-    m = volume.geometry.index_to_world_matrix()[:3, :3]
-    return float(np.linalg.norm(m @ (np.asarray(volume.dims, dtype=np.float64) - 1.0)))
+    dims = tuple(int(n) for n in volume.dims)
+    try:
+        return _diagonal(dims, volume.geometry)
+    except TypeError:  # a geometry built by hand with lists (unhashable): no cache
+        return _diagonal.__wrapped__(dims, volume.geometry)
+
+
+# A plan asks for the diagonal three times (default step, limits, the march's worst case), and numpy's
+# small-array calls cost tens of microseconds each: once per (dims, geometry), a frozen, hashable pair.
+@functools.lru_cache(maxsize=64)
+def _diagonal(dims: tuple[int, int, int], geometry) -> float:
+    m = geometry.index_to_world_matrix()[:3, :3]
+    return float(np.linalg.norm(m @ (np.asarray(dims, dtype=np.float64) - 1.0)))
 
 
 @dataclass(frozen=True)
