@@ -3,8 +3,10 @@
 Runs with Mesa's shader cache off (MESA_SHADER_CACHE_DISABLE, set before the GL context exists), as a
 fresh pod starts (the chart's cache lives in /tmp). Prints and writes results.json:
 - boot: the Renderer's construction, which builds the boot set (binding.boot_variants);
-- rest: building every other variant a plan can ask for (binding.all_variants), one after the other, as
-  the service does between renders right after boot; boot + rest is what building all at boot would take;
+- rest: building every other variant a plan can ask for (binding.all_variants) as the service does right
+  after boot (GLThread.idle: one build after each 20 ms without a job), with the longest stall and the
+  tick rate of a thread ticking every millisecond meanwhile (a build holds the GIL); boot + rest's CPU is
+  what building all at boot would take;
 - the first frame of a v2 scene (clip + labels + shading, 32x32) whose program is NOT yet built (built on
   first use: link, then llvmpipe's JIT at the first draw) against one whose program is built (JIT only),
   both after the volumes' textures are up, and a warm frame. Each figure is wall seconds (and the process's CPU seconds), with the load average.
@@ -15,9 +17,11 @@ fresh pod starts (the chart's cache lives in /tmp). Prints and writes results.js
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -85,16 +89,39 @@ def main(argv: list[str] | None = None) -> int:
     gl.call(lambda ctx: r.programs.get(defines))
     _, first_built, first_built_cpu = timed(lambda ctx: r.draw(vol, built))
     _, warm, warm_cpu = timed(lambda ctx: r.draw(vol, built))
-    todo = r.programs.pending()
-    n_rest = len(todo)
-    _, rest_s, rest_cpu = timed(lambda ctx: [r.programs.get(d) for d in todo])
+    # the rest as the service builds them: GLThread.idle, while another thread ticks every millisecond (a
+    # build holds the GIL in the driver: the longest gap between ticks is what the event loop may wait)
+    n_rest = len(r.programs.pending())
+    r._unbuilt = r.programs.pending()
+    ticks: list[float] = []
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    spinner = threading.Thread(target=spin)
+    w, c = time.perf_counter(), time.process_time()
+    spinner.start()
+    gl.idle = r.compile_next
+    gl.call(lambda ctx: None)  # wakes the GL thread from its wait for a job: it then sees the idle work
+    while gl.idle is not None:
+        time.sleep(0.05)
+    rest_s, rest_cpu = time.perf_counter() - w, time.process_time() - c
+    stop.set()
+    spinner.join()
+    stamps = [w, *ticks, w + rest_s]
+    longest_stall = max(b - a for a, b in itertools.pairwise(stamps))
     gl.call(lambda ctx: r.release())
     gl.stop()
     load_after = os.getloadavg()[0]
     res = {
         "boot_variants": n_boot, "boot_s": boot_s, "boot_cpu_s": boot_cpu,
         "rest_variants": n_rest, "rest_s": rest_s, "rest_cpu_s": rest_cpu,
-        "all_at_boot_s": boot_s + rest_s, "all_variants": len(all_variants()), "boot_set": len(boot_variants()),
+        "rest_longest_stall_ms": longest_stall * 1e3, "rest_ticks_per_s": len(ticks) / rest_s,
+        "all_at_boot_cpu_s": boot_cpu + rest_cpu, "all_variants": len(all_variants()),
+        "boot_set": len(boot_variants()),
         "first_frame_unbuilt_s": first_unbuilt, "first_frame_unbuilt_cpu_s": first_unbuilt_cpu,
         "first_frame_built_s": first_built, "first_frame_built_cpu_s": first_built_cpu,
         "warm_frame_s": warm, "warm_frame_cpu_s": warm_cpu,

@@ -29,6 +29,8 @@ from server.errors import RendererBusy, RendererUnavailable
 
 log = logging.getLogger("voxcast.gl")
 
+IDLE_PAUSE_S = 0.02  # seconds without a job before a piece of idle work (GLThread.idle)
+
 
 def create_context(device_index: str | None = None, require: int = 330):
     """A headless EGL context (GL 3.3 core at least; 4.3 for the compute march): NVIDIA's EGL on GPU hosts,
@@ -119,10 +121,17 @@ class GLThread:
             return
         self._ready.set()
         while True:
-            if self.idle is not None and self._queue.empty() and self.ctx is not None:
-                self._run_idle()  # one small piece: a job that arrives meanwhile waits for it alone
-                continue
-            item = self._queue.get()
+            if self.idle is not None and self.ctx is not None:
+                # idle work only after IDLE_PAUSE_S without a job: the wait releases the GIL, which a piece
+                # of idle work (a shader build in the driver) holds, so the event loop runs between pieces;
+                # a job that arrives during a piece waits for that piece alone
+                try:
+                    item = self._queue.get(timeout=IDLE_PAUSE_S)
+                except queue.Empty:
+                    self._run_idle()
+                    continue
+            else:
+                item = self._queue.get()
             if item is None:
                 break
             fn, fut = item
