@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from server.config import Settings
 from server.main import create_app
 from server.render import service as service_module
+from server.render.centre import tile_origin
 from tests.conftest import upload_array
 
 pytestmark = pytest.mark.gl
@@ -125,7 +126,10 @@ def test_metrics_hammered_while_renders_evict_and_add_textures(client, monkeypat
     assert errors == []
     assert len(answers) >= 10 and all(status == 200 for status, _ in answers)
     budget = client.app.state.settings.gpu_budget_bytes
-    tables = 16 * 8192 * 16 + 2 * 24 * 24 * 16  # TF tables kept and the frame buffers, on top of volumes
+    # on top of volumes: the TF tables kept, the frame buffers, and on llvmpipe the frame's tile-centred
+    # target (server/render/centre.py: the 24x24 frame drawn at an offset in a larger texture)
+    centred = (24 + tile_origin(24)) ** 2 * 16
+    tables = 16 * 8192 * 16 + 2 * 24 * 24 * 16 + centred
     assert all(0 <= b <= budget + tables for _, b in answers), max(b for _, b in answers)
     assert any(b > 0 for _, b in answers)
     final = gauge(client.get("/metrics").text, "voxcast_gpu_texture_bytes")
