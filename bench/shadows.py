@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import time
@@ -24,7 +25,7 @@ import numpy as np
 from bench.run import GLBench, errors, load_bench
 from bench.scenes import MRI_PATH, scene_of
 from server.core.reference import render_reference
-from server.render.plan import covered_pixels, shadow_samples_of
+from server.render.plan import covered_pixels, domain_diagonal, shadow_samples_of
 
 LIGHT = [0.5, 0.4, -1.0]  # travels down and towards +x, +y
 SCENES = ("ct_composite_shaded", "ct_iso_bone", "mri_composite_shaded", "mri_iso_skin")
@@ -44,6 +45,9 @@ def shadow_count(sc, vol, plan) -> int:
     """The shadow samples this frame counts against max_shadow_samples_per_frame (0 without shadows)."""
     if plan.shadow_step is None:
         return 0
+    if plan.light_volume is not None:  # its build: a shadow march per texel
+        per = min(math.ceil(domain_diagonal(vol) / plan.shadow_step) + 1, plan.light_volume.max_samples)
+        return plan.light_volume.texels * per
     rays, per = shadow_samples_of(sc, vol, plan.max_samples_per_ray, plan.shadow_step)
     return covered_pixels(sc, vol) * sc.samples_per_pixel * rays * per
 
@@ -76,28 +80,37 @@ def main(argv: list[str] | None = None) -> int:
             voxel = min(vol.geometry.spacing)
             step = voxel / args.ref_voxel_fraction
             configs = [("headlight", {}, None), ("light", {"light": {"direction": LIGHT}}, None),
-                       ("shadows", {"light": {"direction": LIGHT, "shadows": True}}, None)]
+                       ("shadows", {"light": {"direction": LIGHT, "shadows": True}}, None),
+                       ("volume", {"light": {"direction": LIGHT, "shadows": True}, "shadow_method": "volume"},
+                        None)]
             if not args.no_sweep:
                 configs += [("shadows", {"light": {"direction": LIGHT, "shadows": True}}, d) for d in SWEEP]
             refs: dict[str, np.ndarray] = {}
             for key, extra, d in configs:
                 sc = scene_of({**body, **extra, "sample_distance": None if d is None else d * voxel})
                 plan = build_plan(sc, vol, bench.settings)
+                builds = bench.renderer.light_volumes.builds
                 image, ms, cpu_ms = timed(bench, vol, plan, args.repeats)
+                built = bench.renderer.light_volumes.builds > builds  # in timed()'s first (warm-up) frame
+                build_ms = bench.renderer.light_volumes.last_build_ms if built else None
                 t = time.perf_counter()
-                if key not in refs:  # the reference does not depend on the scene's sample distance
-                    refs[key] = render_reference(vol.data, vol.geometry, sc, step=step)
+                ref_key = "shadows" if key == "volume" else key  # the same exact frame
+                if ref_key not in refs:  # the reference does not depend on the scene's sample distance
+                    refs[ref_key] = render_reference(vol.data, vol.geometry, sc, step=step)
                 variant = bench.gl.call(lambda ctx, plan=plan: bench.renderer.draw(vol, plan).variant)
                 row = {"scene": name, "config": key, "default": d is None, "variant": variant,
                        "sample_distance_voxels": plan.sample_distance / voxel,
                        "shadow_step_voxels": None if plan.shadow_step is None else plan.shadow_step / voxel,
-                       "ms_median": ms, "cpu_ms": cpu_ms, **errors(image, refs[key]),
+                       "ms_median": ms, "cpu_ms": cpu_ms, **errors(image, refs[ref_key]),
+                       "light_volume_build_ms": build_ms,
+                       "light_volume_texels": None if plan.light_volume is None else plan.light_volume.texels,
                        "shadow_samples": shadow_count(sc, vol, plan),
                        "reference_s": time.perf_counter() - t}
                 rows.append(row)
                 print(f"{name:22s} {key:9s} d {row['sample_distance_voxels']:.3g}{' (default)' * (d is None)}"
                       f" {ms:8.1f} ms {cpu_ms:8.1f} cpu ms  rmse {row['rmse']:.2e} max {row['max_abs']:.2e}"
-                      f"  {variant}", flush=True)
+                      f"  {variant}" + (f"  light volume built in {build_ms:.0f} ms" if built else ""),
+                      flush=True)
         device = bench.device
     finally:
         bench.close()
@@ -110,12 +123,15 @@ def main(argv: list[str] | None = None) -> int:
              f"{LIGHT}; error against the reference at spacing / {args.ref_voxel_fraction:g}; load average "
              f"{meta['load_average'][0]:.1f}", "",
              "| scene | config | d (voxels) | shadow step | ms (median) | CPU ms / frame | RMSE | max "
-             "| shadow samples (counted) |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| shadow samples (counted) | light volume build ms (texels) |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         s = "-" if r["shadow_step_voxels"] is None else f"{r['shadow_step_voxels']:g}"
         cells = [r["scene"], r["config"], f"{r['sample_distance_voxels']:g}", s, f"{r['ms_median']:.1f}",
-                 f"{r['cpu_ms']:.1f}", f"{r['rmse']:.1e}", f"{r['max_abs']:.1e}", f"{r['shadow_samples']:.2g}"]
+                 f"{r['cpu_ms']:.1f}", f"{r['rmse']:.1e}", f"{r['max_abs']:.1e}",
+                 f"{r['shadow_samples']:.2g}",
+                 "-" if r["light_volume_build_ms"] is None else
+                 f"{r['light_volume_build_ms']:.0f} ({r['light_volume_texels']:.2g})"]
         if r["default"]:
             cells = [f"**{c}**" for c in cells]
         lines.append("| " + " | ".join(cells) + " |")

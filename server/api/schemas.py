@@ -279,6 +279,13 @@ class Scene(BaseModel):
         "under: with sample_distance null, composite, mip and minip march each brick with the largest step "
         "whose modelled error fits (X-Sample-Distance: the smallest step, X-Sample-Distance-Max: the largest; "
         "docs/accuracy.md); ignored when sample_distance is given; null = the fixed default step")
+    shadow_method: Literal["ray", "volume"] = Field(
+        default="ray",
+        description="extension: how a shadowed composite (light.shadows) gets the light's transmittance: "
+        "'ray' marches a shadow ray from every shaded sample (the default: within the accuracy targets); "
+        "'volume' reads a light-transmittance volume computed once per volume, TF, light and domain and "
+        "reused across camera moves (faster, larger error: docs/accuracy.md, 'Shadows'); needs a GL 4.3 "
+        "host, else 'ray' is used (X-Render-Variant ends /light-volume when it ran)")
 
     @model_validator(mode="after")
     def _check(self):
@@ -320,6 +327,7 @@ class Scene(BaseModel):
             light=self.light.to_core() if self.light is not None else None,
             estimate_error=self.estimate_error,
             error_target=self.error_target,
+            shadow_method=self.shadow_method,
         )
 
 

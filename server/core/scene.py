@@ -22,6 +22,8 @@ Mode = Literal["composite", "mip", "minip", "average", "isosurface"]
 VolumeModel = Literal["emission_absorption", "emission", "absorption"]
 Interpolation = Literal["linear", "nearest"]
 Quality = Literal["still", "interactive"]
+ShadowMethod = Literal["ray", "volume"]
+SHADOW_METHODS = ("ray", "volume")
 
 MODES: tuple[str, ...] = ("composite", "mip", "minip", "average", "isosurface")
 VOLUME_MODELS: tuple[str, ...] = ("emission_absorption", "emission", "absorption")
@@ -156,6 +158,8 @@ class Scene:
     estimate_error: bool = False  # v2: the response carries this frame's estimated error (error_estimate.py)
     error_target: float | None = None  # extension: the RMSE the frame's sampling should stay under; the
     # step is then chosen per brick (server/core/adaptive.py) where the sample distance is left to the service
+    shadow_method: ShadowMethod = "ray"  # extension: a shadowed composite's T_L from a shadow ray per shaded
+    # sample (exact), or from the cached light-transmittance volume (server/render/light_volume.py)
 
     @property
     def restricts_domain(self) -> bool:
@@ -176,6 +180,9 @@ class Scene:
             raise ValueError(f"volume_model must be one of {', '.join(VOLUME_MODELS)}; got {self.volume_model!r}")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}")
+        if self.shadow_method not in SHADOW_METHODS:
+            raise ValueError(f"shadow_method must be one of {', '.join(SHADOW_METHODS)}; "
+                             f"got {self.shadow_method!r}")
         if self.mode == "isosurface" and self.iso_value is None:
             raise ValueError("iso_value is required when mode is 'isosurface'")
         if self.gradient_opacity is not None and (

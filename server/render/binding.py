@@ -45,8 +45,10 @@ SEGMENT_INDEX_UNIT = 8  # the label volume's segment-index texture (LABELS)
 SEGMENTS_UNIT = 9  # the segments' looks (LABELS)
 STEP_LEVELS_UNIT = 10  # the per-brick step levels (ADAPTIVE: error_target)
 BRICK_MASKED_UNIT = 11  # MIP / MinIP / isosurface with LABELS: the bricks a segmentation masks whole
+LIGHT_VOLUME_UNIT = 12  # the light-transmittance volume (LIGHT_VOLUME: shadow_method "volume")
 # 7: the upscaler's low-resolution frame (server/render/upscale.py)
 FRAME_IMAGE_UNIT = 0  # image unit of the compute path's output (shaders/raycast.comp: binding = 0)
+LIGHT_VOLUME_IMAGE_UNIT = 1  # image unit the light volume's build stores into (shaders/lightvol.comp)
 
 # The ray march's entry points (docs/architecture.md): one fragment per pixel, or one compute invocation
 # per pixel (GL 4.3) writing an RGBA32F image. Per host; the frames agree within 1e-6.
@@ -166,9 +168,9 @@ def all_variants() -> list[Defines]:
     the v2 fields its scene can have, by the plan's rules: a light (and shadows, which need it) only where
     the variant is shaded; gradient opacity only in composite; neither gradient opacity nor labels with
     pre-integration (plan.use_preintegration turns it off for them); unshaded gradient opacity also has
-    a corner-texture twin; error_target's ADAPTIVE variants (126) and their REFINE twins (126). 652
-    programs; the GL tests compile all of them, the service the boot set at start-up and the rest right
-    after (boot_variants)."""
+    a corner-texture twin; error_target's ADAPTIVE variants (126) and their REFINE twins (126); the
+    shadowed composites' LIGHT_VOLUME twins (132, shadow_method "volume"). 784 programs; the GL tests
+    compile all of them, the service the boot set at start-up and the rest right after (boot_variants)."""
     seen: dict[tuple, Defines] = {}
     for base in _v1_variants():
         composite = base["MODE"] == MODES["composite"]
@@ -188,12 +190,16 @@ def all_variants() -> list[Defines]:
                 seen.setdefault(tuple(sorted(d.items())), d)
                 d = {**d, "REFINE": 1}  # its output-size pass at reduced resolution (refine_binding)
                 seen.setdefault(tuple(sorted(d.items())), d)
+    for d in list(seen.values()):  # a shadowed composite's light-volume twin (shadow_method "volume")
+        if d.get("SHADOWS") and d["MODE"] == MODES["composite"]:
+            twin = {**d, "LIGHT_VOLUME": 1}
+            seen.setdefault(tuple(sorted(twin.items())), twin)
     return list(seen.values())
 
 
 def boot_variants() -> list[Defines]:
     """The programs built before the service answers (a shader bug fails the boot): the 43 of scenes
-    without v2 fields, what every v1 client and the page's default views draw. The other 609 (the v2
+    without v2 fields, what every v1 client and the page's default views draw. The other 741 (the v2
     fields' combinations) would take ~15x the boot's CPU again on llvmpipe (docs/performance.md, "Shader
     variants"); the service builds them on the GL thread right after boot, between renders
     (Renderer.compile_next), so a v2 scene rarely finds its program unbuilt."""
@@ -212,7 +218,8 @@ def variant_name(defines: Defines, march: str = "fragment") -> str:
     for define, word in (("SHADING", "shaded"), ("PREINTEGRATION", "preintegrated"),
                          ("EXACT_VALUES", "exact-values"), ("GRADIENT_CORNERS", "corners"), ("CLIP", "clip"),
                          ("GRADIENT_OPACITY", "gradient-opacity"), ("LABELS", "labels"),
-                         ("LIGHT", "light"), ("SHADOWS", "shadows"), ("ADAPTIVE", "adaptive"),
+                         ("LIGHT", "light"), ("SHADOWS", "shadows"), ("LIGHT_VOLUME", "light-volume"),
+                         ("ADAPTIVE", "adaptive"),
                          ("REFINE", "refined")):
         if defines.get(define):
             parts.append(word)
@@ -342,11 +349,14 @@ class Binding:
 
 
 def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture,
-         march: str = "fragment", origin: tuple[int, int] = (0, 0)) -> Binding:
+         march: str = "fragment", origin: tuple[int, int] = (0, 0), light_volume=None) -> Binding:
     """The program, uniforms and textures of one frame of `plan` (GL thread). `table_texture(key, rgba)`
     gives a TF table's texture (the renderer's cache); `march` is the host's stage (Settings.march): the
     same defines, uniforms and textures on both. `origin`: where the fragment path's frame starts in its
-    target (the renderer's tile centring, server/render/centre.py)."""
+    target (the renderer's tile centring, server/render/centre.py). `light_volume(plan.light_volume,
+    build)` gives the light-transmittance volume's texture, built (once per its key) by running `build`
+    (a Binding of shaders/lightvol.comp), or None where the context cannot (the frame then marches
+    shadow rays)."""
     vol = textures.get(volume)
     defines = plan_variant(plan)
     units: dict[int, Any] = {VOLUME_UNIT: vol.texture, TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
@@ -394,6 +404,18 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
         uniforms.update(_bricks(plan, volume, textures, defines, units))
         if plan.shadow_step is not None:  # the shadow rays skip with the same grids (common/shadow.glsl)
             uniforms["u_shadow_skip_every"] = skip_every(volume, plan.shadow_step, str(defines["MODE"]))
+    lv = plan.light_volume
+    if lv is not None and light_volume is not None:
+        # the build marches a shadow ray per texel with this frame's defines and inputs; it is one ray per
+        # invocation, so it may take the whole loop budget (lv.max_samples)
+        build_uniforms = {**uniforms, "u_shadow_max_samples": lv.max_samples, "u_lv_size": lv.size,
+                          "u_lv_factor": lv.factor, "u_light_volume_out": LIGHT_VOLUME_IMAGE_UNIT}
+        tex = light_volume(lv, Binding(defines, "light-volume", build_uniforms, dict(units), "compute"))
+        if tex is not None:
+            defines = {**defines, "LIGHT_VOLUME": 1}
+            units[LIGHT_VOLUME_UNIT] = tex
+            uniforms.update(u_light_volume=LIGHT_VOLUME_UNIT, u_lv_factor=lv.factor,
+                            u_lv_inv_size=tuple(1.0 / n for n in lv.size))
     return Binding(defines, variant_name(defines, march), uniforms, units, march)
 
 

@@ -10,6 +10,7 @@ checked against (InvalidRequest, answered 422, naming the field and the limit).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -59,6 +60,16 @@ LOOP_ITERATIONS = 65535
 LOOP_SHARE = 0.9
 SHADOW_ITERATIONS_PER_SAMPLE = 0.5  # 1/4 (unrolled by 4) + 1/16 (chunks) + ~1/8 (bricks of 8 at 1/2 voxel)
 PRIMARY_ITERATIONS_PER_SAMPLE = 1.25
+
+# The light-transmittance volume (`shadow_method: "volume"`, a Scene extension; shaders/lightvol.comp):
+# T_L at the nodes of a grid LIGHT_VOLUME_FACTOR times as fine as the volume's per axis, each by a full
+# shadow march (no per-frame sample cap: one ray per texel), read trilinearly by the shaded samples. At
+# the volume's own resolution the interpolation alone errs by up to 3.9e-2 on the CT phantom; twice as
+# fine per axis divides it by ~4 (bench/light_volume.py, docs/accuracy.md). Finer grids cost 8x per
+# halving; over LIGHT_VOLUME_MAX_TEXELS (64 MB as R32F) the factor drops to 1, and a volume over that at
+# factor 1 falls back to shadow rays.
+LIGHT_VOLUME_FACTOR = 2
+LIGHT_VOLUME_MAX_TEXELS = 16 * 1024 * 1024
 
 # The gradient counts as vanishing (shading falls back to min(c (ambient + diffuse), 1)) when
 # |grad v| (world) <= GRADIENT_EPSILON_REL * max|v| / max(spacing): a change of one millionth of the
@@ -198,6 +209,53 @@ def labels_of(scene: Scene, volume: Volume, label_volume: Volume | None) -> Labe
     return LabelPlan(label_volume, labels, looks, to_label, outside)
 
 
+@dataclass(frozen=True)
+class LightVolumePlan:
+    """The light-transmittance volume a shadowed composite reads (shadow_method "volume"): its cache key
+    (everything its extinction depends on, nothing of the camera), texels per axis (x, y, z) and the
+    factor (texel k is the index point k / factor)."""
+
+    key: str
+    size: tuple[int, int, int]
+    factor: float
+    max_samples: int  # a texel's shadow march: the whole loop budget (one ray per invocation)
+
+    @property
+    def texels(self) -> int:
+        return self.size[0] * self.size[1] * self.size[2]
+
+
+def light_volume_of(scene: Scene, volume: Volume, plan: RenderPlan) -> LightVolumePlan | None:
+    """The light volume of a shadowed composite asking for one (None: shadow rays)."""
+    if scene.shadow_method != "volume" or not shadowed_composite(scene) or plan.shadow_step is None:
+        return None
+    dims = tuple(int(n) for n in volume.dims)
+    for factor in (LIGHT_VOLUME_FACTOR, 1):
+        size = tuple((n - 1) * factor + 1 for n in dims)
+        if size[0] * size[1] * size[2] <= LIGHT_VOLUME_MAX_TEXELS:
+            break
+    else:
+        return None
+    labels = plan.labels
+    what = (volume.id, volume.frame, plan.tf_key, plan.volume_model, plan.interpolation, plan.light[0],
+            plan.clip, plan.gradient_opacity_key, plan.shadow_step, factor, None if labels is None else (
+                labels.volume.id, labels.volume.frame, labels.labels, labels.looks.tobytes(), labels.outside))
+    key = "lightvol:" + hashlib.sha256(repr(what).encode()).hexdigest()[:24]
+    return LightVolumePlan(key, size, float(factor), shadow_sample_cap(1, 1, 1))
+
+
+def check_light_volume(volume: Volume, settings: Settings, lv: LightVolumePlan, shadow_step: float) -> None:
+    """The light volume's build counts as its texels x the samples of a texel's shadow march."""
+    per = min(math.ceil(domain_diagonal(volume) / shadow_step) + 1, lv.max_samples)
+    n = lv.texels * per
+    if n > settings.max_shadow_samples_per_frame:
+        raise InvalidRequest(
+            f"shadow_method 'volume' marches texels * samples per shadow ray = {lv.texels} * {per} = {n:.4g} "
+            f"shadow samples, over this service's limit of {settings.max_shadow_samples_per_frame:.4g} "
+            "(max_shadow_samples_per_frame); use shadow_method 'ray' or set light.shadows to false"
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class RenderPlan:
     """One frame, decided: everything below is in world units, data values and pixels."""
@@ -244,6 +302,7 @@ class RenderPlan:
     step_key: str | None = None  # names step_levels (the texture cache)
     refine_threshold: float | None = None  # error_target with fewer rays than pixels: the output-size
     # pass marches the pixels whose coarse neighbours differ by more than this (raycast.frag, REFINE)
+    light_volume: LightVolumePlan | None = None  # shadow_method "volume": T_L from it, not shadow rays
 
     @property
     def sample_distance_max(self) -> float:
@@ -292,11 +351,12 @@ def check_limits(scene: Scene, volume: Volume, settings: Settings, d: float, giv
         shadow_frame = covered * scene.samples_per_pixel * rays * per_shadow
         if shadow_frame > settings.max_shadow_samples_per_frame:
             raise InvalidRequest(
-                f"light.shadows casts pixels covered by the volume * samples_per_pixel * shadow rays per ray * "
-                f"samples per shadow ray = {covered} (of width * height = {pixels}) * {scene.samples_per_pixel}"
-                f" * {rays} * {per_shadow} = {shadow_frame:.4g} shadow samples, over this service's limit of "
-                f"{settings.max_shadow_samples_per_frame:.4g} per frame (max_shadow_samples_per_frame); lower "
-                "the image size or samples_per_pixel, raise sample_distance, or set light.shadows to false"
+                "light.shadows casts pixels covered by the volume * samples_per_pixel * shadow rays per ray "
+                f"* samples per shadow ray = {covered} (of width * height = {pixels}) * "
+                f"{scene.samples_per_pixel} * {rays} * {per_shadow} = {shadow_frame:.4g} shadow samples, "
+                f"over this service's limit of {settings.max_shadow_samples_per_frame:.4g} per frame "
+                "(max_shadow_samples_per_frame); lower the image size or samples_per_pixel, raise "
+                "sample_distance, or set light.shadows to false"
             )
     return per_ray
 
@@ -397,16 +457,19 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     def shadow_step_at(d: float) -> float | None:  # the shadow rays' step beside a primary step d
         return max(d, plain_d) if shaded and scene.casts_shadows else None
 
+    def counted_shadow_step(d: float) -> float | None:  # shadow rays per sample (not the light volume's)
+        return None if scene.shadow_method == "volume" and shadowed_composite(scene) else shadow_step_at(d)
+
     if adaptive_applies(scene):  # the client left the step to the service and gave an error target
         d, levels, step_key = adaptive_steps(scene, volume, settings, d, table, key, pre, shaded)
     elif not given and shadowed_composite(scene):
         d = default_sample_distance(volume, settings.max_samples_per_ray, SHADOW_SAMPLES_PER_VOXEL)
         try:
-            per_ray = check_limits(scene, volume, settings, d, given, shadow_step_at(d))
+            per_ray = check_limits(scene, volume, settings, d, given, counted_shadow_step(d))
         except InvalidRequest:  # over the per-frame limit at the finer step: the plain default's check
             d = plain_d
     if per_ray is None:
-        per_ray = check_limits(scene, volume, settings, d, given, shadow_step_at(d))
+        per_ray = check_limits(scene, volume, settings, d, given, counted_shadow_step(d))
     width, height = render_size(scene)
     if scene.quality == "interactive" and not given and levels is None:
         d *= INTERACTIVE_STEP
@@ -421,7 +484,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     iso = scene.iso_value if scene.iso_value is not None else 0.0
     pieces = _pieces(color, opacity) if pre else None  # server/core/preintegration.py
     per_ray_at_d = math.ceil(domain_diagonal(volume) / d) + 1  # the primary march's worst case
-    return RenderPlan(
+    plan = RenderPlan(
         volume_id=volume.id,
         domain=Domain(tuple(int(n) for n in volume.dims), g.index_to_world_matrix(), tuple(g.spacing),
                       (float(vmin), float(vmax)), volume.data.dtype.name),
@@ -461,6 +524,13 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         shadow_max_samples=shadow_sample_cap(per_ray_at_d, scene.samples_per_pixel,
                                              per_ray_at_d if scene.mode == "composite" else 1),
     )
+    lv = light_volume_of(scene, volume, plan)
+    if lv is not None:
+        check_light_volume(volume, settings, lv, plan.shadow_step)
+        plan = dataclasses.replace(plan, light_volume=lv)
+    elif counted_shadow_step(d) is None and shadow_step_at(d) is not None:  # too large: shadow rays after all
+        check_limits(scene, volume, settings, d, given, shadow_step_at(d))
+    return plan
 
 
 def shadow_sample_cap(per_ray: int, samples_per_pixel: int, shadow_rays: int) -> int:

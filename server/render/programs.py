@@ -95,6 +95,26 @@ class ProgramCache:
                               f"{log_text}") from None
         return RaycastProgram(prog, self.ctx.vertex_array(prog, []))
 
+    def light_volume(self, defines: dict[str, str | int]) -> moderngl.ComputeShader:
+        """The light-volume build of a shadowed composite's variant (shaders/lightvol.comp: the same march
+        code and defines, its main computing T_L per texel), compiled on first use; GL 4.3 (compute)."""
+        key = ("lightvol", tuple(sorted(defines.items())))
+        hit = self._programs.get(key)
+        if hit is None:
+            src = load("lightvol.comp", defines)
+            try:
+                hit = RaycastProgram(self.ctx.compute_shader(src.text))
+            except moderngl.Error as exc:
+                raise ShaderError(f"light-volume program {defines} failed to build:\n"
+                                  f"{src.annotate(str(exc))}") from None
+            self._programs[key] = hit
+        return hit.program
+
+    @property
+    def computes(self) -> bool:
+        """Whether this context runs compute shaders (GL 4.3): the light volume needs them."""
+        return self.ctx.version_code >= COMPUTE_VERSION
+
     def compile_all(self, variants: list[Defines] | None = None) -> float:
         """Build these variants (default: the boot set, so a shader bug fails at boot); the seconds it took."""
         t = time.perf_counter()

@@ -25,6 +25,7 @@ import numpy as np
 from server.config import Settings
 from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind, refine_binding
 from server.render.centre import TileCentring
+from server.render.light_volume import LightVolumes
 from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache
@@ -54,6 +55,7 @@ class Renderer:
         assert self.march in MARCHES, self.march
         self.programs = ProgramCache(ctx, self.march)  # a context without GL 4.3 refuses "compute" here
         self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
+        self.light_volumes = LightVolumes(ctx, self.programs)  # shadow_method "volume" (light_volume.py)
         self._tf: ReleasingLRU = ReleasingLRU(TF_TEXTURES_KEPT)  # key -> moderngl.Texture
         # the output: a renderbuffer for the fragment path, a texture the compute path can store into
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer | moderngl.Texture,
@@ -72,7 +74,8 @@ class Renderer:
         frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
         fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
-        return self.textures.bytes_used + tf + fbo + self.upscaler.nbytes + self.centring.nbytes
+        return (self.textures.bytes_used + tf + fbo + self.upscaler.nbytes + self.centring.nbytes
+                + self.light_volumes.nbytes)
 
     # -- lifetimes ----------------------------------------------------------------------------------
     def schedule_release(self, volume_id: str) -> None:
@@ -85,6 +88,7 @@ class Renderer:
     def release(self) -> None:
         self.textures.release_all()
         self._tf.clear()  # releases each texture
+        self.light_volumes.release()
         if self._fbo:
             self._fbo[2].release()
             self._fbo[1].release()
@@ -147,7 +151,8 @@ class Renderer:
                                        output_size=None, refine_threshold=None)
         # llvmpipe: the fragment path's frame centred on a corner of its tiles (server/render/centre.py)
         origin = self.centring.origin(plan.width, plan.height) if self.march == "fragment" else (0, 0)
-        bound = bind(plan, volume, self.textures, self._table_texture, self.march, origin)
+        bound = bind(plan, volume, self.textures, self._table_texture, self.march, origin,
+                     self.light_volumes.get)
         program = self.programs.get(bound.defines)
         prog = program.program
         out_w, out_h = plan.output_size or (plan.width, plan.height)

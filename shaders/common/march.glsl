@@ -46,6 +46,9 @@
 #ifndef SHADOWS
 #define SHADOWS 0  // 1: the light's transmittance scales diffuse and specular (common/shadow.glsl)
 #endif
+#ifndef LIGHT_VOLUME
+#define LIGHT_VOLUME 0  // 1 (with SHADOWS): T_L from the light-transmittance volume (shaders/lightvol.comp)
+#endif
 #ifndef GRADIENT_CORNERS
 #define GRADIENT_CORNERS 0  // 1: read the corner texture (the renderer's choice), common/volume.glsl
 #endif

@@ -15,7 +15,18 @@
 // included; isosurface: below the level), staying on its own sample grid: T_L equals the full march's
 // (tests/gl/test_shadows.py). Cost and error against the float64 reference: docs/performance.md and
 // docs/accuracy.md.
-#if SHADOWS
+#if SHADOWS && LIGHT_VOLUME
+// The light-transmittance volume (shaders/lightvol.comp built it, with this frame's defines but
+// LIGHT_VOLUME 0): node k at index point k / u_lv_factor; one trilinear fetch replaces the
+// shadow ray. Composite only (binding.light_volume_applies).
+uniform sampler3D u_light_volume;
+uniform float u_lv_factor;
+uniform vec3 u_lv_inv_size;  // 1 / texels per axis
+
+float light_transmittance(vec3 p, vec3 g) {
+    return texture(u_light_volume, (p * u_lv_factor + 0.5) * u_lv_inv_size).r;
+}
+#elif SHADOWS
 uniform vec3 u_light_dir;      // index-space displacement per WORLD unit along L (from p towards the light)
 uniform float u_shadow_step;   // world
 #if SKIP

@@ -392,3 +392,17 @@ def test_shadow_samples_count_towards_their_own_frame_limit(tmp_path):
         assert post(c, vid, **lit, width=32, height=32).status_code == 200  # no shadow rays, no count
         iso = {"mode": "isosurface", "iso_value": 3, **shadowed}  # one shadow ray per pixel ray
         assert post(c, vid, **iso, width=32, height=32).status_code == 200
+        # the light volume counts its build instead: 31^3 texels (twice as fine) * 53 samples = 1.6e6, over
+        r = post(c, vid, **shadowed, shadow_method="volume")
+        assert r.status_code == 422 and "shadow_method 'volume'" in r.json()["detail"], r.text
+        assert "29791 * 53" in r.json()["detail"] and "max_shadow_samples_per_frame" in r.json()["detail"]
+
+
+def test_shadow_method_volume_renders_through_the_light_volume(client, constant_id):
+    shadowed = {"shading": {}, "light": {"direction": [0, 0, -1], "shadows": True}, "format": "npy"}
+    r = post(client, constant_id, **shadowed, shadow_method="volume")
+    assert r.status_code == 200, r.text
+    assert r.headers["x-render-variant"].endswith("/light/shadows/light-volume")
+    a, b = npy(r), npy(post(client, constant_id, **shadowed))
+    assert np.abs(a - b).max() <= 2e-2  # a constant medium: the volume and the rays agree
+    assert post(client, constant_id, **shadowed, shadow_method="cone").status_code == 422

@@ -4,9 +4,9 @@ tests/gl/test_march_paths.py).
 
 Every mode, composite's three models, both interpolations, shaded and not, pre-integrated or not, 8-bit
 data (exact values, the corner texture) and float data, then the v2 switches (clip, labels with colours
-and masks, gradient opacity, a directional light, shadows, error_target's per-brick steps), several rays
-per pixel, jitter, and interactive frames at a reduced resolution scale (the upscale pass). Small frames:
-the point is coverage, not pixels.
+and masks, gradient opacity, a directional light, shadows (rays, and the light volume), error_target's
+per-brick steps), several rays per pixel, jitter, and interactive frames at a reduced resolution scale
+(the upscale pass). Small frames: the point is coverage, not pixels.
 """
 
 from __future__ import annotations
@@ -97,6 +97,8 @@ def cases() -> list[MarchCase]:
                   u8(gradient_opacity=[[0, 0], [40, 1]], preintegration=True)),
         MarchCase("light", "f32", f32(shading={}, light={"direction": [1, 2, -0.5]})),
         MarchCase("light-shadows", "f32", f32(shading={}, light=shadow)),
+        MarchCase("light-volume-clip", "f32", f32(shading={}, light=shadow, shadow_method="volume",
+                                                  clip_planes=planes)),
         MarchCase("light-shadows-isosurface", "u8",
                   u8(mode="isosurface", camera=NEAR_CAM, iso_value=100, shading={},
                      light={"direction": [0, 0, -1], "shadows": True})),

@@ -112,5 +112,5 @@ def test_the_corner_texture_is_chosen_by_the_binding_when_it_fits(gl, renderer):
 
 def test_variant_names_are_unique():
     names = [variant_name(d) for d in all_variants()]
-    assert len(set(names)) == len(names) == 652  # every variant a plan can ask for (binding.all_variants)
+    assert len(set(names)) == len(names) == 784  # every variant a plan can ask for (binding.all_variants)
     assert "mip/linear" in names and "isosurface/linear/shaded/exact-values" in names

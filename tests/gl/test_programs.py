@@ -85,9 +85,9 @@ def test_compute_programs_are_cached_with_the_shaders_work_group(gl, compute_ren
 
 def test_every_variant_builds_after_boot_between_renders(gl_settings):
     """The service's start-up: the boot set before the first job, then every other variant a plan can ask
-    for (652 in all) on the GL thread whenever no job waits, a render meanwhile waiting for one build at
+    for (784 in all) on the GL thread whenever no job waits, a render meanwhile waiting for one build at
     most. A shader bug in any of them fails here (the variant is missing at the end, its error logged)."""
-    assert len(all_variants()) == 652
+    assert len(all_variants()) == 784
 
     def setup(ctx):
         r = Renderer(ctx, gl_settings)

@@ -186,6 +186,8 @@ class Scene(Model):
     resolution_scale: Annotated[float, Field(ge=0.125, le=1.0, allow_inf_nan=False)] | None = None
     # the RMSE the frame's sampling should stay under (the service chooses the step per brick)
     error_target: Annotated[float, Field(ge=1e-4, le=0.5, allow_inf_nan=False)] | None = None
+    # a shadowed composite's light transmittance: a shadow ray per sample, or the light-transmittance volume
+    shadow_method: Literal["ray", "volume"] = "ray"
     # contract v2
     frame: Annotated[int, Field(ge=0)] | None = None
     crop: Crop | None = None

@@ -1,0 +1,75 @@
+"""The light-transmittance volumes of shadowed composites (`shadow_method: "volume"`, issue 19): built on
+the GL thread before the frame that needs one, by shaders/lightvol.comp (one invocation per texel, the
+frame's own march code and defines), and kept in a least-recently-used cache keyed by
+plan.LightVolumePlan.key: the volume and frame, the TF, the light direction, crop and clip planes, the
+segments, gradient opacity and the shadow step; never the camera, so an orbit reuses it.
+GL thread only; moderngl objects never leave server/render/.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import moderngl
+import numpy as np
+
+from server.render.binding import LIGHT_VOLUME_IMAGE_UNIT, Binding
+from server.render.lru import ReleasingLRU
+from server.render.plan import LightVolumePlan
+from server.render.programs import ProgramCache
+
+log = logging.getLogger("voxcast.gl")
+
+LIGHT_VOLUMES_KEPT = 4  # a few lights / TFs of the volumes being looked at (16M texels, 64 MB at most each)
+GROUP = 4  # shaders/lightvol.comp's local size per axis
+
+
+class LightVolumes:
+    def __init__(self, ctx: moderngl.Context, programs: ProgramCache):
+        self.ctx = ctx
+        self.programs = programs
+        self._lru: ReleasingLRU = ReleasingLRU(LIGHT_VOLUMES_KEPT)  # key -> moderngl.Texture (3-D, R32F)
+        self.builds = 0  # how many were built (tests: a camera move builds none)
+        self.last_build_ms = 0.0
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.width * t.height * t.depth * 4 for t in self._lru.values())
+
+    def get(self, lv: LightVolumePlan, build: Binding) -> moderngl.Texture | None:
+        """The light volume of `lv`, built by running `build` unless cached; None without compute shaders."""
+        if not self.programs.computes:
+            return None
+        tex = self._lru.get(lv.key)
+        if tex is None:
+            tex = self._build(lv, build)
+            self._lru[lv.key] = tex
+        return tex
+
+    def _build(self, lv: LightVolumePlan, build: Binding) -> moderngl.Texture:
+        t0 = time.perf_counter()
+        prog = self.programs.light_volume(build.defines)
+        tex = self.ctx.texture3d(lv.size, 1, dtype="f4")
+        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        for unit, texture in build.textures.items():
+            texture.use(location=unit)
+        for name, value in build.uniforms.items():
+            if name not in prog:  # compiled out of this variant
+                continue
+            if name in ("u_offsets", "u_clip_planes"):
+                prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
+            else:
+                prog[name].value = value
+        tex.bind_to_image(LIGHT_VOLUME_IMAGE_UNIT, read=False, write=True)
+        prog.run(*(-(-n // GROUP) for n in lv.size))
+        self.ctx.memory_barrier()  # image stores are incoherent: visible to the frame's texture fetches
+        self.builds += 1
+        self.ctx.finish()
+        self.last_build_ms = (time.perf_counter() - t0) * 1e3
+        log.info("light volume %s (%d x %d x %d) built in %.0f ms", lv.key, *lv.size, self.last_build_ms)
+        return tex
+
+    def release(self) -> None:
+        self._lru.clear()
