@@ -171,3 +171,15 @@ def test_the_volume_and_the_shadow_rays_agree(gl, renderer):
                                                  sample_distance=0.25))
     assert np.abs(a - unshadowed).max() > 0.05  # shadows are there
     assert np.abs(a - b).max() <= shadow_tests.TARGET_MAX and np.array_equal(a[..., 3], b[..., 3])
+
+
+def test_every_light_volume_build_compiles(gl, renderer):
+    """The build program (shaders/lightvol.comp) of every shadowed composite variant a plan can ask for
+    with shadow_method "volume": a shader bug in any combination fails here, not at a user's first frame."""
+    from server.render.binding import all_variants
+
+    twins = [d for d in all_variants() if d.get("LIGHT_VOLUME")]
+    assert len(twins) == 132
+    for d in twins:
+        build = {k: v for k, v in d.items() if k != "LIGHT_VOLUME"}
+        gl.call(lambda ctx, build=build: renderer.programs.light_volume(build), timeout=120)
