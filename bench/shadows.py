@@ -7,7 +7,9 @@ on the GL renderer and compared with the float64 reference.
 Prints a table and writes results.json / results.md under --out (and the speed-vs-error plot with
 --plot). Times are medians of warm frames (wall) and the process's CPU time per frame (llvmpipe's
 threads run in this process, so that is the CPU the frame cost, less sensitive to other load). The light
-is oblique (from the upper front left); "light" is the same light with shadows off.
+is oblique (from the upper front left); "light" is the same light with shadows off; "volume" is the
+default shadowed frame with `shadow_method: "volume"` (the light-transmittance volume: its build, once,
+in its own column; the frame times are warm, with the volume cached).
 """
 
 from __future__ import annotations
@@ -144,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def plot(rows: list[dict], path: Path, meta: dict) -> None:
     """One panel per scene: CPU ms per frame against RMSE (log-log); the shadows' sample-distance sweep
-    as a line, its default as a star, the light without shadows and the headlight as markers."""
+    as a line, its default as a star, the light volume's warm frame, the light without shadows and the
+    headlight as markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,7 +164,8 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
             ax.plot(xs, ys, "o-", color="tab:blue", label="shadows (sample distance sweep)", markersize=4)
             for d, x, y in sweep:
                 ax.annotate(f"{d:g}", (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6)
-        marks = {"headlight": ("s", "tab:gray"), "light": ("^", "tab:green"), "shadows": ("*", "gold")}
+        marks = {"headlight": ("s", "tab:gray"), "light": ("^", "tab:green"), "shadows": ("*", "gold"),
+                 "volume": ("D", "tab:red")}  # shadow_method "volume": warm frames (its build apart)
         for r in mine:
             if not r["default"]:
                 continue
