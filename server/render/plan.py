@@ -471,6 +471,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
     if per_ray is None:
         per_ray = check_limits(scene, volume, settings, d, given, counted_shadow_step(d))
     width, height = render_size(scene)
+    still_shadow_step = shadow_step_at(d)  # the light volume's, in every quality (one volume for both)
     if scene.quality == "interactive" and not given and levels is None:
         d *= INTERACTIVE_STEP
         plain_d *= INTERACTIVE_STEP
@@ -524,10 +525,15 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         shadow_max_samples=shadow_sample_cap(per_ray_at_d, scene.samples_per_pixel,
                                              per_ray_at_d if scene.mode == "composite" else 1),
     )
-    lv = light_volume_of(scene, volume, plan)
+    if still_shadow_step is not None and shadowed_composite(scene) and scene.shadow_method == "volume":
+        # the light volume marches at the still frame's shadow step whatever the quality: an interactive
+        # orbit and the still frame after it read the same volume
+        lv = light_volume_of(scene, volume, dataclasses.replace(plan, shadow_step=still_shadow_step))
+    else:
+        lv = None
     if lv is not None:
-        check_light_volume(volume, settings, lv, plan.shadow_step)
-        plan = dataclasses.replace(plan, light_volume=lv)
+        check_light_volume(volume, settings, lv, still_shadow_step)
+        plan = dataclasses.replace(plan, light_volume=lv, shadow_step=still_shadow_step)
     elif counted_shadow_step(d) is None and shadow_step_at(d) is not None:  # too large: shadow rays after all
         check_limits(scene, volume, settings, d, given, shadow_step_at(d))
     return plan

@@ -138,6 +138,7 @@ def test_the_cache_key_is_what_the_extinction_depends_on_and_never_the_camera(gl
     k0 = key()
     moved = {**BLOB_CAM, "position": [-20, 30, 25]}
     assert key(camera=moved) == k0 and key(width=24, height=24) == k0 and key(samples_per_pixel=4) == k0
+    assert key(quality="interactive") == k0  # an interactive orbit and the still frame share it
     changes = {
         "volume": dict(_volume=volume(data)),
         "frame": dict(_volume=second.at_frame(1), frame=1),
@@ -156,6 +157,7 @@ def test_the_cache_key_is_what_the_extinction_depends_on_and_never_the_camera(gl
     builds = renderer.light_volumes.builds
     for cam in (BLOB_CAM, moved, {**BLOB_CAM, "position": [30, 30, -10]}):
         render(gl, renderer, vol, scene(**{**base, "camera": cam}))
+    render(gl, renderer, vol, scene(**{**base, "camera": moved, "quality": "interactive"}))
     assert renderer.light_volumes.builds == builds + 1
     render(gl, renderer, vol, scene(**{**base, "light": {"direction": [0.0, 0.1, -1.0], "shadows": True}}))
     assert renderer.light_volumes.builds == builds + 2
