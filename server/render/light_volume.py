@@ -30,12 +30,24 @@ class LightVolumes:
         self.ctx = ctx
         self.programs = programs
         self._lru: ReleasingLRU = ReleasingLRU(LIGHT_VOLUMES_KEPT)  # key -> moderngl.Texture (3-D, R32F)
+        self._owners: dict[str, str] = {}  # key -> the id of the volume it was built from
         self.builds = 0  # how many were built (tests: a camera move builds none)
         self.last_build_ms = 0.0
 
     @property
     def nbytes(self) -> int:
         return sum(t.width * t.height * t.depth * 4 for t in self._lru.values())
+
+    def __len__(self) -> int:
+        return len(self._lru)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._lru
+
+    def release_volumes(self, volume_ids: set[str]) -> None:
+        """Drop the light volumes built from these (deleted) volumes at once, not when the LRU gets to them."""
+        for key in [k for k in self._lru if self._owners.get(k) in volume_ids]:
+            self._lru.pop(key).release()
 
     def get(self, lv: LightVolumePlan, build: Binding) -> moderngl.Texture | None:
         """The light volume of `lv`, built by running `build` unless cached; None without compute shaders."""
@@ -45,6 +57,7 @@ class LightVolumes:
         if tex is None:
             tex = self._build(lv, build)
             self._lru[lv.key] = tex
+            self._owners = {k: self._owners.get(k, lv.volume_id) for k in self._lru}
         return tex
 
     def _build(self, lv: LightVolumePlan, build: Binding) -> moderngl.Texture:

@@ -219,6 +219,7 @@ class LightVolumePlan:
     size: tuple[int, int, int]
     factor: float
     max_samples: int  # a texel's shadow march: the whole loop budget (one ray per invocation)
+    volume_id: str = ""  # the volume it is built from (its deletion releases it)
 
     @property
     def texels(self) -> int:
@@ -241,7 +242,7 @@ def light_volume_of(scene: Scene, volume: Volume, plan: RenderPlan) -> LightVolu
             plan.clip, plan.gradient_opacity_key, plan.shadow_step, factor, None if labels is None else (
                 labels.volume.id, labels.volume.frame, labels.labels, labels.looks.tobytes(), labels.outside))
     key = "lightvol:" + hashlib.sha256(repr(what).encode()).hexdigest()[:24]
-    return LightVolumePlan(key, size, float(factor), shadow_sample_cap(1, 1, 1))
+    return LightVolumePlan(key, size, float(factor), shadow_sample_cap(1, 1, 1), volume.id)
 
 
 def check_light_volume(volume: Volume, settings: Settings, lv: LightVolumePlan, shadow_step: float) -> None:

@@ -84,6 +84,7 @@ class Renderer:
 
     def release_pending(self, _ctx=None) -> None:
         self.textures.drain_releases()
+        self.light_volumes.release_volumes(self.textures.take_released())
 
     def release(self) -> None:
         self.textures.release_all()
@@ -151,6 +152,7 @@ class Renderer:
                                        output_size=None, refine_threshold=None)
         # llvmpipe: the fragment path's frame centred on a corner of its tiles (server/render/centre.py)
         origin = self.centring.origin(plan.width, plan.height) if self.march == "fragment" else (0, 0)
+        self.light_volumes.release_volumes(self.textures.take_released())  # deleted volumes' light volumes
         bound = bind(plan, volume, self.textures, self._table_texture, self.march, origin,
                      self.light_volumes.get)
         program = self.programs.get(bound.defines)

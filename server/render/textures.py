@@ -110,6 +110,7 @@ class TextureCache:
         # (volume id, frame) -> texture, least recently used first
         self._textures: OrderedDict[tuple[str, int], VolumeTexture] = OrderedDict()
         self._pending: set[str] = set()
+        self._released: set[str] = set()  # drained ids not yet taken (take_released)
         self._lock = threading.Lock()  # only _pending is touched from other threads
         # (label volume id, frame, listed labels) -> (segment-index texture, bytes), least recent first
         self._segments: OrderedDict[tuple, tuple[moderngl.Texture3D, int]] = OrderedDict()
@@ -273,6 +274,13 @@ class TextureCache:
             pending, self._pending = self._pending, set()
         for vid in pending:
             self.release(vid)
+        self._released |= pending
+
+    def take_released(self) -> set[str]:
+        """The ids of the volumes released for deletion since the last call (the renderer's other caches
+        built from them go too: server/render/light_volume.py)."""
+        done, self._released = self._released, set()
+        return done
 
     def release_all(self) -> None:
         while self._textures:

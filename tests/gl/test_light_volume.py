@@ -185,3 +185,15 @@ def test_every_light_volume_build_compiles(gl, renderer):
     for d in twins:
         build = {k: v for k, v in d.items() if k != "LIGHT_VOLUME"}
         gl.call(lambda ctx, build=build: renderer.programs.light_volume(build), timeout=120)
+
+
+def test_deleting_a_volume_releases_its_light_volumes(gl, renderer):
+    vol = volume(two_blobs())
+    sc = scene(width=8, height=8, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING,
+               light={"direction": [0.0, 0.0, -1.0], "shadows": True}, shadow_method="volume")
+    render(gl, renderer, vol, sc)
+    key = build_plan(sc, vol, renderer.settings).light_volume.key
+    assert gl.call(lambda ctx: key in renderer.light_volumes)
+    renderer.schedule_release(vol.id)
+    gl.call(lambda ctx: renderer.release_pending())
+    assert not gl.call(lambda ctx: key in renderer.light_volumes._lru)
