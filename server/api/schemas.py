@@ -135,8 +135,12 @@ class Camera(BaseModel):
         fwd = tgt - pos
         if not np.any(fwd != 0.0):
             raise ValueError("camera.position must differ from camera.target")
+        if not np.any(up != 0.0):
+            raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
+        # scaled by the largest component first: the norm of a vector like (0, 0, 1e-300) underflows to 0
+        fwd, up = fwd / np.max(np.abs(fwd)), up / np.max(np.abs(up))
         fwd = fwd / np.linalg.norm(fwd)
-        if np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up) or not np.any(up != 0.0):
+        if np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up):
             raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
         if self.projection == "orthographic" and self.ortho_height is None:
             raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")

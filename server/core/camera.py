@@ -47,12 +47,16 @@ def camera_basis(
     pos = np.asarray(position, dtype=np.float64)
     fwd = np.asarray(target, dtype=np.float64) - pos
     upv = np.asarray(up, dtype=np.float64)
-    n = float(np.linalg.norm(fwd))
-    if n == 0.0:
+    if not np.any(fwd != 0.0):
         raise ValueError("camera.position must differ from camera.target")
-    fwd = fwd / n
+    if not np.any(upv != 0.0):
+        raise ValueError("camera.up must not be zero or parallel to the view direction (target - position)")
+    # scaled by the largest component first: the norm of a vector like (0, 0, 1e-300) underflows to 0
+    fwd = fwd / np.max(np.abs(fwd))
+    fwd = fwd / np.linalg.norm(fwd)
+    upv = upv / np.max(np.abs(upv))
     cross = np.cross(fwd, upv)
-    if not np.any(upv != 0.0) or np.linalg.norm(cross) < UP_PARALLEL_TOL * np.linalg.norm(upv):
+    if np.linalg.norm(cross) < UP_PARALLEL_TOL * np.linalg.norm(upv):
         raise ValueError("camera.up must not be zero or parallel to the view direction (target - position)")
     right = cross / np.linalg.norm(cross)
     true_up = np.cross(right, fwd)

@@ -48,8 +48,10 @@ def camera_basis(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(forward, right, true_up) per the contract."""
     pos = np.asarray(camera.position, dtype=np.float64)
     fwd = np.asarray(camera.target, dtype=np.float64) - pos
+    up = np.asarray(camera.up, dtype=np.float64)
+    fwd, up = fwd / np.max(np.abs(fwd)), up / np.max(np.abs(up))  # no underflow in the norms: (0, 0, 1e-300)
     fwd = fwd / np.linalg.norm(fwd)
-    right = np.cross(fwd, np.asarray(camera.up, dtype=np.float64))
+    right = np.cross(fwd, up)
     right = right / np.linalg.norm(right)
     return fwd, right, np.cross(right, fwd)
 

@@ -29,6 +29,18 @@ def test_degenerate_cameras_are_refused(pos, tgt, up):
         camera_basis(pos, tgt, up)
 
 
+@pytest.mark.parametrize("scale", [1e-300, 1e300])
+def test_tiny_and_huge_vectors_give_the_same_basis(scale):
+    # the norm of (0, 0, 1e-300) underflows to 0: a valid camera must not divide by it (the fuzz test found
+    # a 500 from exactly this up vector)
+    want = camera_basis([2, 40, 3], [3.5, 6, 2], [0, 0, 1])
+    got = camera_basis([2, 40, 3], [3.5, 6, 2], [0, 0, scale])
+    for a, b in ((got.forward, want.forward), (got.right, want.right), (got.up, want.up)):
+        np.testing.assert_allclose(a, b, atol=1e-15)
+    near = camera_basis([0, 0, 0], [0, 1e-300, 0], [0, 0, 1])
+    np.testing.assert_allclose(near.forward, [0, 1, 0])
+
+
 def test_pixel_coordinates_row0_top_col0_left():
     x, y = pixel_xy(np.array([0, 3]), np.array([0, 7]), width=8, height=4)
     # x = (2(col+0.5)/W - 1) W/H, y = 1 - 2(row+0.5)/H
