@@ -167,10 +167,16 @@ def test_local_cluster(cluster):
     assert failed_renders <= render_workers, report
     assert outcomes["render"]["200"] > 0 and sum(outcomes["upload"].values()) > 0
     # whatever failed is an upload the killed replica held (at most one per upload worker): the balancer
-    # answers 502, or drops the connection while the body is still being sent; none of them was stored
-    assert report["kill_9"]["failed_uploads"] <= 2, report
+    # answers 502, or drops the connection while the body is still being sent. Every 201 is stored; a failed
+    # one may be too, whole, when the replica was killed after its commit to the store and before its 201
+    # left (CI saw one): never partly, and never more than the failures
+    failed_uploads = report["kill_9"]["failed_uploads"]
+    assert failed_uploads <= 2, report
     stored = sum(n for k, n in outcomes["upload"].items() if k.startswith("201"))
-    assert len(client.get("/volumes").json()) == N_VOLUMES + stored
+    listed = client.get("/volumes").json()
+    assert N_VOLUMES + stored <= len(listed) <= N_VOLUMES + stored + failed_uploads, report
+    extra = [v for v in listed if v["name"] not in {f"v{i}" for i in range(N_VOLUMES)}]
+    assert all(sorted(v["dims"]) == [64, 256, 256] for v in extra), extra  # each stored upload is whole
 
     # the dead replica's volumes moved; every other volume stayed where it was (consistent hashing)
     alive = {name: svc for name, svc in replicas.items() if name != victim}
