@@ -12,12 +12,11 @@ import logging
 import time
 
 import moderngl
-import numpy as np
 
 from server.render.binding import LIGHT_VOLUME_IMAGE_UNIT, Binding
 from server.render.lru import ReleasingLRU
 from server.render.plan import LightVolumePlan
-from server.render.programs import ProgramCache
+from server.render.programs import ProgramCache, set_uniforms
 
 log = logging.getLogger("voxcast.gl")
 
@@ -68,13 +67,7 @@ class LightVolumes:
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False
         for unit, texture in build.textures.items():
             texture.use(location=unit)
-        for name, value in build.uniforms.items():
-            if name not in prog:  # compiled out of this variant
-                continue
-            if name in ("u_offsets", "u_clip_planes"):
-                prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
-            else:
-                prog[name].value = value
+        set_uniforms(prog, build.uniforms)
         tex.bind_to_image(LIGHT_VOLUME_IMAGE_UNIT, read=False, write=True)
         prog.run(*(-(-n // GROUP) for n in lv.size))
         self.ctx.memory_barrier()  # image stores are incoherent: visible to the frame's texture fetches

@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 
 import moderngl
+import numpy as np
 
 from server.render.binding import Defines, all_variants, boot_variants
 from server.render.shaders import ShaderError, ShaderSource, load
@@ -148,3 +149,14 @@ class ProgramCache:
         for p in self._programs.values():
             p.release()
         self._programs.clear()
+
+
+def set_uniforms(prog: moderngl.Program | moderngl.ComputeShader, uniforms: dict) -> None:
+    """A binding's uniforms into a compiled program; names the variant compiled out are left alone."""
+    for name, value in uniforms.items():
+        if name not in prog:  # compiled out of this variant
+            continue
+        if name in ("u_offsets", "u_clip_planes"):  # arrays: written as one block
+            prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
+        else:
+            prog[name].value = value

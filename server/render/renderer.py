@@ -28,7 +28,7 @@ from server.render.centre import TileCentring
 from server.render.light_volume import LightVolumes
 from server.render.lru import ReleasingLRU
 from server.render.plan import RenderPlan
-from server.render.programs import ProgramCache
+from server.render.programs import ProgramCache, set_uniforms
 from server.render.sync import gil_free_finish
 from server.render.textures import TextureCache
 from server.render.upscale import UPSCALE_UNIT, Upscaler
@@ -165,7 +165,7 @@ class Renderer:
         read_from, read_at = out, (0, 0)
         for unit, texture in bound.textures.items():
             texture.use(location=unit)
-        _set_uniforms(prog, bound.uniforms)
+        set_uniforms(prog, bound.uniforms)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         if bound.march == "compute":
             image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
@@ -203,7 +203,7 @@ class Renderer:
         program = self.programs.get(refined.defines)
         prog = program.program
         self.upscaler.low_res_texture().use(location=UPSCALE_UNIT)
-        _set_uniforms(prog, refined.uniforms)
+        set_uniforms(prog, refined.uniforms)
         out.use()
         out.viewport = (0, 0, out_w, out_h)
         program.vao.render(moderngl.TRIANGLES, vertices=3)
@@ -213,13 +213,3 @@ class Renderer:
         """Draw one frame; returns (float32 (H, W, 4) linear RGB + alpha, row 0 at the top; milliseconds)."""
         frame = self.draw(volume, plan)
         return frame.image, frame.ms
-
-
-def _set_uniforms(prog, uniforms: dict) -> None:
-    for name, value in uniforms.items():
-        if name not in prog:  # compiled out of this variant
-            continue
-        if name in ("u_offsets", "u_clip_planes"):
-            prog[name].write(np.asarray(value, dtype=np.float32).tobytes())
-        else:
-            prog[name].value = value
