@@ -55,7 +55,10 @@ class Renderer:
         assert self.march in MARCHES, self.march
         self.programs = ProgramCache(ctx, self.march)  # a context without GL 4.3 refuses "compute" here
         self.textures = TextureCache(ctx, settings.gpu_budget_bytes)
-        self.light_volumes = LightVolumes(ctx, self.programs)  # shadow_method "volume" (light_volume.py)
+        # shadow_method "volume" (light_volume.py), in the textures' GPU budget
+        self.light_volumes = LightVolumes(ctx, self.programs, self.textures.make_room)
+        self.textures.derived_bytes = lambda: self.light_volumes.nbytes
+        self.textures.shed_derived = self.light_volumes.shed_oldest
         self._tf: ReleasingLRU = ReleasingLRU(TF_TEXTURES_KEPT)  # key -> moderngl.Texture
         # the output: a renderbuffer for the fragment path, a texture the compute path can store into
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer | moderngl.Texture,

@@ -51,6 +51,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import moderngl
@@ -118,6 +119,10 @@ class TextureCache:
         self._label_sets: OrderedDict[tuple[str, int], LabelSets] = OrderedDict()
         # what is resident, as a snapshot other threads may read (replaced whole, never mutated)
         self.resident: frozenset[tuple[str, int]] = frozenset()
+        # GPU objects built from the volumes elsewhere (the light volumes), in the same budget: their bytes,
+        # and a hook dropping the least recently used one (whether there was one). The renderer sets them.
+        self.derived_bytes: Callable[[], int] = lambda: 0
+        self.shed_derived: Callable[[], bool] = lambda: False
 
     @property
     def bytes_used(self) -> int:
@@ -183,8 +188,11 @@ class TextureCache:
             self._textures.move_to_end(key)
             return tex
         self._check_fits(volume)
-        while self._textures and self.bytes_used + volume.nbytes > self.budget:
-            self._evict_oldest("")
+        while self.bytes_used + self.derived_bytes() + volume.nbytes > self.budget:
+            if self._textures:
+                self._evict_oldest("")
+            elif not self.shed_derived():
+                break
         tex = self._upload(volume)
         self._textures[key] = tex
         self._publish()
@@ -195,6 +203,13 @@ class TextureCache:
         log.info("GPU budget: evicting volume %s frame %d%s", key[0], key[1], why)
         self._textures.pop(key).release()
         self._publish()
+
+    def make_room(self, nbytes: int, why: str) -> bool:
+        """Evict the least recently used volumes, never the most recent one (the volume being drawn), until
+        `nbytes` held elsewhere (the light volumes) fit the budget beside what is resident; whether they do."""
+        while len(self._textures) > 1 and self.bytes_used + nbytes > self.budget:
+            self._evict_oldest(why)
+        return self.bytes_used + nbytes <= self.budget
 
     def bricks(self, volume: Volume) -> BrickSet:
         """The volume's brick grids (computed and uploaded once, on first use)."""

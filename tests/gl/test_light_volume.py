@@ -197,3 +197,47 @@ def test_deleting_a_volume_releases_its_light_volumes(gl, renderer):
     renderer.schedule_release(vol.id)
     gl.call(lambda ctx: renderer.release_pending())
     assert not gl.call(lambda ctx: key in renderer.light_volumes._lru)
+
+
+def test_light_volumes_keep_to_the_gpu_budget(gl, renderer):
+    """Light volumes count in VOXCAST_GPU_BUDGET_BYTES with the volume textures: a new one drops older
+    light volumes to fit, a volume upload drops them when they fill the budget, and a light volume that
+    cannot fit beside the volume being drawn is not built (the frame marches shadow rays, as the variant
+    says, and is the rays' frame)."""
+    vol, other = volume(two_blobs()), volume(two_blobs()[::-1].copy())
+    kw = dict(width=16, height=16, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING)
+    lights = [{"direction": d, "shadows": True} for d in ([0.0, 0.0, -1.0], [0.0, 0.1, -1.0])]
+
+    def draw(v, light, shadow_method="volume"):
+        plan = build_plan(scene(**kw, light=light, shadow_method=shadow_method), v, renderer.settings)
+        frame = gl.call(lambda ctx: renderer.draw(v, plan), timeout=120)
+        return frame, plan
+
+    def held():
+        return gl.call(lambda ctx: renderer.textures.bytes_used + renderer.light_volumes.nbytes)
+
+    budget = renderer.textures.budget
+    gl.call(lambda ctx: (renderer.textures.release_all(), renderer.light_volumes.release()))  # a clean slate
+    try:
+        first, plan = draw(vol, lights[0])
+        lv_bytes = int(np.prod(plan.light_volume.size)) * 4
+        assert first.variant.endswith("/light-volume") and other.nbytes < lv_bytes // 2
+        # room for the volume, its grids and one light volume: the second light replaces the first
+        renderer.textures.budget = held() + lv_bytes // 2
+        second, _ = draw(vol, lights[1])
+        assert second.variant.endswith("/light-volume")
+        assert len(renderer.light_volumes) == 1 and held() <= renderer.textures.budget
+        # another volume's upload evicts the volume textures first, then the light volume if it must
+        renderer.textures.budget = other.nbytes + lv_bytes // 2
+        gl.call(lambda ctx: renderer.textures.get(other))
+        assert len(renderer.light_volumes) == 0 and held() <= renderer.textures.budget
+        # too small for any light volume beside the volume drawn: shadow rays, the rays' own frame
+        renderer.textures.budget = budget
+        rays, _ = draw(vol, lights[0], shadow_method="ray")
+        renderer.textures.budget = held() + lv_bytes // 4  # evicting `other` leaves < lv_bytes
+        fallback, _ = draw(vol, lights[0])
+        assert not fallback.variant.endswith("/light-volume") and len(renderer.light_volumes) == 0
+        assert held() <= renderer.textures.budget
+        assert fallback.variant == rays.variant and np.array_equal(fallback.image, rays.image)
+    finally:
+        renderer.textures.budget = budget
