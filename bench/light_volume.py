@@ -18,7 +18,7 @@ import numpy as np
 
 from bench.run import errors, load_bench
 from bench.scenes import MRI_PATH, scene_of
-from bench.shadow_scenes import BLOB_CAM, LIGHTS, N, SHADING, SMOOTH_TF, two_blobs
+from bench.shadow_scenes import BLOB_CAM, LIGHTS, SHADING, SMOOTH_TF, N, two_blobs
 from server.core import reference_shadow
 from server.core.reference import render_reference
 from server.core.reference_rays import camera_rays

@@ -14,7 +14,6 @@ import asyncio
 import io
 import json
 import random
-import statistics
 import tempfile
 import time
 from collections import Counter, defaultdict

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from bench.service import Service
 from server.main import create_app
 from tests.conftest import npy_bytes, upload_array
-from bench.service import Service
 
 
 def test_full_disk_during_upload_is_507_and_store_stays_consistent(settings, monkeypatch):

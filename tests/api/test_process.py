@@ -5,8 +5,8 @@ from __future__ import annotations
 import httpx
 import numpy as np
 
-from tests.conftest import npy_bytes
 from bench.service import Service
+from tests.conftest import npy_bytes
 
 
 def test_serve_loads_demo_and_keeps_uploads_across_restart(tmp_path):

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 from pydantic import ValidationError
+
+from tests.client.conftest import MAX_VOLUME_BYTES, TOKEN, ball
 from voxcast.client import (
     AsyncClient,
     BadRequest,
@@ -30,8 +32,6 @@ from voxcast.client import (
     Volume,
     orbit_camera,
 )
-
-from tests.client.conftest import MAX_VOLUME_BYTES, TOKEN, ball
 
 REPO = Path(__file__).resolve().parents[2]
 # 90 degrees about z: i runs along +y, j along -x, k along +z (columns are the index axes)

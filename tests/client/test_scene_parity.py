@@ -11,10 +11,10 @@ import copy
 
 import pytest
 from pydantic import ValidationError
-from voxcast.client import scene as client
 
 from server.api import domain_schemas as server_v2
 from server.api import schemas as server
+from voxcast.client import scene as client
 
 PAIRS = [
     (server.Scene, client.Scene),

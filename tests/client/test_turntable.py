@@ -8,9 +8,9 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 from PIL import Image
-from voxcast.client import AsyncClient, orbit_path
 
 from tests.client.conftest import TOKEN, ball
+from voxcast.client import AsyncClient, orbit_path
 
 
 @pytest.fixture

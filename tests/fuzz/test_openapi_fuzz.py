@@ -19,12 +19,12 @@ from schemathesis.checks import (
     status_code_conformance,
 )
 
-CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
-
+from bench.service import Service
 from server.config import Settings
 from server.main import create_app
 from tests.conftest import npy_bytes
-from bench.service import Service
+
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
 
 @pytest.fixture(scope="module")

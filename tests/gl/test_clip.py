@@ -18,7 +18,7 @@ from server.core.reference import render_reference
 from server.render.binding import plan_variant
 from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
-from tests.gl.test_vs_reference import BG, CAM, D, NEAR_CAM, TF, blob, blob_volume, compare, multilinear
+from tests.gl.test_vs_reference import BG, CAM, NEAR_CAM, TF, D, blob_volume, compare, multilinear
 
 CROP = {"min": [3.5, 2, 0], "max": [19, 15.25, 12]}
 PLANES = [{"point": [9, 14, 7], "normal": [1, 0.4, -0.3]}, {"point": [9, 14, 7], "normal": [-0.2, 1, 1]}]

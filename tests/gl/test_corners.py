@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from server.config import Settings
+from server.render.binding import corners_variant, plan_variant
 from server.render.plan import build_plan
 from server.render.renderer import Renderer
-from server.render.binding import corners_variant, plan_variant
 from server.render.textures import corner_texels
 from tests.gl.helpers import scene, volume
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.gl.test_vs_reference import compare_iso
 from tests.gl.helpers import scene, volume
+from tests.gl.test_vs_reference import compare_iso
 
 CAM = {"position": [48, 36, 30], "target": [11.5, 11.5, 11.5], "up": [0, 0, 1], "fov_deg": 28}
 

@@ -9,8 +9,8 @@ import pytest
 
 from server.render.binding import plan_variant
 from server.render.plan import build_plan
-from tests.gl.test_vs_reference import BG, CAM, D, TF, blob_volume, compare
 from tests.gl.helpers import render, scene, volume
+from tests.gl.test_vs_reference import BG, CAM, TF, D, blob_volume, compare
 
 
 def rotated_linear_field():

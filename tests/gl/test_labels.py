@@ -20,7 +20,7 @@ from server.core.reference import render_reference
 from server.render.binding import plan_variant
 from server.render.plan import build_plan
 from tests.gl.helpers import scene, volume
-from tests.gl.test_vs_reference import BG, CAM, D, NEAR_CAM, TF, blob_volume
+from tests.gl.test_vs_reference import BG, CAM, NEAR_CAM, TF, D, blob_volume
 
 C, S = math.cos(math.radians(30)), math.sin(math.radians(30))
 OBLIQUE = ((C, -S, 0.0), (S, C, 0.0), (0.0, 0.0, 1.0))

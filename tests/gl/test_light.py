@@ -9,7 +9,7 @@ from server.core.reference import render_reference
 from server.render.binding import plan_variant, variant_name
 from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
-from tests.gl.test_vs_reference import BG, CAM, D, TF, blob_volume, compare, compare_iso
+from tests.gl.test_vs_reference import BG, CAM, TF, D, blob_volume, compare, compare_iso
 from tests.unit.test_light import DIRECTIONS, body, closed_form, linear_field
 
 

@@ -13,7 +13,7 @@ from server.core.reference import render_reference
 from server.render.binding import plan_variant, variant_name
 from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
-from tests.unit.test_shadows import CAM, H_COS, N, SHADING, SIGMA, pixel_x, ramp, shaded
+from tests.unit.test_shadows import CAM, H_COS, SHADING, SIGMA, N, pixel_x, ramp, shaded
 
 TARGET_RMSE, TARGET_MAX = 4e-3, 2e-2  # issue 19's targets at the default quality
 

@@ -17,8 +17,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from server.render.bricks import BRICK, brick_dims, brick_ranges, grid_box, occupancy, range_margin, widen
 from server.core.transfer import build_table
+from server.render.bricks import BRICK, brick_dims, brick_ranges, grid_box, occupancy, range_margin, widen
 from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
 

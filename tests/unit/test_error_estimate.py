@@ -4,8 +4,14 @@ exact power of the step, noise-like errors, and whole pixels missed at the coars
 import numpy as np
 import pytest
 
-from server.core.error_estimate import (ISO_STEP_RATIO, ErrorEstimate, ErrorModel, error_model, estimate,
-                                        richardson_factor)
+from server.core.error_estimate import (
+    ISO_STEP_RATIO,
+    ErrorEstimate,
+    ErrorModel,
+    error_model,
+    estimate,
+    richardson_factor,
+)
 
 
 @pytest.mark.parametrize("order", [1.0, 2.0])

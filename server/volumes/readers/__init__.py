@@ -189,5 +189,13 @@ def _read(path: Path, filename: str, fields: dict[str, str], max_bytes: int | No
 
 # Importing the modules registers their readers.
 from server.volumes.readers import (  # noqa: E402,F401
-    dicom, images, metaimage, nifti, npy, nrrd, raw, segmentation, zipped,
+    dicom,
+    images,
+    metaimage,
+    nifti,
+    npy,
+    nrrd,
+    raw,
+    segmentation,
+    zipped,
 )
