@@ -34,6 +34,8 @@ class Metrics:
                                         registry=self.registry)
         self.queue_depth = Gauge("voxcast_render_queue_depth", "renders waiting for the GL thread",
                                  registry=self.registry)
+        self.drawing = Gauge("voxcast_render_drawing", "1 while the GL thread runs a job (a render, an upload)",
+                             registry=self.registry)
         self.gpu_bytes = Gauge("voxcast_gpu_texture_bytes", "GPU memory held by volume textures",
                                registry=self.registry)
         self.gpu_volumes = Gauge("voxcast_gpu_volumes_resident", "volumes with textures on the GPU",
@@ -60,6 +62,7 @@ async def metrics(request: Request):
     m.volume_bytes.set(sum(i["bytes"] for i in infos))
     stats = await state.render.stats()  # a snapshot the GL thread made: never its live dictionaries
     m.queue_depth.set(stats.queue_depth)
+    m.drawing.set(int(stats.drawing))
     m.gpu_bytes.set(stats.renderer.gpu_bytes)
     m.gpu_volumes.set(len(stats.renderer.resident_volumes))
     return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)

@@ -63,6 +63,7 @@ class GLThread:
         self.error: str | None = None  # why there is no context (start failed for good)
         self.degraded: str | None = None  # why the context is being rebuilt right now
         self.restarts = 0
+        self.drawing = False  # a job (a render, an upload) is running on the thread now; never idle work
         # work for when no job waits, `idle(ctx) -> bool` (whether there is more), e.g. building the shader
         # variants the boot left (Renderer.compile_next); set by setup, dropped when it says it is done
         self.idle: Callable[[Any], bool] | None = None
@@ -140,6 +141,7 @@ class GLThread:
             if self.ctx is None:
                 fut.set_exception(RendererUnavailable(f"the GL context is not available: {self.error}"))
                 continue
+            self.drawing = True
             try:
                 result = fn(self.ctx)
                 flag = self.ctx.error
@@ -153,6 +155,8 @@ class GLThread:
                         "the GL renderer failed and was restarted; retry the request"))
                 else:
                     fut.set_exception(exc)
+            finally:
+                self.drawing = False
         self._close()
 
     def _run_idle(self) -> None:

@@ -56,6 +56,7 @@ class RenderStats:
     gl: dict[str, str] = field(default_factory=dict)  # gl_renderer, gl_version, gl_vendor
     restarts: int = 0  # GL contexts rebuilt after faults
     queue_depth: int = 0  # renders waiting for the GL thread
+    drawing: bool = False  # a job runs on the GL thread now
     renderer: RendererSnapshot = RendererSnapshot()
 
 
@@ -144,7 +145,8 @@ class RenderService:
         gl = self.gl
         status = gl.status
         detail = None if status == "ok" else (gl.degraded if status == "degraded" else gl.error or "GL context not up")
-        return RenderStats(status, detail, dict(gl.info), gl.restarts, gl.queue_depth, self._snapshot)
+        return RenderStats(status, detail, dict(gl.info), gl.restarts, gl.queue_depth, gl.drawing,
+                           self._snapshot)
 
     # -- the GL thread's side -----------------------------------------------------------------------
     def _job(self, fn: Callable[[Renderer], Any]) -> Callable[[Any], Any]:

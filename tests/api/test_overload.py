@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
+import re
 import socket
 import time
 
@@ -51,17 +52,32 @@ def test_overload_answers_503_with_retry_after(busy_service):
     assert httpx.get(busy_service.url + "/healthz").json()["status"] == "ok"
 
 
+def _gauge(svc, name: str) -> float:
+    m = re.search(rf"^{name} (\S+)$", httpx.get(svc.url + "/metrics").text, re.M)
+    assert m, name
+    return float(m.group(1))
+
+
+def _wait_for(svc, name: str, value: float, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while _gauge(svc, name) != value:
+        assert time.monotonic() < deadline, f"{name} never reached {value}"
+        time.sleep(0.02)
+
+
 def test_a_client_that_disconnects_has_its_queued_render_dropped(busy_service):
     url = f"{busy_service.url}/volumes/{busy_service.vid}/render"
     before = _renders_done(busy_service)
     with cf.ThreadPoolExecutor(1) as pool:
         running = pool.submit(httpx.post, url, json=SLOW, timeout=120)  # occupies the GL thread
-        time.sleep(0.15)
+        # on the GL thread now (a fixed sleep raced a loaded machine: the second request could go first)
+        _wait_for(busy_service, "voxcast_render_drawing", 1)
         body = json.dumps(SLOW).encode()
         s = socket.create_connection(("127.0.0.1", busy_service.port))
         s.sendall(f"POST /volumes/{busy_service.vid}/render HTTP/1.1\r\nHost: x\r\n"
                   f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n".encode() + body)
-        time.sleep(0.1)  # it is queued behind the running one now
+        _wait_for(busy_service, "voxcast_render_queue_depth", 1)  # queued behind the running one now
+        assert not running.done()
         s.close()  # ... and its client leaves
         assert running.result().status_code == 200
     time.sleep(1.0)
