@@ -125,3 +125,27 @@ def test_the_local_dry_run_times_both_paths_and_records_the_card(tmp_path):
     assert "mri_ch2" in fps["meta"]["volumes"]  # the real MRI from the repository
     assert {r["march"] for r in fps["rows"]} == {"fragment", "compute"}
     assert "goal (>= 60 frames/s" in (tmp_path / "fps.log").read_text()
+
+
+def test_inner_loop_compares_against_the_shader_tree_it_is_given(tmp_path):
+    import shutil
+
+    from bench.inner_loop import measure
+    from server.render.shaders import SHADER_DIR
+
+    same, dimmer = tmp_path / "same", tmp_path / "dimmer"
+    shutil.copytree(SHADER_DIR, same)
+    shutil.copytree(SHADER_DIR, dimmer)
+    march = dimmer / "common" / "march.glsl"
+    text = march.read_text()
+    assert "return sum / float(u_spp);" in text
+    march.write_text(text.replace("return sum / float(u_spp);", "return 0.5 * sum / float(u_spp);"))
+    points = [("ct_mip", 8.0), ("ct_composite", 2.0)]
+    for tree, differs in ((same, False), (dimmer, True)):
+        rows = measure(points, [16], repeats=2, ct_size=16, against=tree, reference=True)
+        assert [(r["scene"], r["voxels"], r["size"]) for r in rows] == [("ct_mip", 8.0, 16), ("ct_composite", 2.0, 16)]
+        for r in rows:
+            assert (r["max_diff"] > 0.01) is differs, (tree, r)
+            assert r["samples"] > 0 and r["this"]["samples_per_s"] > 0 and r["cpu_ratio"] > 0
+            assert (r["against"]["rmse"] > r["this"]["rmse"]) is differs
+        assert rows[0]["variant"] == "mip/linear"
