@@ -4,7 +4,11 @@ Created ON the GL thread as its per-context state (server/render/service.py make
 and only ever used there. A frame
 renders into an RGBA32F framebuffer and is read back as float32 (H, W, 4) with row 0 at the TOP (GL's
 rows run bottom-up, so the read-back is flipped); quantising and encoding happen elsewhere, off this
-thread. What to draw was decided in plan.py, how in binding.py; this module owns the objects and draws.
+thread. The read-back goes into a buffer kept per frame size and is flipped from there into the frame's
+own array, the one the npy body is sent from (server/api/encode.py): reading into a new bytes object
+each frame and flipping that touched 8 MB of fresh memory, ~1500 page faults and 5-12 ms a 512x512
+frame on this VM, where the kept buffer and the flip cost 1.6 ms (0.1 ms at 192x192). What to draw was
+decided in plan.py, how in binding.py; this module owns the objects and draws.
 
 The host's march (Settings.march, read here once): "fragment" draws one triangle over the viewport
 (raycast.frag, one fragment per pixel); "compute" dispatches ceil(W / 8) x ceil(H / 8) work groups of
@@ -64,6 +68,7 @@ class Renderer:
         self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer | moderngl.Texture,
                          moderngl.Framebuffer] | None = None
         self._finish = gil_free_finish()
+        self._readback: np.ndarray | None = None  # float32 (H, W, 4), GL's row order: the last frame's size
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
         self.centring = TileCentring(ctx)  # llvmpipe: the frame's centre on a tile corner (centre.py)
         self.compile_seconds = self.programs.compile_all() if compile_all else 0.0
@@ -195,8 +200,11 @@ class Renderer:
         elif upscaled:  # resolution scale < 1: resample on the GPU, read back only the full-size frame
             self.upscaler.draw(out, out_w, out_h)
         self._finish()  # wait with the GIL released (sync.py): the read-back then finds the frame done
-        raw = read_from.read(viewport=(*read_at, out_w, out_h), components=4, dtype="f4", alignment=1)
-        image = np.frombuffer(raw, dtype=np.float32).reshape(out_h, out_w, 4)[::-1].copy()
+        if self._readback is None or self._readback.shape != (out_h, out_w, 4):
+            self._readback = np.empty((out_h, out_w, 4), np.float32)
+        read_from.read_into(self._readback, viewport=(*read_at, out_w, out_h), components=4, dtype="f4",
+                            alignment=1)
+        image = self._readback[::-1].copy()  # row 0 at the top; the frame's own memory, as the body sends it
         return Frame(image, (time.perf_counter() - t0) * 1e3, name, (plan.width, plan.height))
 
     def _refine(self, plan: RenderPlan, bound, out: moderngl.Framebuffer, out_w: int, out_h: int) -> str:

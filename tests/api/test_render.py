@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import re
 
+import blake3
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -181,6 +182,22 @@ def test_same_request_same_bytes_and_etag(client, constant_id):
         },
     )
     assert c.status_code == 304 and c.headers["etag"] == a.headers["etag"]
+
+
+@pytest.mark.parametrize("fmt", ["npy", "png", "jpeg", "webp"])
+def test_the_etag_is_the_hash_of_the_body_sent(client, constant_id, fmt):
+    """The body goes out as its parts (the npy header, then the frame's memory): what arrives is one
+    whole body of Content-Length bytes, the npy one exactly np.save's, and the ETag is its BLAKE3."""
+    r = post(client, constant_id, format=fmt, width=24, height=20)
+    assert r.status_code == 200, r.text
+    assert int(r.headers["content-length"]) == len(r.content)
+    assert r.headers["etag"] == '"' + blake3.blake3(r.content).hexdigest(length=16) + '"'
+    if fmt == "npy":
+        buf = io.BytesIO()
+        np.save(buf, npy(r), allow_pickle=False)
+        assert buf.getvalue() == r.content
+    other = post(client, constant_id, format=fmt, width=24, height=20, background=[0.2, 0.4, 0.6])
+    assert other.content != r.content and other.headers["etag"] != r.headers["etag"]
 
 
 @pytest.mark.parametrize(
