@@ -14,6 +14,11 @@ requests, the median over `repeats` requests of:
   less than wall time.
 Prints the issue's table and writes request_cost.json (with the machine's load before and after).
 
+`--against TREE` measures a second checkout (e.g. main's, to see what a change did) in the same run: its
+service starts beside this one and every request goes to both, alternately and in alternating order, so
+both see the same load; each cell is printed for both trees with their ratio (this tree / TREE), and the
+CPU is taken around each request of each service (its idle threads take none).
+
 `--profile SIZE` instead samples the service with py-spy (the `bench` extra) while one client sends
 SIZE x SIZE renders for `--seconds`, and prints where each thread's busy time goes per request (the event
 loop, the worker threads, the GL thread): the functions with the most samples, idle waits left out.
@@ -117,6 +122,27 @@ def measure(client: Client, pid: int, volume_id: str, scene: dict, repeats: int,
             "wall_all": walls, "render_all": renders}
 
 
+def measure_pair(clients: list[Client], pids: list[int], vids: list[str], scene: dict, repeats: int,
+                 warmup: int = 2) -> list[dict]:
+    """`measure` for two services at once: each repeat renders on both, the first one alternating."""
+    body = json.dumps(scene).encode()
+    for _ in range(warmup):
+        for client, vid in zip(clients, vids):
+            client.render(vid, body)
+    walls, renders, cpus = ([[], []] for _ in range(3))
+    for i in range(repeats):
+        for k in ((0, 1) if i % 2 == 0 else (1, 0)):
+            c = process_cpu_s(pids[k])
+            wall, render, nbytes = clients[k].render(vids[k], body)
+            cpus[k].append((process_cpu_s(pids[k]) - c) * 1e3)
+            walls[k].append(wall)
+            renders[k].append(render)
+    return [{"wall_ms": statistics.median(walls[k]), "render_ms": statistics.median(renders[k]),
+             "fixed_ms": statistics.median([w - r for w, r in zip(walls[k], renders[k])]),
+             "service_cpu_ms": statistics.mean(cpus[k]), "bytes": nbytes, "wall_all": walls[k],
+             "render_all": renders[k]} for k in (0, 1)]
+
+
 def mri_scene(size: int, d_voxels: float, camera: dict) -> dict:
     return {"width": size, "height": size, "camera": camera, "transfer_function": MRI_TF,
             "sample_distance": d_voxels * 1.0, "format": "npy"}  # Colin27: 1 mm spacing
@@ -148,6 +174,51 @@ def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None, vol
         client.close()
         if own:
             service.stop()
+
+
+def run_against(tree: Path, repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS) -> dict:
+    """This checkout's service and `tree`'s, measured request by request in turn (module docstring)."""
+    from bench.service import Service
+
+    root = Path(tempfile.mkdtemp(prefix="voxcast-cost-"))
+    services = [Service(root / "this" / "data"), Service(root / "against" / "data", tree=tree)]
+    clients: list[Client] = []
+    try:
+        for service in services:
+            service.start(timeout=300)
+        for service in services:
+            service.wait_programs()
+        load_before = os.getloadavg()
+        clients = [Client(service.port) for service in services]
+        vids = [demo_id(client) for client in clients]
+        camera = camera_for(mri_head())
+        cells: list[list[dict]] = [[], []]
+        for size in sizes:
+            for dv in distances:
+                scene = mri_scene(size, dv, camera)
+                pair = measure_pair(clients, [s.proc.pid for s in services], vids, scene, repeats)
+                for k in (0, 1):
+                    cells[k].append({"size": size, "d_voxels": dv, **pair[k]})
+        load_after = os.getloadavg()
+        return {"cells": cells[0], "load_before": load_before, "load_after": load_after, "repeats": repeats,
+                "against": {"tree": str(tree), "cells": cells[1], "load_before": load_before,
+                            "load_after": load_after, "repeats": repeats}}
+    finally:
+        for client in clients:
+            client.close()
+        for service in services:
+            service.stop()
+
+
+def ratios(result: dict) -> str:
+    """Per cell, this tree's wall, fixed and CPU over the other tree's."""
+    other = {(c["size"], c["d_voxels"]): c for c in result["against"]["cells"]}
+    lines = ["| frame | sample distance | wall | fixed | cpu |", "| --- | --- | --- | --- | --- |"]
+    for c in result["cells"]:
+        o = other[(c["size"], c["d_voxels"])]
+        r = [c[k] / o[k] for k in ("wall_ms", "fixed_ms", "service_cpu_ms")]
+        lines.append(f"| {c['size']}x{c['size']} | {c['d_voxels']:g} voxels | {r[0]:.2f} | {r[1]:.2f} | {r[2]:.2f} |")
+    return "\n".join(lines)
 
 
 def fixed_cost(result: dict) -> dict:
@@ -235,15 +306,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", type=int, default=None, metavar="SIZE",
                    help="profile the service with py-spy at SIZE x SIZE instead (module docstring)")
     p.add_argument("--seconds", type=float, default=10.0, help="--profile: how long")
+    p.add_argument("--against", type=Path, default=None, metavar="TREE",
+                   help="also measure checkout TREE's service, request by request in turn (module docstring)")
     args = p.parse_args(argv)
     if args.profile:
         print(profile(args.profile, args.seconds))
         return 0
-    result = run(args.repeats, [int(s) for s in args.sizes.split(",")],
-                 [float(d) for d in args.distances.split(",")])
+    sizes, distances = [int(s) for s in args.sizes.split(",")], [float(d) for d in args.distances.split(",")]
+    if args.against:
+        result = run_against(args.against.resolve(), args.repeats, sizes, distances)
+    else:
+        result = run(args.repeats, sizes, distances)
     print("Colin27 MRI composite, format npy; wall time of one request / the render's Server-Timing "
           "(medians; fixed = wall - render; cpu = the service's CPU ms per request)")
     print(table(result))
+    if args.against:
+        print(f"\nthe same requests, in turn, to the service of {args.against}:")
+        print(table(result["against"]))
+        print("\nthis tree / that one:")
+        print(ratios(result))
     f = fixed_cost(result)
     print(f"per-request fixed cost at {f['size']}x{f['size']}, d={f['d_voxels']:g}: {f['fixed_ms']:.2f} ms "
           f"(load {result['load_before'][0]:.2f} -> {result['load_after'][0]:.2f})")

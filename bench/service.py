@@ -20,8 +20,12 @@ def free_port() -> int:
 
 
 class Service:
-    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, port: int | None = None):
+    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, port: int | None = None,
+                 tree: Path | None = None):
+        """`tree`: the checkout whose server/ runs (`python -m server.main` from there: its directory comes
+        first on the module path); None: the current directory's, as before."""
         self.data_dir = Path(data_dir)
+        self.tree = Path(tree) if tree is not None else None
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, **(env or {})}
@@ -32,7 +36,8 @@ class Service:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
         cmd = [sys.executable, "-m", "server.main", "serve", "--port", str(self.port), "--data", str(self.data_dir)]
-        self.proc = subprocess.Popen(cmd, env=self.env, stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(cmd, env=self.env, stdout=self._log, stderr=subprocess.STDOUT,
+                                     cwd=self.tree)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
