@@ -8,7 +8,8 @@ distance): the median over `--repeats` warm frames of the process's CPU time per
 threads included: steady under load, and what an idle machine's two cores spend) and of the wall time,
 and the samples per second that CPU time gives (the rays' samples from the box's entry to its exit at
 that step, bench.march_rate.exact_samples, an upper bound as served: skipping and early termination take
-fewer; divided by CPU seconds, so it is the rate per core summed over the cores).
+fewer), over the CPU time divided by the cores, as bench.march_rate counts (its bare march: 229 M/s sum
+only, 143 M/s with a TF and compositing on this host).
 
 `--against DIR`: a second renderer whose programs are built from the shader tree DIR (for instance
 `git archive main shaders | tar -x -C /tmp/base` then `--against /tmp/base/shaders`), its frames
@@ -62,6 +63,7 @@ def measure(points: list[tuple[str, float]], sizes: list[int], repeats: int = 9,
     gl = GLBench()
     trees = {"this": (gl.renderer, SHADER_DIR)}
     rows = []
+    cores = os.cpu_count() or 1
     try:
         if against is not None:
             from server.render.renderer import Renderer
@@ -105,7 +107,8 @@ def measure(points: list[tuple[str, float]], sizes: list[int], repeats: int = 9,
                              "samples": n}
                 for t in trees:
                     c = statistics.median(cpu[t])
-                    row[t] = {"cpu_ms": c, "wall_ms": statistics.median(wall[t]), "samples_per_s": n / (c / 1e3)}
+                    row[t] = {"cpu_ms": c, "wall_ms": statistics.median(wall[t]),
+                              "samples_per_s": n / (c / 1e3 / cores)}
                 if len(trees) > 1:
                     row["cpu_ratio"] = row["this"]["cpu_ms"] / row["against"]["cpu_ms"]
                     row["max_diff"] = float(np.max(np.abs(last["this"] - last["against"])))
