@@ -12,14 +12,15 @@ only the frame's own rectangle is drawn (the viewport) and read back, or copied 
 with a texelFetch pass (shaders/copy.frag): frames are bit-identical (tests/gl/test_centre.py).
 
 Used on the fragment path on llvmpipe (a GPU schedules its own way; the compute path splits the frame into
-work groups). Runs on the GL thread only; the renderer owns it.
+work groups). Its larger target and the copy pass are server/render/offscreen.py's FloatTarget and
+ScreenPass. Runs on the GL thread only; the renderer owns it.
 """
 
 from __future__ import annotations
 
 import moderngl
 
-from server.render.shaders import ShaderError, load
+from server.render.offscreen import FloatTarget, ScreenPass
 
 TILE = 64  # llvmpipe's rasteriser tile edge, pixels
 COPY_UNIT = 12  # texture unit of the centred target, for the copy pass
@@ -32,19 +33,13 @@ def tile_origin(n: int) -> int:
 
 class TileCentring:
     def __init__(self, ctx: moderngl.Context):
-        self.ctx = ctx
-        vert, frag = load("raycast.vert"), load("copy.frag")
-        try:
-            self.program = ctx.program(vertex_shader=vert.text, fragment_shader=frag.text)
-        except moderngl.Error as exc:
-            raise ShaderError(f"copy program failed to build:\n{frag.annotate(str(exc))}") from None
-        self.vao = ctx.vertex_array(self.program, [])
-        self._target: tuple[tuple[int, int], moderngl.Texture, moderngl.Framebuffer] | None = None
+        self.copy_pass = ScreenPass(ctx, "copy.frag", sampler="u_source")  # texelFetch: exact values
+        self._target = FloatTarget(ctx)
         self.enabled = "llvmpipe" in str(ctx.info.get("GL_RENDERER", "")).lower()
 
     @property
     def nbytes(self) -> int:
-        return self._target[0][0] * self._target[0][1] * 16 if self._target else 0
+        return self._target.nbytes
 
     def origin(self, width: int, height: int) -> tuple[int, int]:
         """The frame's offset in its target on this context ((0, 0): drawn as it is)."""
@@ -52,30 +47,12 @@ class TileCentring:
 
     def target(self, width: int, height: int) -> moderngl.Framebuffer:
         """A framebuffer over an RGBA32F texture of this size (kept for the next frame of that size)."""
-        if self._target is None or self._target[0] != (width, height):
-            tex = self.ctx.texture((width, height), 4, dtype="f4")
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            fbo = self.ctx.framebuffer(color_attachments=[tex])
-            fbo.use()
-            old, self._target = self._target, ((width, height), tex, fbo)
-            if old:  # made the new one first: see Renderer._framebuffer
-                old[2].release()
-                old[1].release()
-        return self._target[2]
+        return self._target.framebuffer(width, height)
 
     def copy(self, into: moderngl.Framebuffer, width: int, height: int, origin: tuple[int, int]) -> None:
         """The frame (width x height at `origin` of the target) to (0, 0) of `into`, exactly."""
-        self._target[1].use(location=COPY_UNIT)
-        self.program["u_source"].value = COPY_UNIT
-        self.program["u_from"].value = origin
-        into.use()
-        into.viewport = (0, 0, width, height)
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.copy_pass.draw(self._target.attachment, COPY_UNIT, into, width, height, u_from=origin)
 
     def release(self) -> None:
-        if self._target:
-            self._target[2].release()
-            self._target[1].release()
-            self._target = None
-        self.vao.release()
-        self.program.release()
+        self._target.release()
+        self.copy_pass.release()

@@ -31,6 +31,7 @@ from server.render.binding import FRAME_IMAGE_UNIT, MARCHES, bind, refine_bindin
 from server.render.centre import TileCentring
 from server.render.light_volume import LightVolumes
 from server.render.lru import ReleasingLRU
+from server.render.offscreen import FloatTarget
 from server.render.plan import RenderPlan
 from server.render.programs import ProgramCache, set_uniforms
 from server.render.sync import gil_free_finish
@@ -65,8 +66,8 @@ class Renderer:
         self.textures.shed_derived = self.light_volumes.shed_oldest
         self._tf: ReleasingLRU = ReleasingLRU(TF_TEXTURES_KEPT)  # key -> moderngl.Texture
         # the output: a renderbuffer for the fragment path, a texture the compute path can store into
-        self._fbo: tuple[tuple[int, int], moderngl.Renderbuffer | moderngl.Texture,
-                         moderngl.Framebuffer] | None = None
+        # (RGBA32F: raycast.comp's image format)
+        self._output = FloatTarget(ctx, texture=self.march == "compute")
         self._finish = gil_free_finish()
         self._readback: np.ndarray | None = None  # float32 (H, W, 4), GL's row order: the last frame's size
         self.upscaler = Upscaler(ctx)  # interactive quality (built at start: a shader bug fails the boot)
@@ -81,9 +82,8 @@ class Renderer:
         """GPU memory held: volume textures (with their brick grids and corner textures), TF tables and the
         frame buffer."""
         tf = sum(t.width * t.height * 16 for t in self._tf.values())
-        fbo = self._fbo[0][0] * self._fbo[0][1] * 16 if self._fbo else 0
-        return (self.textures.bytes_used + tf + fbo + self.upscaler.nbytes + self.centring.nbytes
-                + self.light_volumes.nbytes)
+        return (self.textures.bytes_used + tf + self._output.nbytes + self.upscaler.nbytes
+                + self.centring.nbytes + self.light_volumes.nbytes)
 
     # -- lifetimes ----------------------------------------------------------------------------------
     def schedule_release(self, volume_id: str) -> None:
@@ -98,10 +98,7 @@ class Renderer:
         self.textures.release_all()
         self._tf.clear()  # releases each texture
         self.light_volumes.release()
-        if self._fbo:
-            self._fbo[2].release()
-            self._fbo[1].release()
-            self._fbo = None
+        self._output.release()
         self.upscaler.release()
         self.centring.release()
         self.programs.release()
@@ -133,22 +130,6 @@ class Renderer:
             self._tf[key] = tex  # the least recently used one is released when over TF_TEXTURES_KEPT
         return tex
 
-    def _framebuffer(self, width: int, height: int) -> moderngl.Framebuffer:
-        if self._fbo is None or self._fbo[0] != (width, height):
-            # make the new one before releasing the old: moderngl rebinds the previously bound framebuffer
-            # after creating one, and rebinding a released one is GL_INVALID_OPERATION
-            if self.march == "compute":
-                rb = self.ctx.texture((width, height), 4, dtype="f4")  # RGBA32F: raycast.comp's image format
-            else:
-                rb = self.ctx.renderbuffer((width, height), 4, dtype="f4")
-            fbo = self.ctx.framebuffer(color_attachments=[rb])
-            fbo.use()
-            old, self._fbo = self._fbo, ((width, height), rb, fbo)
-            if old:
-                old[2].release()
-                old[1].release()
-        return self._fbo[2]
-
     # -- a frame ------------------------------------------------------------------------------------
     def draw(self, volume: Volume, plan: RenderPlan) -> Frame:
         """Draw one frame: the binding (server/render/binding.py) picks the program and its inputs."""
@@ -167,7 +148,7 @@ class Renderer:
         prog = program.program
         out_w, out_h = plan.output_size or (plan.width, plan.height)
         upscaled = (out_w, out_h) != (plan.width, plan.height)
-        out = self._framebuffer(out_w, out_h)
+        out = self._output.framebuffer(out_w, out_h)
         fbo = self.upscaler.low_res_target(plan.width, plan.height) if upscaled else out
 
         read_from, read_at = out, (0, 0)
