@@ -27,6 +27,7 @@ About the lookup table (what the shader samples with linear filtering):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -93,6 +94,20 @@ class TransferTable(ValueTable):
         """What the GPU's linear filter returns (for tests): linear interpolation between entries."""
         e = np.clip((np.asarray(x, dtype=np.float64) - self.lo) / self.resolution, 0, self.size - 1)
         return np.stack([np.interp(e, np.arange(self.size), self.rgba[:, ch]) for ch in range(4)], axis=-1)
+
+    @functools.cached_property  # the tables are cached per TF (render/plan.py): once per TF, not per frame
+    def constant_ends(self) -> tuple[float, float]:
+        """(v_lo, v_hi): the table, linearly filtered and clamped at its ends, returns its first entry for
+        every value <= v_lo and its last for every value >= v_hi (MIP / MinIP: an extreme past them gives
+        the same pixel). Each is one entry inside the run of entries equal to the end's, so that no float32
+        rounding of a texture coordinate reaches an entry outside it (v_lo > v_hi: a constant table)."""
+        rgba = self.rgba
+        n = self.size
+        last = np.all(rgba == rgba[-1], axis=1)[::-1]  # from the top entry down: equal to the last one
+        first = np.all(rgba == rgba[0], axis=1)
+        top = n - (int(np.argmin(last)) if not last.all() else n)  # the run equal to the last: top .. n-1
+        bottom = (int(np.argmin(first)) if not first.all() else n) - 1  # equal to the first: 0 .. bottom
+        return self.lo + (bottom - 1) * self.resolution, self.lo + (top + 1) * self.resolution
 
 
 def table_size(lo: float, hi: float, integer_data: bool) -> int:

@@ -270,6 +270,20 @@ def mat3(a: np.ndarray) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(a, dtype=np.float64).T.reshape(-1))
 
 
+def extremum_bounds(plan: RenderPlan) -> tuple[float, float]:
+    """u_value_bounds: MIP stops once its maximum reaches the upper bound, MinIP once its minimum reaches
+    the lower one (and neither refines it then), because nothing further can change the pixel: the data's
+    range, and (with the brick skipping: plan.skip_empty_space; tests compare without) where the TF table
+    turns constant, past which every extreme gives the same colour and alpha (a windowed MIP stops at the
+    first sample above its window)."""
+    vmin, vmax = plan.domain.value_range
+    lo, hi = float(vmin), float(vmax)
+    if plan.mode in ("mip", "minip") and plan.skip_empty_space:
+        tf_lo, tf_hi = plan.tf_table.constant_ends
+        lo, hi = max(lo, tf_lo), min(hi, tf_hi)
+    return lo, hi
+
+
 def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
     """The uniforms that follow from the plan alone (no GPU resource)."""
     dom, cam = plan.domain, plan.camera
@@ -283,7 +297,7 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
     uniforms: dict[str, Any] = {
         "u_dims": tuple(float(n) for n in dom.dims),
         "u_inv_dims": tuple(1.0 / float(n) for n in dom.dims),
-        "u_value_bounds": (float(vmin), float(vmax)),
+        "u_value_bounds": extremum_bounds(plan),
         "u_tf_affine": split_affine(*plan.tf_table.coord_affine()),
         "u_value_norm": norm,
         "u_unit_distance": float(plan.unit_distance),

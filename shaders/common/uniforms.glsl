@@ -4,7 +4,7 @@ uniform sampler3D u_volume;      // the volume at its native precision, GL_LINEA
 uniform vec3 u_dims;             // (nx, ny, nz)
 uniform vec3 u_inv_dims;         // 1 / u_dims: a product per sample instead of a division
 uniform vec2 u_value_affine;     // data value = texel * x + y (undoes normalisation, and int bias)
-uniform vec2 u_value_bounds;     // (min, max) of the data: lets MIP / MinIP stop early
+uniform vec2 u_value_bounds;     // MIP / MinIP stop there: the data range, cut where the TF turns flat
 uniform float u_value_norm;      // 1 / max|v| (1 for all-zero data): keeps sums of values finite
 
 uniform sampler2D u_tf;          // (N x 1) RGBA32F lookup table of the transfer function

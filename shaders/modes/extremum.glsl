@@ -3,8 +3,9 @@
 // The march keeps the extreme sample (entry and exit points included) and its two neighbours; after the
 // loop a golden-section search between those neighbours (EXTREMUM_REFINE_STEPS evaluations) finds the
 // extreme of the reconstruction between samples (the trilinear field's extreme along a ray often lies
-// at a cell face, between samples), and m is the better of the two. The march stops once m reaches the
-// data's max (min): nothing further can change it.
+// at a cell face, between samples), and m is the better of the two. The march stops, unrefined, once m
+// reaches u_value_bounds (the data's max (min), or where the TF table turns constant if that comes first:
+// binding.extremum_bounds): nothing further can change the pixel.
 
 #if MODE == MODE_MIP
 #define BETTER(a, b) ((a) > (b))
@@ -22,7 +23,7 @@ struct RayState {
     bool found;   // a sample inside the domain was seen (LABELS: masked samples are not)
 };
 
-// the march can stop once the extreme reaches the data's own bound: nothing further can beat it
+// the march can stop once the extreme reaches the bound: nothing further can change the pixel
 bool can_improve(float m) {
 #if MODE == MODE_MIP
     return m < u_value_bounds.y;

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from server.core.transfer import build_table
+from server.render.binding import extremum_bounds
 from server.render.bricks import BRICK, brick_dims, brick_ranges, grid_box, occupancy, range_margin, widen
 from server.render.plan import build_plan
 from tests.gl.helpers import render, scene, volume
@@ -95,6 +96,33 @@ def test_integer_formats_and_a_camera_inside(gl, renderer, dtype, camera):
         sc = scene(width=40, height=40, camera=camera, transfer_function=ramp_tf(off + 10, off + 200),
                    background=bg, sample_distance=0.6, **extra)
         assert_same(*render_both(gl, renderer, vol, sc), bg, min_lit=10)
+
+
+@pytest.mark.parametrize("mode", ["mip", "minip"])
+@pytest.mark.parametrize("interpolation", ["linear", "nearest"])
+@pytest.mark.parametrize("camera", [OUTSIDE, INSIDE], ids=["outside", "inside"])
+def test_a_windowed_extremum_stops_where_the_tf_turns_constant_with_the_same_pixels(
+        gl, renderer, mode, interpolation, camera):
+    # MIP / MinIP stop (and do not refine) once the extreme passes where the TF table turns constant:
+    # here the window ends at 60 of the blobs' 200 (MinIP: 140 of 200 - blob), so most blob rays stop early
+    data = blobs(np.int16) + 1000
+    if mode == "minip":
+        data = (200 - data).astype(np.int16)
+    vol = volume(data)
+    bg = [0.1, 0.2, 0.3]
+    tf = ({"color": [[10, 0, 0, 0], [60, 1, 1, 1]], "opacity": [[10, 0], [60, 1]]} if mode == "mip" else
+          {"color": [[140, 1, 1, 1], [190, 0, 0, 0]], "opacity": [[140, 1], [190, 0]]})
+    sc = scene(width=48, height=40, camera=camera, transfer_function=tf, background=bg, mode=mode,
+               sample_distance=0.45, interpolation=interpolation)
+    plan = build_plan(sc, vol, renderer.settings)
+    lo, hi = extremum_bounds(plan)
+    dmin, dmax = plan.domain.value_range
+    assert (hi < 61 < dmax) if mode == "mip" else (lo > 139 > dmin)  # MIP reads hi, MinIP lo
+    skipping, full = render_both(gl, renderer, vol, sc)
+    assert extremum_bounds(replace(plan, skip_empty_space=False)) == (dmin, dmax)
+    saturated = np.abs(full[..., :3] - 1.0).max(axis=-1) < 1e-6  # white: the extreme is past the window
+    assert saturated.sum() >= 30
+    assert_same(skipping, full, bg)
 
 
 def test_a_tf_change_rebuilds_the_visibility_grid(gl, renderer):

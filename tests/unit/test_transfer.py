@@ -97,3 +97,28 @@ def test_opacity_correction_exact_and_composes():
     assert opacity_correct(1.0, 1e-9, 1.0) == 1.0  # alpha 1 is opaque at once
     np.testing.assert_allclose(extinction([0.0, 0.5], 2.0), [0.0, np.log(2) / 2])
     assert np.isinf(extinction(1.0, 1.0))
+
+
+@pytest.mark.parametrize("integer", [True, False])
+def test_constant_ends_bound_the_values_whose_lookup_is_an_end_entry(integer):
+    # a window: black and transparent up to -200, a ramp to 300, white and opaque above (a MIP window)
+    tf_c, tf_o = [[-200, 0, 0, 0], [300, 1, 1, 1]], [[-200, 0], [300, 1]]
+    t = build_table(tf_c, tf_o, (-1000.0, 1500.0), integer)
+    lo, hi = t.constant_ends
+    assert -200 - 2 * t.resolution <= lo <= -200 and 300 <= hi <= 300 + 2 * t.resolution
+    x = np.concatenate([np.linspace(hi, 1500.0, 4001), [hi, np.nextafter(hi, np.inf)]])
+    assert np.array_equal(t.lookup(x), np.broadcast_to(t.rgba[-1], (x.size, 4)).astype(np.float64))
+    x = np.linspace(-1000.0, lo, 4001)
+    assert np.array_equal(t.lookup(x), np.broadcast_to(t.rgba[0], (x.size, 4)).astype(np.float64))
+    # inside the ramp the lookup is not an end's
+    assert not np.array_equal(t.lookup([hi - 3 * t.resolution])[0], t.rgba[-1])
+    assert not np.array_equal(t.lookup([lo + 3 * t.resolution])[0], t.rgba[0])
+
+
+def test_constant_ends_of_a_ramp_over_the_data_and_of_a_constant_tf():
+    t = build_table([[0, 0, 0, 0], [255, 1, 1, 1]], [[0, 0], [255, 1]], (0.0, 255.0), True)
+    lo, hi = t.constant_ends
+    assert lo < 0 and hi > 255  # never constant inside the data: MIP / MinIP keep the data's own bounds
+    t = build_table([[0, 0.5, 0.5, 0.5]], [[0, 0.7]], (0.0, 255.0), True)
+    lo, hi = t.constant_ends
+    assert hi < 0 + 2 * t.resolution and lo > 255 - 2 * t.resolution  # constant: every extreme is the same
