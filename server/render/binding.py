@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from server.render.bricks import BRICK, skip_every
-from server.render.label_bricks import brick_reach, label_masked, label_occupancy
+from server.render.label_bricks import brick_reach, label_masked, label_may_mask, label_occupancy, mask_distance
 from server.render.plan import ADAPTIVE_MODES, RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
@@ -496,17 +496,20 @@ def _segments_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bri
 
 
 def _masks_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bricks):
-    """The key and the maker of the grid of bricks a segmentation masks whole (label_bricks.label_masked):
-    it depends on the label volume, which listed labels are masks and the index map, not on the TF."""
+    """The key and the maker of the grids of bricks a segmentation masks whole (label_bricks.label_masked)
+    and of each brick's distance to a mask (label_bricks.mask_distance): they depend on the label volume,
+    which listed labels are masks and the index map, not on the TF."""
     lab = plan.labels
     opacity = lab.looks[:, 3].astype(np.float64)
     what = repr((lab.labels, tuple(bool(a > 0) for a in opacity), lab.to_label.tobytes()))
     key = f"masks|{lab.volume.id}:{lab.volume.frame}:{hashlib.sha256(what.encode()).hexdigest()[:24]}"
 
-    def make() -> np.ndarray:
+    def make() -> tuple[np.ndarray, np.ndarray]:
         sets = textures.label_sets(lab.volume)
         reach = brick_reach(volume.dims, bricks.dims, BRICK, lab.to_label, sets)
-        return label_masked(sets, reach, lab.labels, opacity, bricks.dims[::-1])
+        shape = bricks.dims[::-1]
+        return (label_masked(sets, reach, lab.labels, opacity, shape),
+                mask_distance(label_may_mask(sets, reach, lab.labels, opacity, shape)))
 
     return key, make
 

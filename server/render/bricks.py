@@ -178,15 +178,19 @@ class BrickSet:
             self._steps[key] = tex
         return tex
 
-    def masked_texture(self, key: str, make: Callable[[], np.ndarray]
+    def masked_texture(self, key: str, make: Callable[[], tuple[np.ndarray, np.ndarray]]
                        ) -> tuple[moderngl.Texture3D, np.ndarray]:
-        """A segmentation's grid of bricks that are all masked (label_bricks.label_masked), made by `make()`
-        on first use, and that grid as booleans; kept with the occupancy grids (key: what `make` uses)."""
+        """A segmentation's mask grid, made by `make()` on first use: (masked, distance), uint8 (bz, by,
+        bx) each: 1 where the brick is masked whole (label_bricks.label_masked) and the distance in bricks
+        to the nearest brick that can read a mask (label_bricks.mask_distance). An RG8 texture (R: masked,
+        G: distance / 255) and the masked grid as booleans; kept with the occupancy grids (key: what
+        `make` uses)."""
         entry = self._occupancy.get(key)
         if entry is None:
-            grid = make()
-            tex = self._texture(np.ascontiguousarray(grid * np.uint8(255)), 1, "f1")
-            entry = (tex, grid > 0)
+            masked, distance = make()
+            rg = np.stack([masked * np.uint8(255), distance.astype(np.uint8)], axis=-1)
+            tex = self._texture(np.ascontiguousarray(rg), 2, "f1")
+            entry = (tex, masked > 0)
             self._occupancy[key] = entry
         return entry
 

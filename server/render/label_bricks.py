@@ -24,7 +24,9 @@ The result is conservative (a bounding box of a rotated brick reaches a few extr
 what it skips: a skipped brick's samples all have sigma = 0, as the march's exactness argument needs
 (common/bricks.glsl). Gradient opacity only lowers alpha and changes nothing here. The other modes get the
 same grid with a TF that is visible everywhere: a brick left empty then is one whose labels are all masks
-(`label_masked`). Pure NumPy.
+(`label_masked`); and, since there a label only matters where it is a mask, how far each brick lies from
+one that can read a mask (`label_may_mask`, `mask_distance`): chunks of the march that cannot reach a mask
+skip the per-sample mask test. Pure NumPy.
 """
 
 from __future__ import annotations
@@ -33,7 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LABEL_BRICK = 8  # label samples per block edge
+# label samples per block edge: 4, not 8, so a mask's edge is known to 4 label samples (the masked
+# isosurface marched 16 more voxels with the mask test at 8: 1.72x vs 1.3x its unmasked frame); the demo
+# segmentation's sets take 0.17 s (0.15 s at 8) and 2.5 MB (0.4), docs/performance.md
+LABEL_BRICK = 4
 SLACK = 0.01  # voxels: float32 positions and the shader's affine map stay well inside it
 
 
@@ -44,8 +49,8 @@ class LabelSets:
     values: np.ndarray  # (D,) float64, the label volume's distinct values, sorted
     blocks: tuple[int, int, int]  # blocks per axis (bz, by, bx)
     dims: tuple[int, int, int]  # the label volume's samples per axis (nx, ny, nz)
-    block: np.ndarray  # (P,) int64 flat block index (z-major) of each pair
-    rank: np.ndarray  # (P,) int64 index into `values` of each pair
+    block: np.ndarray  # (P,) int32 flat block index (z-major) of each pair
+    rank: np.ndarray  # (P,) int32 index into `values` of each pair
 
     @property
     def nbytes(self) -> int:
@@ -77,7 +82,9 @@ def label_sets(data: np.ndarray, brick: int = LABEL_BRICK) -> LabelSets:
         key = key[np.concatenate([[True], key[1:] != key[:-1]])]  # runs of one label: one entry
         pairs.append(np.unique(key))
     key = np.concatenate(pairs) if pairs else np.zeros(0, np.int64)
-    return LabelSets(values, (bz, by, bx), (nx, ny, nz), key // len(values), key % len(values))
+    # int32 halves what a volume of noise keeps (a pair per label sample at worst); blocks < 2^31
+    return LabelSets(values, (bz, by, bx), (nx, ny, nz), (key // len(values)).astype(np.int32),
+                     (key % len(values)).astype(np.int32))
 
 
 def label_classes(values: np.ndarray, listed: tuple[float, ...], opacity: np.ndarray
@@ -141,6 +148,53 @@ def label_masked(sets: LabelSets, reach, listed: tuple[float, ...], opacity: np.
     """uint8 grid `shape` (bz, by, bx): 1 where every label a point of the brick can read is a mask (its
     samples are all outside the domain: MIP, MinIP and the isosurface skip it)."""
     return 1 - label_occupancy(np.ones(shape, np.uint8), sets, reach, listed, opacity)
+
+
+def label_may_mask(sets: LabelSets, reach, listed: tuple[float, ...], opacity: np.ndarray,
+                   shape: tuple[int, int, int]) -> np.ndarray:
+    """bool grid `shape` (bz, by, bx): True where some point of the brick can read a masked label (a
+    listed label of opacity 0; label 0 also outside the label box). Conservative like label_occupancy."""
+    mask = np.zeros(len(sets.values), bool)
+    for label, a in zip(listed, opacity, strict=True):
+        at = np.searchsorted(sets.values, label)
+        if a <= 0 and at < len(sets.values) and sets.values[at] == label:
+            mask[at] = True
+    flags = np.zeros(int(np.prod(sets.blocks)), bool)
+    flags[sets.block[mask[sets.rank]]] = True
+    lo, hi, reads, outside = reach
+    may = reads & _box_any(_summed(flags.reshape(sets.blocks)), lo, hi)
+    if any(label == 0.0 and a <= 0 for label, a in zip(listed, opacity, strict=True)):
+        may |= outside
+    return may.reshape(shape)
+
+
+MASK_DISTANCE_CAP = 255  # bricks: an R8 texel; farther than any chunk of the march reaches
+
+
+def mask_distance(may_mask: np.ndarray, cap: int = MASK_DISTANCE_CAP) -> np.ndarray:
+    """uint8 grid: per brick, the Chebyshev distance in bricks (max over axes of |b - m|) to the nearest
+    brick m where a mask can be read (0 there), at most `cap`. The march takes a chunk of samples without
+    the per-sample mask test when every brick the chunk can touch is farther from a mask than the chunk
+    is long (shaders/common/bricks.glsl, chunk_unmasked). Grown one brick per step by a separable
+    dilation (a cube of radius r is the L-infinity ball), a few dozen steps for a head's brick grid."""
+    dist = np.full(may_mask.shape, cap, np.uint8)
+    reached = may_mask.astype(bool).copy()
+    dist[reached] = 0
+    r = 0
+    while not reached.all() and reached.any() and r < cap - 1:
+        r += 1
+        grown = reached.copy()
+        for axis in range(3):  # dilate by one brick along each axis in turn: the 3x3x3 cube
+            step = grown.copy()
+            lo = [slice(None)] * 3
+            hi = [slice(None)] * 3
+            lo[axis], hi[axis] = slice(1, None), slice(None, -1)
+            step[tuple(lo)] |= grown[tuple(hi)]
+            step[tuple(hi)] |= grown[tuple(lo)]
+            grown = step
+        dist[grown & ~reached] = r
+        reached = grown
+    return dist
 
 
 def label_occupancy(tf_grid: np.ndarray, sets: LabelSets, reach, listed: tuple[float, ...],

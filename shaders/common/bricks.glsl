@@ -26,6 +26,14 @@
 #undef SKIP
 #define SKIP 0
 #endif
+// UNMASKED_CHUNKS (MIP / MinIP / isosurface with LABELS): chunks of the march that no mask can reach
+// skip the per-sample mask test (common/march.glsl, chunk_unmasked), from each brick's distance to the
+// nearest brick that can read a mask.
+#if SKIP && LABELS && (MODE == MODE_MIP || MODE == MODE_MINIP || MODE == MODE_ISOSURFACE)
+#define UNMASKED_CHUNKS 1
+#else
+#define UNMASKED_CHUNKS 0
+#endif
 #if !SKIP
 #undef ADAPTIVE
 #define ADAPTIVE 0  // per-brick steps ride on the brick grid
@@ -45,10 +53,16 @@ uniform usampler3D u_step_levels;     // R8UI: brick b is marched with the step 
 uniform int u_chunk;                  // base samples per chunk: a power of two, <= one brick's length
 #endif
 #if LABELS && MODE != MODE_COMPOSITE
-uniform sampler3D u_brick_masked;     // R8, 1 where every label the brick's points can read is a mask
+// RG8: R 1 where every label the brick's points can read is a mask; G the distance in bricks (Chebyshev,
+// / 255) to the nearest brick where some point can read a mask (label_bricks.mask_distance)
+uniform sampler3D u_brick_masked;
 
 bool brick_masked(ivec3 b) {
     return texelFetch(u_brick_masked, b, 0).r > 0.5;
+}
+
+float brick_mask_distance(ivec3 b) {
+    return floor(texelFetch(u_brick_masked, b, 0).g * 255.0 + 0.5);
 }
 #else
 bool brick_masked(ivec3 b) { return false; }

@@ -111,6 +111,31 @@ bool take_sample(inout RayState s, Ray r, float t0, float t1, int n, int k, inou
     return go_on;
 }
 
+#if UNMASKED_CHUNKS
+// take_sample for a sample no mask can reach, the ray state inside the domain (mode_in_domain): the
+// mode's hook without its mask test, which is what mode_segment does there.
+bool take_sample_unmasked(inout RayState s, Ray r, float t0, float t1, int n, int k, inout float ta) {
+    float tb = next_t(t0, k, n, t1);
+    vec3 p = r.origin + tb * r.dir;
+    float v = sample_value(p);
+    bool go_on = mode_segment_unmasked(s, v, p, tb - ta);
+    ta = tb;
+    return go_on;
+}
+
+// Whether no sample a..b (a <= b) of the ray can read a mask. Every point between the two lies within
+// h (index units, per axis) of their midpoint m, so in a brick at most ceil(h / brick size) bricks from
+// m's per axis (1e-3 of slack for float32 positions); none of those can read a mask when m's brick is
+// farther than that from every brick that can (u_brick_masked's distance, label_bricks.mask_distance).
+bool chunk_unmasked(Ray r, float t0, float t1, int n, int a, int b) {
+    vec3 pa = r.origin + next_t(t0, a, n, t1) * r.dir;
+    vec3 pb = r.origin + next_t(t0, b, n, t1) * r.dir;
+    vec3 h = 0.5 * abs(pb - pa);
+    float reach = ceil(max(h.x, max(h.y, h.z)) / u_brick_size + 1e-3);
+    return brick_mask_distance(brick_of(0.5 * (pa + pb))) > reach;
+}
+#endif
+
 vec4 cast_ray(Ray r, float jitter) {
 #if CLIP
     vec2 span = clip_span(r);
@@ -163,6 +188,23 @@ vec4 cast_ray(Ray r, float jitter) {
 #else
             next = min(next, stop);
             int last = min(next + u_skip_every - 1, stop);
+#if UNMASKED_CHUNKS
+            // A chunk no mask can reach, entered from inside the domain, is marched without the mask
+            // test (an affine map and two fetches per sample: the masked isosurface cost 1.76x the frame
+            // with it everywhere). Two loops rather than a branch in one: llvmpipe runs both sides of a
+            // divergent if for its whole SIMD group, but leaves a loop once no lane is left in it, so a
+            // group wholly in unmasked chunks pays one masked iteration per chunk.
+            bool unmasked = mode_in_domain(s) && chunk_unmasked(r, t0, t1, n, next, last);
+            int last_unmasked = unmasked ? last : next - 1;
+            int last_masked = unmasked ? next - 1 : last;
+            for (int i = next; go_on && i <= last_unmasked; ++i) {
+                go_on = take_sample_unmasked(s, r, t0, t1, n, i, ta);
+            }
+            for (int i = next; go_on && i <= last_masked; ++i) {
+                go_on = take_sample(s, r, t0, t1, n, i, ta);
+            }
+            k = last;  // the last sample taken (when the march goes on)
+#else
             for (k = next; k <= last; ++k) {
                 if (!take_sample(s, r, t0, t1, n, k, ta)) {
                     go_on = false;
@@ -170,6 +212,7 @@ vec4 cast_ray(Ray r, float jitter) {
                 }
             }
             --k;  // the last sample taken
+#endif
 #endif
         }
 #else

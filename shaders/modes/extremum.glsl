@@ -43,12 +43,34 @@ bool mode_begin(out RayState s, float v, vec3 p) {
     return can_improve(s.m);
 }
 
-bool mode_segment(inout RayState s, float v, vec3 p, float len) {
+// A sample inside the domain following one inside it (without LABELS: every sample).
+bool mode_segment_unmasked(inout RayState s, float v, vec3 p, float len) {
     if (s.need_after) {
         s.after = p;
         s.need_after = false;
     }
+    if (BETTER(v, s.m)) {
+        s.m = v;
+        s.before = s.last;
+        s.best = s.after = p;
+        s.need_after = true;
+    }
+    s.last = p;
+    return can_improve(s.m);
+}
+
+// LABELS: whether the ray has been inside the domain, so that for an unmasked sample mode_segment is
+// mode_segment_unmasked (the march's chunks no mask can reach, common/march.glsl)
+bool mode_in_domain(RayState s) {
+    return s.found;
+}
+
+bool mode_segment(inout RayState s, float v, vec3 p, float len) {
 #if LABELS
+    if (s.need_after) {
+        s.after = p;
+        s.need_after = false;
+    }
     if (sample_masked(p)) {  // outside the domain: not a candidate
         s.last = p;
         return true;
@@ -62,14 +84,7 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         return can_improve(s.m);
     }
 #endif
-    if (BETTER(v, s.m)) {
-        s.m = v;
-        s.before = s.last;
-        s.best = s.after = p;
-        s.need_after = true;
-    }
-    s.last = p;
-    return can_improve(s.m);
+    return mode_segment_unmasked(s, v, p, len);
 }
 
 float refine_extremum(RayState s) {

@@ -102,6 +102,26 @@ bool mode_begin(out RayState s, float v, vec3 p) {
 // The march only finds a candidate (the filtered value at or above the level less the margin); the
 // exact check and the refinement run once, after the loop (mode_end), so the loop body stays one fetch
 // and one compare (an exact check in the loop cost ~1.5x the frame on llvmpipe, even when not taken).
+// mode_segment_unmasked: a sample inside the domain following one inside it (without LABELS: every one).
+bool mode_segment_unmasked(inout RayState s, float v, vec3 p, float len) {
+    if (v >= u_iso_value - u_iso_margin) {
+        s.pb = p;
+        s.vb = v;
+        s.bracket = true;
+        s.len = len;
+        return false;
+    }
+    s.p = p;
+    s.v = v;
+    return true;
+}
+
+// LABELS: whether the ray's last sample was inside the domain, so that for an unmasked sample
+// mode_segment is mode_segment_unmasked (the march's chunks no mask can reach, common/march.glsl)
+bool mode_in_domain(RayState s) {
+    return !s.masked_before;
+}
+
 bool mode_segment(inout RayState s, float v, vec3 p, float len) {
 #if LABELS
     if (sample_masked(p)) {
@@ -123,16 +143,7 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         s.v = ve;
     }
 #endif
-    if (v >= u_iso_value - u_iso_margin) {
-        s.pb = p;
-        s.vb = v;
-        s.bracket = true;
-        s.len = len;
-        return false;
-    }
-    s.p = p;
-    s.v = v;
-    return true;
+    return mode_segment_unmasked(s, v, p, len);
 }
 
 #if EXACT_VALUES

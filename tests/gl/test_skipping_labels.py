@@ -63,6 +63,16 @@ CASES = {
 }
 
 
+def brick_grid(gl, renderer, plan, vol) -> np.ndarray:
+    """The plan's brick grid as uint8 texels: composite's occupancy (bz, by, bx); the other modes' mask
+    grid (bz, by, bx, 2): masked whole (255) and the distance in bricks to a brick that can read a mask."""
+    unit = BRICK_OCCUPANCY_UNIT if plan.mode == "composite" else BRICK_MASKED_UNIT
+    tex = gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture).textures[unit])
+    raw = np.frombuffer(gl.call(lambda ctx: tex.read()), np.uint8)
+    bx, by, bz = tex.size
+    return raw.reshape(bz, by, bx, -1)[..., 0] if plan.mode == "composite" else raw.reshape(bz, by, bx, 2)
+
+
 def frames(gl, renderer, vol, labels, sc):
     """(skipping, full march) frames of the same plan, and the share of bricks the grid skips (composite:
     its occupancy grid's empty bricks; the other modes: the bricks masked whole)."""
@@ -74,10 +84,8 @@ def frames(gl, renderer, vol, labels, sc):
 
     skipping, name = gl.call(lambda ctx: draw(plan), timeout=120)
     assert "no-skip" not in name and "labels" in name, name
-    unit = BRICK_OCCUPANCY_UNIT if sc.mode == "composite" else BRICK_MASKED_UNIT
-    grid = np.frombuffer(gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture)
-                                 .textures[unit].read()), np.uint8)
-    skipped = float(np.mean(grid == 0 if sc.mode == "composite" else grid > 0))
+    grid = brick_grid(gl, renderer, plan, vol)
+    skipped = float(np.mean(grid == 0 if sc.mode == "composite" else grid[..., 0] > 0))
     full, name = gl.call(lambda ctx: draw(replace(plan, skip_empty_space=False)), timeout=120)
     assert "no-skip" in name
     return skipping.astype(np.float64), full.astype(np.float64), skipped
@@ -157,3 +165,74 @@ def test_the_grid_is_cached_by_what_it_depends_on(gl, renderer, monkeypatch):
     frames(gl, renderer, vol, lab, scene(**base, labels=segs((1, [0, 1, 0], 0.0))))
     assert grids() == first + 1  # the mask did
     assert len(computed) == 1
+
+
+def half_label_volume():
+    """label_volume()'s oblique, coarser geometry over the whole blobs volume (34 x 27 x 21 labels, spacing
+    1.6): 2 where world x + 0.3 z > 30, an oblique plane through the bricks (a mask's edge inside
+    them, as the bench's cut of the head), 1 around the blob at (8, 16, 16), 0 elsewhere."""
+    nz, ny, nx = 21, 27, 34
+    rotated = volume(np.zeros((nz, ny, nx), np.uint8), spacing=(1.6,) * 3, direction=OBLIQUE).geometry
+    middle = rotated.index_to_world(np.array([[nx - 1, ny - 1, nz - 1]]) / 2.0)[0]
+    geom = volume(np.zeros((nz, ny, nx), np.uint8), spacing=(1.6,) * 3, origin=np.array([21.0, 17.0, 12.5])
+                  - middle, direction=OBLIQUE).geometry
+    k, j, i = np.mgrid[0:nz, 0:ny, 0:nx].astype(np.float64)
+    world = geom.index_to_world(np.stack([i, j, k], -1).reshape(-1, 3)).reshape(nz, ny, nx, 3)
+    lab = np.zeros((nz, ny, nx), np.uint8)
+    lab[np.sum((world - np.array([8.0, 16.0, 16.0])) ** 2, axis=-1) <= 49] = 1
+    lab[world[..., 0] + 0.3 * world[..., 2] > 30.0] = 2
+    return volume(lab, spacing=geom.spacing, origin=geom.origin, direction=geom.direction)
+
+
+EDGE_CASES = {
+    "half-masked": segs((2, [0, 0, 0], 0)),
+    "half-masked-1-shown": segs((2, [0, 0, 0], 0), (1, [1, 0.5, 0], 0.5)),
+}
+EDGE_MODES = [{"mode": "mip"}, {"mode": "minip"}, {"mode": "isosurface", "iso_value": 20.0},
+              {"mode": "isosurface", "iso_value": 20.0, "shading": {}},
+              {"mode": "isosurface", "iso_value": 20.0, "interpolation": "nearest"}]
+
+
+def edge_scene(case, mode, data):
+    bg = [0.1, 0.2, 0.3]
+    tf = ramp_tf(0, 200) if mode["mode"] == "isosurface" else ramp_tf(10, 200)
+    return scene(width=48, height=40, camera=OUTSIDE, transfer_function=tf, background=bg,
+                 sample_distance=0.45, labels=EDGE_CASES[case], **mode), bg
+
+
+def edge_data(mode):
+    data = blobs(np.float32)
+    return 200.0 - data if mode["mode"] == "minip" else data
+
+
+@pytest.mark.parametrize("case", EDGE_CASES)
+@pytest.mark.parametrize("mode", EDGE_MODES, ids=["mip", "minip", "iso", "iso-shaded", "iso-nearest"])
+def test_chunks_no_mask_can_reach_skip_the_mask_test_with_the_same_pixels(gl, renderer, case, mode):
+    """MIP, MinIP and the isosurface march the chunks of a ray that no mask can reach without the
+    per-sample mask test (common/march.glsl, chunk_unmasked): the frames equal the full march's, with a
+    mask's edge crossing bricks obliquely in a coarser, rotated label volume, and both kinds of chunk
+    occur (bricks next to the mask, and bricks farther from it than a chunk reaches)."""
+    vol = volume(edge_data(mode))
+    lab = half_label_volume()
+    sc, bg = edge_scene(case, mode, None)
+    skipping, full, _ = frames(gl, renderer, vol, lab, sc)
+    assert_same(skipping, full, bg, min_lit=10)
+    distance = brick_grid(gl, renderer, build_plan(sc, vol, renderer.settings, lab), vol)[..., 1]
+    assert (distance == 0).mean() > 0.2 and (distance >= 2).mean() > 0.15, np.bincount(distance.ravel())
+
+
+def test_a_wrong_mask_distance_would_show_the_masked_half(gl, renderer, monkeypatch):
+    """What the equality above guards: told that no brick is near a mask (every distance 255), the
+    isosurface marches the masked half without the test and draws what the mask hides."""
+    import server.render.binding as binding_module
+
+    mode = {"mode": "isosurface", "iso_value": 20.0}
+    vol = volume(edge_data(mode))
+    lab = half_label_volume()
+    sc, bg = edge_scene("half-masked", mode, None)
+    right, _, _ = frames(gl, renderer, vol, lab, sc)
+    vol = volume(edge_data(mode))  # a new volume: its grids are made again, with the wrong distances
+    monkeypatch.setattr(binding_module, "mask_distance", lambda may: np.full(may.shape, 255, np.uint8))
+    wrong, full, _ = frames(gl, renderer, vol, lab, sc)
+    np.testing.assert_allclose(right, full, atol=1e-6, rtol=0)
+    assert np.abs(wrong - full).max() > 0.1  # the masked blobs' surfaces appear

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from server.render.bricks import BRICK, brick_dims
-from server.render.label_bricks import LABEL_BRICK, brick_reach, label_occupancy, label_sets
+from server.render.label_bricks import (LABEL_BRICK, brick_reach, label_may_mask, label_occupancy, label_sets,
+                                       mask_distance)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint16, np.float32])
@@ -24,7 +25,7 @@ def test_label_sets_are_the_labels_of_each_block(dtype):
     data[:, :9, :] = 3  # runs of one label as well as noise
     sets = label_sets(data)
     bz, by, bx = sets.blocks
-    assert (bz, by, bx) == (2, 3, 2)
+    assert (bz, by, bx) == tuple(-(-n // LABEL_BRICK) for n in (13, 19, 10))
     got = {}
     for b, r in zip(sets.block, sets.rank, strict=True):
         got.setdefault(int(b), set()).add(float(sets.values[r]))
@@ -108,3 +109,53 @@ def test_without_segments_that_matter_the_grid_is_the_tfs():
     np.testing.assert_array_equal(label_occupancy(tf_grid, sets, reach, (1.0,), np.array([0.7])), tf_grid)
     assert label_occupancy(tf_grid, sets, reach, (5.0,), np.array([0.0])).sum() == 0  # all masked
     assert label_occupancy(tf_grid, sets, reach, (5.0,), np.array([0.2])).all()  # all shown
+
+
+@pytest.mark.parametrize("listed, opacity", [
+    ((2.0,), (0.0,)),  # one mask: the slab x >= 7 of the label volume
+    ((1.0, 2.0), (0.6, 0.0)),  # and a shown segment (not a mask)
+    ((0.0, 3.0), (0.0, 0.4)),  # label 0 masked: outside the label box too
+])
+def test_the_bricks_that_can_read_a_mask_are_all_flagged_and_the_distances_are_chebyshevs(listed, opacity):
+    """label_may_mask flags every brick where some point (dense random points and the corners, mapped
+    into an oblique, coarser label volume) reads a mask, and not all of them; mask_distance is the brute
+    force Chebyshev distance in bricks to the nearest flagged brick (label 0 masked: every brick reads it)."""
+    rng = np.random.default_rng(11)
+    dims = (43, 35, 26)
+    k, j, i = np.mgrid[0:14, 0:12, 0:10]
+    lab = np.zeros((14, 12, 10), np.uint8)
+    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
+    lab[:, :, 7:] = 2
+    lab[:3] = 3
+    to_label = np.eye(4)
+    to_label[:3, :3] = 0.45 * rotation(25, 10)
+    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    bricks = brick_dims(dims)
+    sets = label_sets(lab)
+    may = label_may_mask(sets, brick_reach(dims, bricks, BRICK, to_label, sets), listed, np.array(opacity),
+                         bricks[::-1])
+    masks = {lb for lb, a in zip(listed, opacity, strict=True) if a == 0}
+    top = np.asarray(dims, dtype=float) - 1
+    truth = np.zeros(bricks[::-1], bool)
+    for z in range(bricks[2]):
+        for y in range(bricks[1]):
+            for x in range(bricks[0]):
+                lo = np.array([x, y, z]) * BRICK
+                hi = np.minimum(lo + BRICK, top)
+                pts = lo + rng.random((600, 3)) * (hi - lo)
+                pts = np.concatenate([pts, lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
+                truth[z, y, x] = bool(set(labels_read(pts, to_label, lab).tolist()) & masks)
+    assert truth.any()
+    assert not (truth & ~may).any()  # conservative: every brick where a mask is read is flagged ...
+    assert may.sum() <= truth.sum() + 0.25 * may.size  # ... and not many more
+    dist = mask_distance(may)
+    flagged = np.argwhere(may)
+    for b in np.ndindex(may.shape):
+        want = int(np.abs(flagged - np.array(b)).max(axis=1).min())
+        assert dist[b] == min(want, 255), (b, dist[b], want)
+
+
+def test_without_a_mask_every_brick_is_as_far_as_the_grid_says():
+    assert (mask_distance(np.zeros((3, 4, 5), bool)) == 255).all()
+    d = mask_distance(np.zeros((1, 1, 400), bool) | (np.arange(400) == 0))
+    assert d[0, 0, 0] == 0 and d[0, 0, 100] == 100 and d[0, 0, 399] == 255  # capped at an R8 texel
