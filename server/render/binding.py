@@ -28,7 +28,14 @@ from typing import Any
 import numpy as np
 
 from server.render.bricks import BRICK, skip_every
-from server.render.label_bricks import brick_reach, label_masked, label_may_mask, label_occupancy, mask_distance
+from server.render.label_bricks import (
+    brick_reach,
+    label_masked,
+    label_may_mask,
+    label_occupancy,
+    mask_distance,
+    unmasked_box,
+)
 from server.render.plan import ADAPTIVE_MODES, RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
 from server.volumes.model import Volume
@@ -440,7 +447,7 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
     range grid (and with labels the grid of bricks masked whole)."""
     bricks = textures.bricks(volume)
     box = bricks.domain_box()  # MIP / MinIP: what can be skipped depends on the ray
-    masked = None
+    masked = unmasked = None
     if defines["MODE"] == MODES["composite"]:
         key, refine = plan.tf_key, None
         if plan.labels is not None:
@@ -451,9 +458,9 @@ def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: D
         units[BRICK_RANGE_UNIT] = bricks.range_texture
         if plan.labels is not None:
             key, make = _masks_grid(plan, volume, textures, bricks)
-            units[BRICK_MASKED_UNIT], masked = bricks.masked_texture(key, make)
-    if defines["MODE"] == MODES["isosurface"]:
-        box = bricks.iso_box(plan.iso_value, masked)
+            units[BRICK_MASKED_UNIT], masked, unmasked = bricks.masked_texture(key, make)
+    if defines["MODE"] == MODES["isosurface"]:  # (MIP / MinIP: the neighbours of the extreme may be masked)
+        box = bricks.iso_box(plan.iso_value, masked, unmasked)
     adaptive = {}
     if defines.get("ADAPTIVE"):
         units[STEP_LEVELS_UNIT] = bricks.step_texture(plan.step_key, plan.step_levels)
@@ -497,19 +504,21 @@ def _segments_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bri
 
 def _masks_grid(plan: RenderPlan, volume: Volume, textures: TextureCache, bricks):
     """The key and the maker of the grids of bricks a segmentation masks whole (label_bricks.label_masked)
-    and of each brick's distance to a mask (label_bricks.mask_distance): they depend on the label volume,
-    which listed labels are masks and the index map, not on the TF."""
+    and of each brick's distance to a mask (label_bricks.mask_distance), and the box of what no mask hides
+    (label_bricks.unmasked_box): they depend on the label volume, which listed labels are masks and the
+    index map, not on the TF."""
     lab = plan.labels
     opacity = lab.looks[:, 3].astype(np.float64)
     what = repr((lab.labels, tuple(bool(a > 0) for a in opacity), lab.to_label.tobytes()))
     key = f"masks|{lab.volume.id}:{lab.volume.frame}:{hashlib.sha256(what.encode()).hexdigest()[:24]}"
 
-    def make() -> tuple[np.ndarray, np.ndarray]:
+    def make() -> tuple[np.ndarray, np.ndarray, tuple | None]:
         sets = textures.label_sets(lab.volume)
         reach = brick_reach(volume.dims, bricks.dims, BRICK, lab.to_label, sets)
         shape = bricks.dims[::-1]
         return (label_masked(sets, reach, lab.labels, opacity, shape),
-                mask_distance(label_may_mask(sets, reach, lab.labels, opacity, shape)))
+                mask_distance(label_may_mask(sets, reach, lab.labels, opacity, shape)),
+                unmasked_box(sets, lab.volume.data, volume.dims, lab.labels, opacity, lab.to_label))
 
     return key, make
 

@@ -178,19 +178,20 @@ class BrickSet:
             self._steps[key] = tex
         return tex
 
-    def masked_texture(self, key: str, make: Callable[[], tuple[np.ndarray, np.ndarray]]
-                       ) -> tuple[moderngl.Texture3D, np.ndarray]:
-        """A segmentation's mask grid, made by `make()` on first use: (masked, distance), uint8 (bz, by,
-        bx) each: 1 where the brick is masked whole (label_bricks.label_masked) and the distance in bricks
-        to the nearest brick that can read a mask (label_bricks.mask_distance). An RG8 texture (R: masked,
-        G: distance / 255) and the masked grid as booleans; kept with the occupancy grids (key: what
+    def masked_texture(self, key: str, make: Callable[[], tuple[np.ndarray, np.ndarray, tuple | None]]
+                       ) -> tuple[moderngl.Texture3D, np.ndarray, tuple | None]:
+        """A segmentation's mask grids, made by `make()` on first use: (masked, distance, box): uint8 (bz,
+        by, bx) grids, 1 where the brick is masked whole (label_bricks.label_masked) and the distance in
+        bricks to the nearest brick that can read a mask (label_bricks.mask_distance), and the box of the
+        points no mask hides (label_bricks.unmasked_box, or None). Returns an RG8 texture (R: masked, G:
+        distance / 255), the masked grid as booleans and the box; kept with the occupancy grids (key: what
         `make` uses)."""
         entry = self._occupancy.get(key)
         if entry is None:
-            masked, distance = make()
+            masked, distance, box = make()
             rg = np.stack([masked * np.uint8(255), distance.astype(np.uint8)], axis=-1)
             tex = self._texture(np.ascontiguousarray(rg), 2, "f1")
-            entry = (tex, masked > 0)
+            entry = (tex, masked > 0, box)
             self._occupancy[key] = entry
         return entry
 
@@ -198,10 +199,15 @@ class BrickSet:
         """The box of the visible bricks of an occupancy grid made by occupancy_texture(key)."""
         return self._occupancy[key][1]
 
-    def iso_box(self, iso: float, masked: np.ndarray | None = None):
+    def iso_box(self, iso: float, masked: np.ndarray | None = None, within: tuple | None = None):
         """The box of the bricks an isosurface at `iso` can cross (max + margin >= iso), leaving out the
-        bricks a segmentation masks whole (`masked`, from masked_texture)."""
-        return grid_box(self.hi >= iso if masked is None else (self.hi >= iso) & ~masked, self.volume_dims)
+        bricks a segmentation masks whole (`masked`, from masked_texture), cut to the box `within` (the
+        points no mask hides) when given."""
+        lo, hi = grid_box(self.hi >= iso if masked is None else (self.hi >= iso) & ~masked, self.volume_dims)
+        if within is None:
+            return lo, hi
+        return (tuple(max(a, b) for a, b in zip(lo, within[0], strict=True)),
+                tuple(min(a, b) for a, b in zip(hi, within[1], strict=True)))
 
     def domain_box(self):
         return (0.0, 0.0, 0.0), tuple(float(n - 1) for n in self.volume_dims)

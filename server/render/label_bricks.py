@@ -168,6 +168,53 @@ def label_may_mask(sets: LabelSets, reach, listed: tuple[float, ...], opacity: n
     return may.reshape(shape)
 
 
+def _reaches_outside(volume_dims, to_label: np.ndarray, label_dims) -> bool:
+    """Whether a point of the rendered domain [0, n - 1] can lie outside the label box (the shader's 1e-4
+    tolerance, less 5e-5 for its float32 arithmetic): its corners' images, the domain being convex."""
+    top = np.asarray(volume_dims, dtype=np.float64) - 1.0
+    corners = np.array(np.meshgrid(*zip(np.zeros(3), top), indexing="ij")).reshape(3, -1).T
+    q = corners @ to_label[:3, :3].T + to_label[:3, 3]
+    edge = 1e-4 - 5e-5
+    return bool(np.any((q < -edge) | (q > np.asarray(label_dims, dtype=np.float64) - 1.0 + edge)))
+
+
+def unmasked_box(sets: LabelSets, data: np.ndarray, volume_dims, listed: tuple[float, ...], opacity: np.ndarray,
+                 to_label: np.ndarray):
+    """The rendered volume's index-space box (lo, hi), each (x, y, z), holding every point whose label is
+    not a mask (lo > hi: none), or None when that is not smaller than the volume (label 0 unmasked and
+    read outside the label box). A tight ray bound for the isosurface (binding._bricks): a mask that cuts
+    the head open leaves its rays nothing to march above the cut. Exact to the label sample: the blocks
+    with an unmasked label give each face's block, and only that slab of the label volume is scanned."""
+    masks = [label for label, a in zip(listed, opacity, strict=True) if a <= 0]
+    if 0.0 not in masks and _reaches_outside(volume_dims, to_label, sets.dims):
+        return None
+    keep = ~np.isin(sets.values, masks)  # per distinct value: not a mask
+    flags = np.zeros(int(np.prod(sets.blocks)), bool)
+    flags[sets.block[keep[sets.rank]]] = True
+    blocks = np.argwhere(flags.reshape(sets.blocks))  # (z, y, x) of the blocks holding unmasked labels
+    if blocks.size == 0:
+        return (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)
+    lo = np.zeros(3)
+    hi = np.zeros(3)
+    for axis in range(3):  # data axis order (z, y, x); the box is (x, y, z)
+        for end, pick in ((0, np.min), (1, np.max)):
+            b = int(pick(blocks[:, axis]))
+            index = [slice(None)] * 3
+            index[axis] = slice(b * LABEL_BRICK, (b + 1) * LABEL_BRICK)
+            slab = ~np.isin(np.asarray(data[tuple(index)]), masks)
+            other = tuple(a for a in range(3) if a != axis)
+            at = np.flatnonzero(slab.any(axis=other)) + b * LABEL_BRICK
+            if end == 0:
+                lo[2 - axis] = at.min() - 0.5
+            else:
+                hi[2 - axis] = at.max() + 0.5
+    # the label cells' box (nearest samples: +-0.5, SLACK for float32), mapped back: its corners' box
+    corners = np.array(np.meshgrid(*zip(lo - SLACK, hi + SLACK), indexing="ij")).reshape(3, -1).T
+    back = np.linalg.inv(to_label)
+    p = corners @ back[:3, :3].T + back[:3, 3]
+    return tuple(float(v) for v in p.min(axis=0) - SLACK), tuple(float(v) for v in p.max(axis=0) + SLACK)
+
+
 MASK_DISTANCE_CAP = 255  # bricks: an R8 texel; farther than any chunk of the march reaches
 
 

@@ -197,13 +197,23 @@ vec4 cast_ray(Ray r, float jitter) {
             bool unmasked = mode_in_domain(s) && chunk_unmasked(r, t0, t1, n, next, last);
             int last_unmasked = unmasked ? last : next - 1;
             int last_masked = unmasked ? next - 1 : last;
-            for (int i = next; go_on && i <= last_unmasked; ++i) {
-                go_on = take_sample_unmasked(s, r, t0, t1, n, i, ta);
+            for (int i = next; i <= last_unmasked; ++i) {
+                k = i;
+                if (!take_sample_unmasked(s, r, t0, t1, n, i, ta)) {
+                    go_on = false;
+                    break;
+                }
             }
             for (int i = next; go_on && i <= last_masked; ++i) {
-                go_on = take_sample(s, r, t0, t1, n, i, ta);
+                k = i;  // the last sample taken
+                if (!take_sample(s, r, t0, t1, n, i, ta)) {
+                    go_on = false;
+                    break;
+                }
             }
-            k = last;  // the last sample taken (when the march goes on)
+#if MODE_PAUSES
+            if (!go_on) go_on = mode_resume(s);  // once per chunk, not per sample (modes/isosurface.glsl)
+#endif
 #else
             for (k = next; k <= last; ++k) {
                 if (!take_sample(s, r, t0, t1, n, k, ta)) {
@@ -217,7 +227,11 @@ vec4 cast_ray(Ray r, float jitter) {
         }
 #else
         for (int k = 1; k <= n; ++k) {
+#if MODE_PAUSES
+            if (!take_sample(s, r, t0, t1, n, k, ta) && !mode_resume(s)) break;
+#else
             if (!take_sample(s, r, t0, t1, n, k, ta)) break;
+#endif
         }
 #endif
     }

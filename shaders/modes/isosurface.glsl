@@ -30,6 +30,10 @@ struct RayState {
     bool bracket;
     float len;   // WORLD length of the segment p -> pb (the continuation's direction)
     bool masked_before;  // LABELS: the last sample was masked (outside the domain)
+    bool entered;        // LABELS: the march paused at the domain's entry, after sample (p_in, v_in, len_in)
+    vec3 p_in;
+    float v_in;
+    float len_in;
 };
 
 #if LABELS
@@ -91,6 +95,7 @@ vec3 refine_crossing(vec3 pa, float va, vec3 pb, float vb) {
 
 bool mode_begin(out RayState s, float v, vec3 p) {
     s.masked_before = sample_masked(p);
+    s.entered = false;
     s.hit = !s.masked_before && value_iso(p, v) >= u_iso_value;
     s.bracket = false;
     s.p = s.pb = p;
@@ -130,21 +135,38 @@ bool mode_segment(inout RayState s, float v, vec3 p, float len) {
         s.masked_before = true;
         return true;
     }
-    if (s.masked_before) {  // the ray entered the domain since the last sample: at or above the level there,
-        s.masked_before = false;  // that entry is the hit; else a crossing is bracketed from it
-        vec3 e = mask_edge(s.p, p);
-        float ve = value_iso(e);
-        if (ve >= u_iso_value) {
-            s.p = e;
-            s.hit = true;
-            return false;
-        }
-        s.p = e;
-        s.v = ve;
+    if (s.masked_before) {  // the ray entered the domain since the last sample: pause, mode_resume goes on
+        s.masked_before = false;
+        s.entered = true;
+        s.p_in = p;
+        s.v_in = v;
+        s.len_in = len;
+        return false;
     }
 #endif
     return mode_segment_unmasked(s, v, p, len);
 }
+
+#if LABELS
+#define MODE_PAUSES 1
+// After mode_segment ended the march: whether it goes on. The domain's entry is handled here, out of the
+// per-sample loop (the march calls this once per chunk; llvmpipe ran the bisection, inside an if, at
+// every sample there: ~6 % of the masked isosurface's frame): at or above the level at the entry, the
+// entry is the hit; else a crossing may be bracketed from it, with the sample the march paused at.
+bool mode_resume(inout RayState s) {
+    if (!s.entered) return false;
+    s.entered = false;
+    vec3 e = mask_edge(s.p, s.p_in);
+    float ve = value_iso(e);
+    s.p = e;
+    if (ve >= u_iso_value) {
+        s.hit = true;
+        return false;
+    }
+    s.v = ve;
+    return mode_segment_unmasked(s, s.v_in, s.p_in, s.len_in);
+}
+#endif
 
 #if EXACT_VALUES
 // 8-bit data: the candidate s.pb may be a false one (exactly below the level). Confirm it, else march on

@@ -187,6 +187,9 @@ def half_label_volume():
 EDGE_CASES = {
     "half-masked": segs((2, [0, 0, 0], 0)),
     "half-masked-1-shown": segs((2, [0, 0, 0], 0), (1, [1, 0.5, 0], 0.5)),
+    # only the ball of label 1 is left: no chunk is free of masks, and the isosurface's rays are bounded
+    # by the box of what no mask hides (label_bricks.unmasked_box), far inside the bricks' box
+    "all-but-1": segs((0, [0, 0, 0], 0), (2, [0, 0, 0], 0)),
 }
 EDGE_MODES = [{"mode": "mip"}, {"mode": "minip"}, {"mode": "isosurface", "iso_value": 20.0},
               {"mode": "isosurface", "iso_value": 20.0, "shading": {}},
@@ -217,8 +220,16 @@ def test_chunks_no_mask_can_reach_skip_the_mask_test_with_the_same_pixels(gl, re
     sc, bg = edge_scene(case, mode, None)
     skipping, full, _ = frames(gl, renderer, vol, lab, sc)
     assert_same(skipping, full, bg, min_lit=10)
-    distance = brick_grid(gl, renderer, build_plan(sc, vol, renderer.settings, lab), vol)[..., 1]
-    assert (distance == 0).mean() > 0.2 and (distance >= 2).mean() > 0.15, np.bincount(distance.ravel())
+    plan = build_plan(sc, vol, renderer.settings, lab)
+    distance = brick_grid(gl, renderer, plan, vol)[..., 1]
+    if case == "all-but-1":
+        assert (distance == 0).all()
+        if sc.mode == "isosurface":
+            uniforms = gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture).uniforms)
+            lo, hi = np.array(uniforms["u_visible_lo"]), np.array(uniforms["u_visible_hi"])
+            assert np.all(hi - lo < 20.0), (lo, hi)  # the ball (radius 7) and a label cell's slack
+    else:
+        assert (distance == 0).mean() > 0.2 and (distance >= 2).mean() > 0.15, np.bincount(distance.ravel())
 
 
 def test_a_wrong_mask_distance_would_show_the_masked_half(gl, renderer, monkeypatch):

@@ -14,8 +14,15 @@ import numpy as np
 import pytest
 
 from server.render.bricks import BRICK, brick_dims
-from server.render.label_bricks import (LABEL_BRICK, brick_reach, label_may_mask, label_occupancy, label_sets,
-                                       mask_distance)
+from server.render.label_bricks import (
+    LABEL_BRICK,
+    brick_reach,
+    label_may_mask,
+    label_occupancy,
+    label_sets,
+    mask_distance,
+    unmasked_box,
+)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint16, np.float32])
@@ -159,3 +166,36 @@ def test_without_a_mask_every_brick_is_as_far_as_the_grid_says():
     assert (mask_distance(np.zeros((3, 4, 5), bool)) == 255).all()
     d = mask_distance(np.zeros((1, 1, 400), bool) | (np.arange(400) == 0))
     assert d[0, 0, 0] == 0 and d[0, 0, 100] == 100 and d[0, 0, 399] == 255  # capped at an R8 texel
+
+
+@pytest.mark.parametrize("listed, opacity, share_at_most", [
+    ((0.0, 2.0, 3.0), (0.0, 0.0, 0.0), 0.3),  # only the ball of 1 is left
+    ((0.0, 2.0), (0.0, 0.0), 0.7),  # the ball and the slab of 3
+    ((2.0,), (0.0,), None),  # label 0 unmasked and read outside the label box: no bound
+])
+def test_the_unmasked_box_holds_every_point_no_mask_hides(listed, opacity, share_at_most):
+    """Dense random points of the rendered domain mapped into an oblique, coarser label volume: every
+    point whose label is not a mask lies in unmasked_box, which leaves out much of the volume."""
+    rng = np.random.default_rng(5)
+    dims = (43, 35, 26)
+    k, j, i = np.mgrid[0:14, 0:12, 0:10]
+    lab = np.zeros((14, 12, 10), np.uint8)
+    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
+    lab[:, :, 7:] = 2
+    lab[:3] = 3
+    to_label = np.eye(4)
+    to_label[:3, :3] = 0.45 * rotation(25, 10)
+    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    sets = label_sets(lab)
+    box = unmasked_box(sets, lab, dims, listed, np.array(opacity), to_label)
+    if share_at_most is None:
+        assert box is None
+        return
+    pts = rng.random((200_000, 3)) * (np.asarray(dims, dtype=float) - 1)
+    keep = pts[~np.isin(labels_read(pts, to_label, lab), [lb for lb, a in zip(listed, opacity) if a == 0])]
+    assert len(keep) > 100
+    lo, hi = np.array(box[0]), np.array(box[1])
+    assert np.all(keep >= lo) and np.all(keep <= hi)
+    top = np.asarray(dims, dtype=float) - 1
+    share = np.prod(np.clip(hi, 0, top) - np.clip(lo, 0, top)) / np.prod(top)
+    assert share < share_at_most, share  # it bounds the rays: less than the volume
