@@ -123,16 +123,19 @@ bool take_sample_unmasked(inout RayState s, Ray r, float t0, float t1, int n, in
     return go_on;
 }
 
-// Whether no sample a..b (a <= b) of the ray can read a mask. Every point between the two lies within
-// h (index units, per axis) of their midpoint m, so in a brick at most ceil(h / brick size) bricks from
-// m's per axis (1e-3 of slack for float32 positions); none of those can read a mask when m's brick is
-// farther than that from every brick that can (u_brick_masked's distance, label_bricks.mask_distance).
+// Whether no sample a..b (a <= b) of the ray can read a mask. The samples lie in the box of the two
+// (1e-3 of slack for float32 positions), so in the bricks that box overlaps; those are within R bricks
+// (per axis) of m, the brick of its centre, and none of them can read a mask when m is farther than R
+// from every brick that can (u_brick_masked's distance, label_bricks.mask_distance). A chunk inside one
+// brick needs only that brick to be free of masks (R = 0).
 bool chunk_unmasked(Ray r, float t0, float t1, int n, int a, int b) {
     vec3 pa = r.origin + next_t(t0, a, n, t1) * r.dir;
     vec3 pb = r.origin + next_t(t0, b, n, t1) * r.dir;
-    vec3 h = 0.5 * abs(pb - pa);
-    float reach = ceil(max(h.x, max(h.y, h.z)) / u_brick_size + 1e-3);
-    return brick_mask_distance(brick_of(0.5 * (pa + pb))) > reach;
+    ivec3 lo = brick_of(min(pa, pb) - 1e-3);
+    ivec3 hi = brick_of(max(pa, pb) + 1e-3);
+    ivec3 m = brick_of(0.5 * (pa + pb));
+    ivec3 reach = max(m - lo, hi - m);
+    return brick_mask_distance(m) > float(max(reach.x, max(reach.y, reach.z)));
 }
 #endif
 
