@@ -35,10 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# label samples per block edge: 4, not 8, so a mask's edge is known to 4 label samples (the masked
-# isosurface marched 16 more voxels with the mask test at 8: 1.72x vs 1.3x its unmasked frame); the demo
-# segmentation's sets take 0.17 s (0.15 s at 8) and 2.5 MB (0.4), docs/performance.md
-LABEL_BRICK = 4
+# label samples per block edge. 4 made the masked isosurface's grids finer (1.72x -> ~1.35x before its
+# rays were bounded by unmasked_box; ~1.22x at 4 and at 8 after) but doubled a segments grid's cost (4.8
+# -> 8.9 ms a TF change on the demo head) and the label sets' size
+LABEL_BRICK = 8
 SLACK = 0.01  # voxels: float32 positions and the shader's affine map stay well inside it
 
 

@@ -229,7 +229,7 @@ def test_chunks_no_mask_can_reach_skip_the_mask_test_with_the_same_pixels(gl, re
             lo, hi = np.array(uniforms["u_visible_lo"]), np.array(uniforms["u_visible_hi"])
             assert np.all(hi - lo < 20.0), (lo, hi)  # the ball (radius 7) and a label cell's slack
     else:
-        assert (distance == 0).mean() > 0.2 and (distance >= 2).mean() > 0.15, np.bincount(distance.ravel())
+        assert (distance == 0).mean() > 0.2 and (distance >= 1).mean() > 0.25, np.bincount(distance.ravel())
 
 
 def test_a_wrong_mask_distance_would_show_the_masked_half(gl, renderer, monkeypatch):
