@@ -57,12 +57,40 @@ def test_a_clip_plane_through_the_slice_flips_follows_and_toggles(page):
     assert plane["normal"][1:] == [0, 0] and plane["normal"][0] * (cam_x - world[0]) <= 0
     cut = frame_bytes(page)
     assert cut != before
+    # the plane moves with its slice: 20 grid steps along x move its point (and the frame)
+    n0 = page.evaluate("window.voxcast.slices.n[0]")
+    page.evaluate(f"window.voxcast.slices.setPosition(0, {n0 + 20})")
+    v = wait_still(page, v)
+    moved = page.evaluate("(() => { const w = window.voxcast.slices.world(); return [w.x, w.y, w.z]; })()")
+    assert moved[0] != pytest.approx(world[0])
+    assert log.bodies[-1]["clip_planes"][0]["point"] == pytest.approx(moved)
+    assert frame_bytes(page) != cut
+    page.evaluate(f"window.voxcast.slices.setPosition(0, {n0})")
+    v = wait_still(page, v)
+    assert frame_bytes(page) == cut
     page.click("[data-testid=clip-list] [data-act=flip]")
     v = wait_still(page, v)
     assert log.bodies[-1]["clip_planes"][0]["normal"][0] == -plane["normal"][0]
     page.uncheck("[data-testid=clip-list] input[type=checkbox]")
     v = wait_still(page, v)
     assert "clip_planes" not in log.bodies[-1] and frame_bytes(page) == before
+    assert page.errors == []
+
+
+def test_up_to_six_clip_planes_from_every_slice_view(page):
+    v = wait_still(page)
+    log = RenderLog(page)
+    for name in ("axial", "coronal", "sagittal", "axial", "coronal", "sagittal"):
+        page.click(f"[data-testid=clip-add-{name}]")
+        v = wait_still(page, v)
+    planes = log.bodies[-1]["clip_planes"]
+    assert len(planes) == 6
+    assert sorted(tuple(abs(c) for c in p["normal"]) for p in planes) == sorted([(0, 0, 1), (0, 1, 0), (1, 0, 0)] * 2)
+    for name in ("axial", "coronal", "sagittal"):  # a seventh cannot be added
+        assert page.is_disabled(f"[data-testid=clip-add-{name}]")
+    page.click("[data-testid=clip-list] [data-act=remove]")
+    v = wait_still(page, v)
+    assert len(log.bodies[-1]["clip_planes"]) == 5 and not page.is_disabled("[data-testid=clip-add-axial]")
     assert page.errors == []
 
 

@@ -153,10 +153,23 @@ export class ClipControls {
     }
   }
 
+  /** The planes that are on, as their half-spaces at the current slice position (a string). */
+  planesKey() {
+    const p = this.hooks.slicePoint();
+    return this.planes.filter((pl) => pl.on).map((pl) => `${pl.axis}:${pl.sign}:${p[pl.axis]}`).join(",");
+  }
+
+  /** Whether a plane that is on moved with its slice since the last frame asked for the fields: the 3D
+   * view must then be drawn again (moving another view's slice moves no plane and draws nothing). */
+  planesMoved() {
+    return this.planesKey() !== this.drawnKey;
+  }
+
   /** The Scene fields: crop and the planes that are on (through the current slice position). */
   sceneFields() {
     const out = {};
     if (this.crop) out.crop = structuredClone(this.crop);
+    this.drawnKey = this.planesKey();
     const on = this.planes.filter((pl) => pl.on);
     if (on.length) {
       const p = this.hooks.slicePoint();

@@ -62,6 +62,7 @@ const controls = new Controls({
 const slices = new SliceViews($("slices"), {
   onPlanes: (planes) => {
     viewer.setPlanes(planes);
+    if (clip.planesMoved()) viewer.changed(); // clip planes move with their slices
     persist();
   },
   onError: (text) => setStatus(text, true),
