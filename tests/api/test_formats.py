@@ -119,6 +119,36 @@ def points():
 
 
 @pytest.mark.parametrize("filename", list(FORMATS))
+def test_a_label_volume_uploads_in_every_format(client, tmp_path, filename, monkeypatch):
+    """`is_labels` is a field of the upload, not of a format: the same labels in NIfTI, NRRD, DICOM, ...
+    list the same segments (the distinct labels) and geometry as the .npy upload, and draw as `labels`."""
+    labels = (VOL % 5).astype(np.uint16)  # five labels over the oblique, anisotropic object's grid
+    writer, fields = FORMATS[filename]
+    base = post(client, "v.npy", npy_bytes(labels), is_labels="true", **GEOMETRY)
+    assert base.status_code == 201, base.text
+    monkeypatch.setitem(globals(), "VOL", labels)  # what the format's writer writes
+    r = post(client, filename, writer(tmp_path), is_labels="true", **fields)
+    assert r.status_code == 201, r.text
+    meta, ref = r.json(), base.json()
+    assert meta["is_labels"] is True and meta["segments"] == ref["segments"]
+    assert [s["label"] for s in meta["segments"]] == [int(v) for v in np.unique(labels) if v != 0]
+    assert np.allclose(meta["origin"], ORIGIN, atol=1e-5) and np.allclose(meta["direction"], D, atol=1e-5)
+    centre = ORIGIN + D @ ((np.array(VOL.shape[::-1]) - 1) / 2 * SPACING)
+    scene = {"width": 16, "height": 16, "format": "npy", "mode": "mip",
+             "camera": {"position": (centre + [0, 0, 40]).tolist(), "target": centre.tolist(), "up": [0, 1, 0],
+                        "fov_deg": 40},
+             "transfer_function": {"color": [[0, 0, 0, 0], [4, 1, 1, 1]], "opacity": [[0, 1], [4, 1]]}}
+    drawn = []
+    for vid in (meta["id"], ref["id"]):
+        r = client.post(f"/volumes/{ref['id']}/render", json={**scene, "labels": {
+            "volume_id": vid, "segments": [{"label": 4, "color": [0, 0, 0], "opacity": 0}]}})
+        assert r.status_code == 200, r.text
+        drawn.append(r.content)
+    plain = client.post(f"/volumes/{ref['id']}/render", json=scene).content
+    assert drawn[0] == drawn[1] != plain  # the two uploads mask the same points (the brightest label)
+
+
+@pytest.mark.parametrize("filename", list(FORMATS))
 def test_one_object_in_every_format_probes_the_same(client, tmp_path, filename, points):
     base = post(client, "v.npy", npy_bytes(VOL), **GEOMETRY)
     assert base.status_code == 201, base.text
