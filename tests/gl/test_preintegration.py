@@ -1,8 +1,9 @@
 """Pre-integrated composite (modes/composite.glsl, server/core/preintegration.py) on analytic scenes.
 
 The scenes are ramps v = G x along the viewing axis (orthographic rays along +x, so the trilinear field
-is exactly linear along every ray and the pre-integrated segment is exact). Expected
-pixels are closed forms integrated in float64 with 1e6 steps, and the float64 reference renderer.
+is exactly linear along every ray and the pre-integrated segment is exact), and the oblique linear
+field of test_sharp_tf.py. Expected pixels are closed forms integrated in float64 with 1e6 steps, the
+float64 reference renderer, and the exact frames of linear fields (server/core/reference_linear.py).
 """
 
 from __future__ import annotations
@@ -13,8 +14,11 @@ import numpy as np
 import pytest
 
 from server.core.reference import render_reference
+from server.core.reference_linear import render_linear
 from server.core.transfer import evaluate
 from tests.gl.helpers import render, scene, volume
+from tests.gl.test_sharp_tf import CAM as SHARP_CAM
+from tests.gl.test_sharp_tf import linear_volume
 
 BG = [0.1, 0.2, 0.3]
 C = [0.9, 0.5, 0.2]
@@ -114,3 +118,43 @@ def test_step_crossed_on_wide_range_data_matches_the_reference(gl, renderer):
     err = np.abs(img - ref).max()
     assert err < 1e-3, f"step crossing off by {err:.3g}"
     assert ref[..., 3].min() > 0.5
+
+
+def sawtooth_colour(period: float, top: float) -> list:
+    """Red ramping 0 -> 1 (green 1 -> 0) over every `period` data units, then stepping back: every part of
+    a segment sees its colour change by up to 1, always the same way (errors in the colour weight add up
+    along a ray instead of cancelling)."""
+    points = []
+    for v in np.arange(0.0, top, period):
+        points += [[v, 0.0, 1.0, 0.5], [v + period, 1.0, 0.0, 0.5]]
+    return points
+
+
+@pytest.mark.parametrize("opacity, what", [
+    ([[0, 1e-4]], "constant opacity 1e-4: part depths ~3e-5"),
+    ([[0, 1e-2]], "constant opacity 1e-2: part depths ~3e-3, where 1 - e^-x cancels"),
+    ([[0, 0.0], [260, 3e-4]], "opacity ramp 0 -> 3e-4: the halves' depths differ"),
+])
+def test_colour_rule_at_small_optical_depth_under_a_steep_colour_ramp(gl, renderer, opacity, what):
+    """The colour rule's small-depth series (composite.glsl: w0's below depth 0.5, expm1_small's below
+    1e-3) are what keeps it exact in float32: the direct forms, 1/x - e^-x / (1 - e^-x) and e^x - 1,
+    lose ~1e-7 / x of the colour change to rounding at depth x. On a linear field (exact frame:
+    reference_linear) under a sawtooth colour (a full 0 -> 1 change about every segment) at tiny
+    opacity, a pixel's colour error over its alpha is the colour weight's error in units of the colour
+    change, so the bounds (median 1e-5, max 1e-4) catch an error of 1e-4 of the change in every part.
+    Measured (llvmpipe, 20 x 16 pixels, d = 0.5), today: median 2.9e-7 / 2.3e-6 / 3.5e-7, max 2.3e-5 /
+    2.9e-5 / 2.3e-5 (the largest on rays grazing the box's edges); w0 without its series: median
+    7.3e-4 / 5.1e-4 / 4.4e-4, max 1.5e-3 / 5.3e-3 / 2.0e-3; e^x - 1 without its series (only the ramp
+    has halves of unequal depth): median 8.4e-5, max 6.4e-4; one_minus without its series (below 1e-3):
+    median 7.7e-4 / - / 5.9e-4."""
+    vol, v0, g = linear_volume("uint8")
+    tf = {"color": sawtooth_colour(6.0, 260.0), "opacity": opacity}
+    sc = scene(width=20, height=16, camera=SHARP_CAM, transfer_function=tf, background=[0, 0, 0],
+               sample_distance=0.5, preintegration=True, jitter=False)
+    img = render(gl, renderer, vol, sc)
+    truth = render_linear(v0, g, vol.dims, vol.geometry, sc)
+    hit = truth[..., 3] > 0
+    assert hit.mean() > 0.6 and truth[..., 3].max() < 0.2, what  # not vacuous; thin all along
+    err = np.abs(img[..., :3] - truth[..., :3]).max(axis=-1)[hit] / truth[..., 3][hit]
+    assert np.median(err) < 1e-5 and err.max() < 1e-4, (
+        f"{what}: colour error / alpha median {np.median(err):.3g}, max {err.max():.3g}")
