@@ -44,6 +44,25 @@ def test_crop_sliders_reset_and_crop_to_view(page):
     assert page.errors == []
 
 
+def test_crop_to_view_of_a_zoomed_view_crops_what_is_out_of_view_and_keeps_the_frame(page):
+    v = wait_still(page)
+    log = RenderLog(page)
+    page.evaluate("window.voxcast.viewer.camera.zoom(0.18); window.voxcast.viewer.changed()")
+    v = wait_still(page, v)
+    zoomed = frame_image(page).astype(float)
+    dims = page.evaluate("window.voxcast.volume.dims")
+    page.click("[data-testid=crop-visible]")
+    v = wait_still(page, v)
+    crop = log.bodies[-1]["crop"]
+    n = [d - 1 for d in dims]
+    # the view shows the middle of the head: the box is smaller than the volume on some axis ...
+    assert any(lo > 0 or hi < top for lo, hi, top in zip(crop["min"], crop["max"], n, strict=True)), crop
+    cropped = frame_image(page).astype(float)
+    # ... and nothing in view is lost (the march's samples start at the crop's face: float noise only)
+    assert np.abs(cropped - zoomed).mean() < 1.0 and abs(lit(cropped) - lit(zoomed)) <= 0.01 * lit(zoomed)
+    assert page.errors == []
+
+
 def test_a_clip_plane_through_the_slice_flips_follows_and_toggles(page):
     v = wait_still(page)
     before, log = frame_bytes(page), RenderLog(page)
@@ -119,6 +138,12 @@ def test_segments_panel_colours_and_hides_a_segment(page, service):
         img = frame_image(page)
         red = (img[..., 0] > 120) & (img[..., 1] < 0.6 * img[..., 0])
         assert red.sum() > 200  # the segment is drawn in its colour
+        # a click on the segment (x < 0: the right of the screen, the camera looking from the front) says
+        # its label in the pick read-out
+        box = page.locator("#viewport").bounding_box()
+        page.mouse.click(box["x"] + 0.56 * box["width"], box["y"] + box["height"] / 2)
+        page.wait_for_function("() => document.querySelector('[data-testid=pick-readout]').textContent.includes('mm')")
+        assert "label 7" in page.inner_text("[data-testid=pick-readout]")
         page.uncheck("[data-testid=segment-7-visible]")
         v = wait_still(page, v)
         assert log.bodies[-1]["labels"]["segments"][0]["opacity"] == 0  # hidden = masked
