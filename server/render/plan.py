@@ -86,11 +86,12 @@ GRADIENT_EPSILON_REL = 1e-6
 INTERACTIVE_SCALE = 0.5
 INTERACTIVE_STEP = 2.0
 
-# Composite (emission_absorption, absorption) with `"preintegration": null` integrates segments with a
-# pre-integrated TF table when the TF is sharp (a step or an opacity piece narrower than a tenth of the
-# data range: server/core/preintegration.py, tf_is_sharp), else with the point-sampled trapezoid: the
-# choice that gave the lower error at equal time in the benchmark (docs/accuracy.md). True / False here
-# would force one for every null scene.
+# Composite (emission_absorption, absorption) with `"preintegration": null` integrates segments exactly
+# over the TF's pieces when the TF is sharp (a step or an opacity piece narrower than a tenth of the data
+# range: server/core/preintegration.py, tf_is_sharp), else with the point-sampled trapezoid: the choice
+# that gave the lower error at equal time in the benchmark (docs/accuracy.md; on a smooth TF the
+# pre-integrated chord error does not cancel along the ray, "Pre-integration on a smooth TF"). True /
+# False here would force one for every null scene.
 DEFAULT_PREINTEGRATION: bool | None = None
 
 # Early ray termination (composite): the march stops once the transmittance is below this. What it drops

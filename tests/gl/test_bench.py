@@ -149,3 +149,36 @@ def test_inner_loop_compares_against_the_shader_tree_it_is_given(tmp_path):
             assert r["samples"] > 0 and r["this"]["samples_per_s"] > 0 and r["cpu_ratio"] > 0
             assert (r["against"]["rmse"] > r["this"]["rmse"]) is differs
         assert rows[0]["variant"] == "mip/linear"
+
+
+def test_preint_convergence_twins_are_the_gl_integrators_in_float64():
+    """bench.preint_convergence's float64 twins reproduce the GL's two integrators on the CT phantom to
+    float32 rounding (the claim docs/accuracy.md's "Pre-integration on a smooth TF" rests on), and its
+    chord-free twin is closer to the reference than the chord's."""
+    import dataclasses
+
+    import numpy as np
+
+    from bench.preint_convergence import rmse, twin
+    from bench.run import GLBench, load_bench
+    from bench.scenes import MRI_PATH, scene_of
+    from server.core.reference import render_reference
+    from server.render.plan import build_plan
+
+    vols, scenes, volumes = load_bench(24, MRI_PATH, "ct_composite")
+    bv, vol = vols["ct_phantom"], volumes["ct_phantom"]
+    body = {**scenes[0].scene, "width": 12, "height": 12}
+    ref = render_reference(bv.data, bv.geometry, scene_of(body), step=0.125)
+    gl = GLBench()
+    try:
+        for pre in (False, True):
+            plan = build_plan(scene_of({**body, "sample_distance": 1.0, "preintegration": pre, "jitter": False,
+                                        "format": "npy"}), vol, gl.settings)
+            img = gl.frames(vol, dataclasses.replace(plan, termination=0.0), 0)[0].astype(np.float64)
+            tw = twin(bv.data, bv.geometry, scene_of(body), 1.0, pre)
+            assert rmse(img, tw) < 5e-6 and np.abs(img - tw).max() < 5e-5, pre  # measured 9e-7, 6e-6
+            assert rmse(tw, ref) > 1e-4  # the integrators' own error, far above their rounding
+        free = twin(bv.data, bv.geometry, scene_of(body), 1.0, True, split=8)
+        assert rmse(free, ref) < rmse(tw, ref) / 4
+    finally:
+        gl.close()

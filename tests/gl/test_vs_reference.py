@@ -176,3 +176,28 @@ def test_composite_shaded_on_a_curved_field(gl, renderer):
     sc = scene(width=24, height=20, camera=CAM, transfer_function=TF, sample_distance=D, background=BG,
                shading={"ambient": 0.1, "diffuse": 0.7, "specular": 0.5, "shininess": 16})
     compare(gl, renderer, vol, sc, 3e-3, what="shaded blob")
+
+
+def test_both_integrators_converge_to_the_same_integral_and_the_default_takes_the_better_on_a_smooth_tf(
+        gl, renderer):
+    """The pre-integrated segments and the point-sampled trapezoid model the same integral (the
+    contract's sigma = -ln(1 - alpha) / unit_distance, colour weighted by sigma): on the curved blob under
+    the smooth TF both fall ~4x per halving of d towards the reference and towards each other. On such a
+    TF the trapezoid is the more accurate (pre-integration takes the value linear between samples, and
+    that chord error does not cancel along the ray; the trapezoid's does: docs/accuracy.md,
+    "Pre-integration on a smooth TF"), which is why `"preintegration": null` picks it there."""
+    vol = blob_volume()
+    kw = {"width": 24, "height": 20, "camera": CAM, "transfer_function": TF, "background": BG, "jitter": False}
+    ref = render_reference(vol.data, vol.geometry, scene(**kw), step=0.8 / 64)
+    errors, gaps = [], []
+    for d in (1.6, 0.8, 0.4):  # 2, 1, 1/2 of the smallest spacing (finer, float32 rounding shows)
+        trap, pre, default = (render(gl, renderer, vol, scene(**kw, sample_distance=d, preintegration=p))
+                              for p in (False, True, None))
+        np.testing.assert_array_equal(default, trap)
+        e_trap, e_pre = (float(np.sqrt(np.mean((img - ref) ** 2))) for img in (trap, pre))
+        assert e_trap < e_pre / 1.3, (d, e_trap, e_pre)
+        errors.append((e_trap, e_pre))
+        gaps.append(float(np.sqrt(np.mean((pre - trap) ** 2))))
+    for (t0, p0), (t1, p1), g0, g1 in zip(errors, errors[1:], gaps, gaps[1:]):
+        assert t0 > 3 * t1 and p0 > 3 * p1 and g0 > 3 * g1, (errors, gaps)  # second order, one limit
+    assert errors[0][1] > 5e-4 and errors[-1][1] < 1.5e-4  # measured 1.3e-3 and 7.9e-5: not vacuous
