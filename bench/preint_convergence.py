@@ -17,6 +17,12 @@ Three explanations are told apart here, per sample distance d (voxels) and integ
 * twin's chord: pre-integration whose value runs along the true trilinear field instead of the chord
   (each segment cut into `--chord-split` parts at true values). What this removes is the chord error.
 
+`--optical-depth`: the leading-order account, per ray (every `--ray-stride`-th pixel) and d, of the optical
+depth tau = integral sigma alone (float64, no GL): the errors of the trapezoid and of pre-integration
+against a fine midpoint sum (d / 64), and their difference against the prediction
+tau_pre - tau_trap = -(d^2 / 12) integral sigma''(v) v'^2 ds (docs/accuracy.md), sigma'' = m^2 / (1 - alpha)^2
+inside a TF piece of slope m plus, at each TF point the value crosses, the jump of sigma' times |v'|.
+
 `--frontier`: error against CPU time instead, as the service renders (jitter and early termination at
 its defaults): per (integrator, d) the median process CPU ms of `--repeats` warm frames, all the
 settings' frames taken in turn (A B C ... A B C ...) so the load moves them alike, and the RMSE of the
@@ -98,6 +104,50 @@ def twin(data, geometry, scene, d_world: float, pre: bool, split: int = 1, chunk
     return out.reshape(h, w, 4)
 
 
+def optical_depth(data, geometry, scene, d_world: float, stride: int = 7) -> np.ndarray:
+    """Per ray (every `stride`-th pixel): (tau_pre - tau, tau_trap - tau, tau_pre - tau_trap, predicted
+    difference) at step `d_world`, tau from the midpoint rule at d / 64 (module doc)."""
+    field = FieldRef(data, geometry)
+    tf = TransferFunctionRef(scene.transfer_function)
+    tfs = scene.transfer_function
+    pieces = tf_pieces(tfs.color, tfs.opacity)
+    ud = float(tfs.unit_distance)
+    op = np.asarray(tfs.opacity, dtype=np.float64)
+    if np.any(np.diff(op[:, 0]) <= 0):
+        raise ValueError("--optical-depth takes opacity points at distinct values (no steps)")
+    slopes = np.r_[0.0, np.diff(op[:, 1]) / np.diff(op[:, 0]), 0.0]  # left of point i: [i], right: [i + 1]
+    w = scene.width
+    pix = np.arange(scene.height * w)[::stride]
+    o_w, d_w = camera_rays(scene, pix // w, pix % w, np.array([0.5, 0.5]))
+    o = geometry.world_to_index(o_w)
+    dd = (d_w @ field.D) / field.spacing
+    t0, t1, hit = clip_to_box(o, dd, field.hi)
+    rows = []
+    for r in np.flatnonzero(hit):
+        n = int(np.floor((t1[r] - t0[r]) / d_world))
+        t = t0[r] + d_world * np.arange(n + 1)
+        if t1[r] - t[-1] > 1e-9 * d_world:
+            t = np.append(t, t1[r])
+        v = field.value(o[r] + t[:, None] * dd[r])
+        ln = np.diff(t)
+        sig = tf.sigma(v)
+        trap = float(np.sum(0.5 * (sig[:-1] + sig[1:]) * ln))
+        pre = float(np.sum(-np.log1p(-integrate_segments(pieces, v[:-1], v[1:], ln, ud)[:, 3])))
+        tt = np.linspace(t0[r], t1[r], int((t1[r] - t0[r]) / (d_world / 64)) + 2)
+        vv = field.value(o[r] + tt[:, None] * dd[r])
+        vp = np.gradient(vv, tt)
+        tm, dl = 0.5 * (tt[1:] + tt[:-1]), np.diff(tt)
+        vm, vpm = field.value(o[r] + tm[:, None] * dd[r]), 0.5 * (vp[1:] + vp[:-1])
+        exact = float(np.sum(tf.sigma(vm) * dl))
+        piece = np.clip(np.searchsorted(op[:, 0], vm, side="right"), 0, len(op))
+        bend = float(np.sum((slopes[piece] / (1.0 - tf.alpha(vm))) ** 2 * vpm**2 * dl)) / ud
+        for i, k in enumerate(op[:, 0]):
+            cross = np.flatnonzero((vv[:-1] - k) * (vv[1:] - k) < 0)
+            bend += (slopes[i + 1] - slopes[i]) / (1.0 - op[i, 1]) / ud * float(np.sum(np.abs(vp[cross])))
+        rows.append((pre - exact, trap - exact, pre - trap, -(d_world**2 / 12) * bend))
+    return np.array(rows)
+
+
 def frontier(gl: GLBench, vol, body: dict, hmin: float, distances: list[float], ref: np.ndarray, rows,
              repeats: int) -> None:
     """Prints per (integrator, d) the median CPU ms per warm frame and the frame's errors (module doc)."""
@@ -135,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ct-size", type=int, default=96)
     ap.add_argument("--frontier", action="store_true", help="CPU ms and error per setting (module doc)")
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--optical-depth", action="store_true", help="tau's errors per ray (module doc)")
+    ap.add_argument("--ray-stride", type=int, default=7)
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     vols, scenes, volumes = load_bench(args.ct_size, MRI_PATH, args.scene)
@@ -143,6 +195,18 @@ def main(argv: list[str] | None = None) -> int:
     hmin = float(min(vol.geometry.spacing))
     body = {**bs.scene, "width": args.size, "height": args.size}
     rows = slice(*map(int, args.rows.split(":"))) if args.rows else slice(None)
+    if args.optical_depth:
+        print(f"{'d':>6} {'rays':>5} {'RMS tau_pre - tau':>18} {'RMS tau_trap - tau':>19} {'mean pre':>10} "
+              f"{'mean trap':>10} {'RMS pre - trap':>15} {'RMS predicted':>14} {'corr':>6} {'fit':>6}")
+        for dv in map(float, args.distances.split(",")):
+            a = optical_depth(bv.data, bv.geometry, scene_of(body), dv * hmin, args.ray_stride)
+            ms = np.sqrt(np.mean(a**2, axis=0))
+            print(f"{dv:6g} {len(a):5d} {ms[0]:18.3e} {ms[1]:19.3e} {a[:, 0].mean():10.2e} {a[:, 1].mean():10.2e} "
+                  f"{ms[2]:15.3e} {ms[3]:14.3e} {np.corrcoef(a[:, 2], a[:, 3])[0, 1]:6.3f} "
+                  f"{np.sum(a[:, 2] * a[:, 3]) / np.sum(a[:, 3] ** 2):6.3f}", flush=True)
+        print(f"({args.scene}, {args.size} x {args.size} px, every {args.ray_stride}th ray; fit: the least-squares "
+              f"factor of the prediction; load {load0:.2f} -> {os.getloadavg()[0]:.2f})")
+        return 0
     refs = {}
     for rv in map(float, args.ref.split(",")):
         t = time.process_time()
