@@ -214,8 +214,9 @@ class BrickSet:
 
     @property
     def nbytes(self) -> int:
-        n = int(np.prod(self.dims))
-        return n * 8 + n * (len(self._occupancy) + len(self._steps))
+        n = int(np.prod(self.dims))  # a byte per brick per channel: R8 occupancy, RG8 mask grids, R8UI steps
+        grids = sum(entry[0].components for entry in self._occupancy.values())
+        return n * 8 + n * (grids + len(self._steps))
 
     def release(self) -> None:
         self.range_texture.release()

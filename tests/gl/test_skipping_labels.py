@@ -247,3 +247,19 @@ def test_a_wrong_mask_distance_would_show_the_masked_half(gl, renderer, monkeypa
     wrong, full, _ = frames(gl, renderer, vol, lab, sc)
     np.testing.assert_allclose(right, full, atol=1e-6, rtol=0)
     assert np.abs(wrong - full).max() > 0.1  # the masked blobs' surfaces appear
+
+
+def test_the_mask_grids_count_both_channels_in_the_gpu_bytes(gl, renderer):
+    """The mask grids are RG8 (masked, distance): two bytes a brick in the figure the budget and the
+    /metrics gauge read, as the R8 occupancy grids count one."""
+    vol = volume(np.zeros((24, 24, 24), np.uint8))
+
+    def grow(ctx):
+        bricks = renderer.textures.bricks(vol)
+        before, n = bricks.nbytes, math.prod(bricks.dims)
+        shape = tuple(bricks.dims)[::-1]
+        bricks.masked_texture("test-mask", lambda: (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), None))
+        return bricks.nbytes - before, n
+
+    added, n = gl.call(grow)
+    assert added == 2 * n
