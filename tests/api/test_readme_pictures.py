@@ -13,13 +13,11 @@ Not covered:
 - docs/demo-slice-*.png (GET /slice, not a Scene; not in the README), docs/screenshot-web.png (a browser
   screenshot of the page), and the benchmark plots (docs/*speed_vs_error.png, docs/rings.png): no Scene JSON.
 
-Tolerance (8-bit levels, the largest over RGB; measured 2026-12-17 on llvmpipe): six pictures come back
-bit-identical; demo-mip differs in 18 values by <= 2; demo-composite-shaded in 23607 by <= 2 (mean
-0.053 / 255) and demo-composite-side in 68785 by <= 4 (mean 0.159 / 255). Those two were made before
-148ad3d (8-bit pre-integrated composites read exact trilinear values instead of llvmpipe's R8 filter,
-0.07 units off) and their own tree, 58e242f, still gives them bit-identically: that is a renderer change
-the pictures predate, not noise. The bounds are today's worst (max 4, mean < 0.2 / 255) until the
-pictures are regenerated. What they catch (measured by editing the JSON): demo-mip's fov_deg 30 -> 30.5
+Tolerance (8-bit levels, the largest over RGB): the pictures were regenerated on 2026-12-17 at a5a497c
+and every one then came back bit-identical on llvmpipe; the bounds (max 1, mean < 0.01 / 255) leave room
+for a last-bit difference of another driver's float arithmetic, not for a renderer change (before the
+regeneration, 148ad3d's exact 8-bit reads had moved demo-composite-side by up to 4 levels, mean 0.159).
+What they catch (measured by editing the JSON): demo-mip's fov_deg 30 -> 30.5
 moves 296145 values by up to 213 levels; demo-composite-shaded's specular 0.25 -> 0.27 moves 98552 by up
 to 5 (mean 0.30).
 """
@@ -43,8 +41,8 @@ pytestmark = pytest.mark.gl
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 CHEAP = ["demo-composite-shaded", "demo-composite-side", "demo-mip", "demo-isosurface", "demo-light",
          "demo-crop", "demo-clip", "demo-gradient-opacity", "demo-segmentation"]
-MAX_LEVELS = 4  # largest difference in 8-bit levels (see the module docstring)
-MEAN_LEVELS = 0.2  # mean difference over all values, in 8-bit levels
+MAX_LEVELS = 1  # largest difference in 8-bit levels (see the module docstring)
+MEAN_LEVELS = 0.01  # mean difference over all values, in 8-bit levels
 
 
 @pytest.fixture(scope="module")
