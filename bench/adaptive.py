@@ -42,7 +42,8 @@ SCENES = "ct_composite,mri_composite,ct_composite_shaded,ct_mip"
 # under its targets against the float64 reference; `--calibration` prints their margins)
 SIZE = 40
 CT_TF = {"color": [[-1000, 0, 0, 0], [-100, 0.8, 0.45, 0.3], [100, 0.95, 0.75, 0.6], [300, 1, 1, 0.95]],
-         "opacity": [[-1000, 0], [-200, 0], [20, 0.02], [80, 0.03], [250, 0.3], [1200, 0.8]], "unit_distance": 1.0}
+         "opacity": [[-1000, 0], [-200, 0], [20, 0.02], [80, 0.03], [250, 0.3], [1200, 0.8]],
+         "unit_distance": 1.0}
 MRI_TF = {"color": [[0, 0, 0, 0], [60, 0.9, 0.6, 0.5], [120, 1, 0.9, 0.8], [255, 1, 1, 1]],
           "opacity": [[0, 0], [30, 0], [70, 0.05], [140, 0.15], [255, 0.5]], "unit_distance": 1.0}
 MIP_TF = {"color": [[-1000, 0, 0, 0], [1800, 1, 1, 1]], "opacity": [[-1000, 0], [1800, 1]]}
@@ -119,7 +120,8 @@ def parse(argv):
     p.add_argument("--targets", default="3e-3,1e-3,3e-4", help="error_target values")
     p.add_argument("--distances", default="2,1,0.5,0.25", help="fixed sample distances, voxels")
     p.add_argument("--scales", default="0.5,0.25",
-                   help="resolution scales of the reduced (uniform) and refined (image-space adaptive) frames")
+                   help="resolution scales of the reduced (uniform) and refined (image-space adaptive) "
+                   "frames")
     p.add_argument("--reduced-distances", default="2,1,0.5", help="fixed sample distances of reduced frames")
     p.add_argument("--truth-voxel-fraction", type=float, default=32.0)
     p.add_argument("--repeats", type=int, default=5)
@@ -163,27 +165,31 @@ def run(args) -> dict:
                 vol = volumes[bs.volume]
                 base = {**bs.scene, "width": size, "height": size}
                 spacing = min(vol.geometry.spacing)
-                truth_plan = build_plan(scene_of({**base, "sample_distance": spacing / args.truth_voxel_fraction}),
+                truth_plan = build_plan(scene_of({**base,
+                                                  "sample_distance": spacing / args.truth_voxel_fraction}),
                                         vol, gl.settings)
                 truth_plan = dataclasses.replace(truth_plan, termination=0.0)
                 truth, _ = gl.gl.call(lambda ctx, p=truth_plan, v=vol: gl.renderer.render(v, p), timeout=1200)
                 truth = truth.astype(np.float64)
-                points = [("fixed", float(d), build_plan(scene_of({**base, "sample_distance": float(d) * spacing}),
-                                                         vol, gl.settings))
+                points = [("fixed", float(d),
+                           build_plan(scene_of({**base, "sample_distance": float(d) * spacing}),
+                                      vol, gl.settings))
                           for d in args.distances.split(",")]
-                points += [("adaptive", float(e), build_plan(scene_of({**base, "error_target": float(e)}), vol,
-                                                             gl.settings))
+                points += [("adaptive", float(e),
+                            build_plan(scene_of({**base, "error_target": float(e)}), vol, gl.settings))
                            for e in args.targets.split(",")]
                 scales = [float(x) for x in args.scales.split(",") if x]
                 points += [(f"reduced {s:g}", float(d), build_plan(scene_of(
-                    {**base, "resolution_scale": s, "sample_distance": float(d) * spacing}), vol, gl.settings))
+                    {**base, "resolution_scale": s, "sample_distance": float(d) * spacing}),
+                    vol, gl.settings))
                            for s in scales for d in args.reduced_distances.split(",")]
                 points += [(f"refined {s:g}", float(e), build_plan(scene_of(
                     {**base, "resolution_scale": s, "error_target": float(e)}), vol, gl.settings))
                            for s in scales for e in args.targets.split(",")]
                 rows = []
                 for kind, x, plan in points:
-                    img, _ = gl.gl.call(lambda ctx, p=plan, v=vol: gl.renderer.render(v, p), timeout=600)  # warm
+                    img, _ = gl.gl.call(lambda ctx, p=plan, v=vol: gl.renderer.render(v, p),
+                                        timeout=600)  # warm
                     rows.append({"kind": kind, "x": x, "rmse": rmse(img, truth), "cpu_ms": [], "wall_ms": [],
                                  "step_min_voxels": plan.sample_distance / spacing,
                                  "step_max_voxels": plan.sample_distance_max / spacing,
@@ -273,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "adaptive.json").write_text(json.dumps(out, indent=1))
     summary(out)
-    print(f"\nload average before {out['load_before']}, after {out['load_after']}; wrote {args.out / 'adaptive.json'}")
+    print(f"\nload average before {out['load_before']}, after {out['load_after']}; wrote "
+          f"{args.out / 'adaptive.json'}")
     return 0
 
 

@@ -9,7 +9,8 @@ fresh pod starts (the chart's cache lives in /tmp). Prints and writes results.js
   what building all at boot would take;
 - the first frame of a v2 scene (clip + labels + shading, 32x32) whose program is NOT yet built (built on
   first use: link, then llvmpipe's JIT at the first draw) against one whose program is built (JIT only),
-  both after the volumes' textures are up, and a warm frame. Each figure is wall seconds (and the process's CPU seconds), with the load average.
+  both after the volumes' textures are up, and a warm frame. Each figure is wall seconds (and the process's
+  CPU seconds), with the load average.
 
     python -m bench.boot [--out bench-boot]
 """
@@ -75,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     # the volume's and the label volume's textures and grids first (a boot variant, and labels in MIP), so
     # the two first frames below differ only in whether their program was built
     for warm_up in (scene_of({"width": 32, "height": 32, "camera": cam, "transfer_function": tf}),
-                    scene_of({"width": 32, "height": 32, "camera": cam, "transfer_function": tf, "mode": "mip",
+                    scene_of({"width": 32, "height": 32, "camera": cam, "transfer_function": tf,
+                              "mode": "mip",
                               "labels": {"volume_id": lab.id, "segments": [{"label": 1, "opacity": 0.4}]}})):
         p = build_plan(warm_up, vol, settings, lab if warm_up.labels is not None else None)
         gl.call(lambda ctx, p=p: r.draw(vol, p))

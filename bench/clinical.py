@@ -57,7 +57,8 @@ def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, di
     crop = {"crop": {"min": [0, 0, 0], "max": [nx - 1, 0.7 * (ny - 1), nz - 1]}}  # the "headrest" side off
     plane = {"clip_planes": [{"point": centre, "normal": [1, 1, 0.3]}]}
     six = {"clip_planes": [{"point": centre, "normal": n} for n in
-                           ([1, 0.1, 0], [-1, 0.2, 0.3], [0.2, 1, 0], [0, -1, 0.1], [0.1, 0, 1], [0, 0.2, -1])]}
+                           ([1, 0.1, 0], [-1, 0.2, 0.3], [0.2, 1, 0], [0, -1, 0.1], [0.1, 0, 1],
+                            [0, 0.2, -1])]}
     six["clip_planes"] = [{"point": (np.asarray(centre) - 30 * np.asarray(p["normal"])
                                      / np.linalg.norm(p["normal"])).tolist(), "normal": p["normal"]}
                           for p in six["clip_planes"]]
@@ -65,7 +66,8 @@ def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, di
     for base, extra, tag in (("ct_composite", crop, "crop"), ("ct_composite", plane, "clip"),
                              ("ct_composite", six, "clip6"), ("ct_composite_shaded", crop, "crop"),
                              ("ct_composite", gop, "gradient_opacity"),
-                             ("ct_composite_shaded", gop, "gradient_opacity"), ("ct_iso_bone", plane, "clip")):
+                             ("ct_composite_shaded", gop, "gradient_opacity"),
+                             ("ct_iso_bone", plane, "clip")):
         if base in scenes:
             out.append((f"{base}+{tag}", "ct_phantom", scenes[base], extra))
     if "mri_ch2" in volumes:
@@ -83,7 +85,8 @@ def feature_scenes(scenes: dict, volumes: dict) -> list[tuple[str, str, dict, di
                                  ("mri_iso_skin", masked, "mask"),
                                  # the same cut by a plane (z <= 30 mm) instead of the mask: what cutting
                                  # the head open costs without labels
-                                 ("mri_iso_skin", {"clip_planes": [{"point": [0, 0, 30], "normal": [0, 0, -1]}]},
+                                 ("mri_iso_skin",
+                                  {"clip_planes": [{"point": [0, 0, 30], "normal": [0, 0, -1]}]},
                                   "clip-z30")):
             if base in scenes:
                 out.append((f"{base}+{tag}", "mri_ch2", scenes[base], extra))

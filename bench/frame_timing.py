@@ -92,8 +92,9 @@ def main(argv: list[str]) -> None:
             warm = statistics.median(times[1:])
             n = samples_in_frame(vol, sc, plan.sample_distance)
             print(
-                f"{name:20s} d={plan.sample_distance:g}  first {times[0]:7.0f} ms  warm median {warm:7.0f} ms  "
-                f"{n / 1e6:6.1f} M chord samples -> {n / warm / 1e3:6.1f} M/s  (load {os.getloadavg()[0]:.1f})",
+                f"{name:20s} d={plan.sample_distance:g}  first {times[0]:7.0f} ms  warm median {warm:7.0f} "
+                f"ms  {n / 1e6:6.1f} M chord samples -> {n / warm / 1e3:6.1f} M/s  (load "
+                f"{os.getloadavg()[0]:.1f})",
                 flush=True,
             )
         gl.call(lambda ctx: renderer.release())

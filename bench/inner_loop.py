@@ -83,7 +83,8 @@ def measure(points: list[tuple[str, float]], sizes: list[int], repeats: int = 9,
                                             "sample_distance": dv * h, "format": "npy"}), vol, gl.settings)
                 variants = set()
 
-                def frame(tree: str, plan=plan, vol=vol, variants=variants) -> tuple[np.ndarray, float, float]:
+                def frame(tree: str, plan=plan, vol=vol,
+                          variants=variants) -> tuple[np.ndarray, float, float]:
                     renderer, root = trees[tree]
                     roots.root = root
                     try:

@@ -64,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="voxcast-bench-light-volume", description=__doc__.split("\n\n")[0])
     p.add_argument("--bench-scenes", default="ct_composite_shaded", help="comma-separated; '' for none")
     args = p.parse_args(argv)
-    kw = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING, format="npy")
+    kw = dict(width=32, height=32, camera=BLOB_CAM, transfer_function=SMOOTH_TF, shading=SHADING,
+              format="npy")
     data = two_blobs().astype(np.float64)
     print("| scene | light volume | RMSE | max |\n| --- | --- | ---: | ---: |")
     for name, light in LIGHTS.items():

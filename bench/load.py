@@ -32,7 +32,8 @@ def _scene(vol: dict, size: int) -> dict:
     extent = float(np.linalg.norm(np.asarray(vol["spacing"]) * n))
     return {
         "width": size, "height": size,
-        "camera": {"position": (centre + [0, 2 * extent, 0]).tolist(), "target": centre.tolist(), "up": [0, 0, 1]},
+        "camera": {"position": (centre + [0, 2 * extent, 0]).tolist(), "target": centre.tolist(),
+                   "up": [0, 0, 1]},
         "transfer_function": {"color": [[lo, 0, 0, 0], [hi, 1, 1, 1]],
                               "opacity": [[lo, 0], [lo + 0.3 * (hi - lo), 0], [hi, 0.6]]},
         "format": "jpeg",
@@ -104,7 +105,8 @@ async def run(url: str, clients: int, seconds: float, size: int, pid: int | None
     async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
         vols = (await client.get("/volumes")).json()
         if not vols:
-            raise SystemExit("the service has no volume to render; upload one or start it with the demo volume")
+            raise SystemExit("the service has no volume to render; upload one or start it with the demo "
+                             "volume")
         vol = vols[0]
         rss = (lambda: _rss_from_proc(pid)) if pid else None
         if warmup > 0:  # textures, programs and caches are made once: the baseline is what follows them
@@ -126,7 +128,8 @@ async def run(url: str, clients: int, seconds: float, size: int, pid: int | None
         sampler = asyncio.create_task(sample_memory())
         t0 = time.monotonic()
         rngs = [random.Random(seed + i) for i in range(clients)]
-        await asyncio.gather(*(_client(client, vol, t0 + seconds, size, rngs[i], results) for i in range(clients)))
+        await asyncio.gather(*(_client(client, vol, t0 + seconds, size, rngs[i], results)
+                               for i in range(clients)))
         elapsed = time.monotonic() - t0
         sampler.cancel()
         await asyncio.sleep(3.0)  # let the server settle before reading its memory again
@@ -146,7 +149,8 @@ async def run(url: str, clients: int, seconds: float, size: int, pid: int | None
             "p99_ms": _pct(ok, 99),
             "statuses": dict(Counter(str(s) for s, _ in rows)),
         }
-    return {"url": url, "clients": clients, "seconds": elapsed, "warmup_s": warmup, "render_size": size, "kinds": table,
+    return {"url": url, "clients": clients, "seconds": elapsed, "warmup_s": warmup, "render_size": size,
+            "kinds": table,
             "rss_bytes": {"before": before, "peak": peak, "after": after}}
 
 
@@ -159,13 +163,14 @@ def print_table(res: dict) -> None:
               f"{json.dumps(row['statuses'])}")
     m = res["rss_bytes"]
     fmt = lambda b: "n/a" if not b else f"{b / 2**20:.0f} MiB"  # noqa: E731
-    print(f"\nserver RSS: before {fmt(m['before'])} (after {res['warmup_s']:g} s warm-up), peak {fmt(m['peak'])}, "
-          f"after {fmt(m['after'])} (3 s after the last request)")
+    print(f"\nserver RSS: before {fmt(m['before'])} (after {res['warmup_s']:g} s warm-up), peak "
+          f"{fmt(m['peak'])}, after {fmt(m['after'])} (3 s after the last request)")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="voxcast-load", description=__doc__.splitlines()[0])
-    p.add_argument("--url", help="a running service; default: start one on a free loopback port with the demo")
+    p.add_argument("--url",
+                   help="a running service; default: start one on a free loopback port with the demo")
     p.add_argument("--clients", type=int, default=8)
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--size", type=int, default=256, help="render width and height")

@@ -88,8 +88,8 @@ def bare_rates(ctx, repeats: int = 3) -> dict[str, float]:
     out = {}
     for name, composite in (("bare R8 march, sum", 0), ("bare R8 march, TF + compositing", 1)):
         prog = ctx.program(vertex_shader=VERT,
-                           fragment_shader=BARE_FRAG.replace("#version 330 core",
-                                                             f"#version 330 core\n#define COMPOSITE {composite}"))
+                           fragment_shader=BARE_FRAG.replace(
+                               "#version 330 core", f"#version 330 core\n#define COMPOSITE {composite}"))
         prog["u_step"].value = 1.0 / BARE_STEPS
         if "u_tf" in prog:
             prog["u_tf"].value = 1
@@ -150,8 +150,10 @@ def voxcast_rates(repeats: int = 3, size: int = 512) -> dict[str, float]:
             served = build_plan(sc, vol, gl.settings)
             full = dataclasses.replace(served, skip_empty_space=False, termination=0.0)
             n = exact_samples(full, vol)
-            for label, plan in ((f"voxcast {name}, every sample", full), (f"voxcast {name}, as served", served)):
-                ms = _median_ms(lambda plan=plan: gl.gl.call(lambda ctx: gl.renderer.render(vol, plan)), repeats)
+            for label, plan in ((f"voxcast {name}, every sample", full),
+                                (f"voxcast {name}, as served", served)):
+                ms = _median_ms(lambda plan=plan: gl.gl.call(lambda ctx: gl.renderer.render(vol, plan)),
+                                repeats)
                 out[label] = n / (ms / 1e3)
     finally:
         gl.close()

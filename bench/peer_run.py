@@ -79,7 +79,8 @@ class HTTPVoxcast:
         buf = io.BytesIO()
         np.save(buf, bvol.data, allow_pickle=False)
         g = bvol.geometry
-        form = {"name": bvol.name, "spacing": json.dumps(list(g.spacing)), "origin": json.dumps(list(g.origin)),
+        form = {"name": bvol.name, "spacing": json.dumps(list(g.spacing)),
+                "origin": json.dumps(list(g.origin)),
                 "direction": json.dumps([list(r) for r in g.direction])}
         r = httpx.post(f"{self.service.url}/volumes", files={"file": (f"{bvol.name}.npy", buf.getvalue())},
                        data=form, timeout=600)
@@ -108,7 +109,8 @@ class HTTPVoxcast:
         cpu = (time.clock_gettime(self.clock) - s0 + time.process_time() - c0) * 1e3
         timing = dict(p.strip().split(";dur=") for p in resp.getheader("Server-Timing", "").split(",")
                       if ";dur=" in p)
-        return {"img": img.astype(np.float64), "ms": wall, "cpu_ms": cpu, "render_ms": float(timing["render"]),
+        return {"img": img.astype(np.float64), "ms": wall, "cpu_ms": cpu,
+                "render_ms": float(timing["render"]),
                 "sample_distance": resp.getheader("X-Sample-Distance"),
                 "sample_distance_max": resp.getheader("X-Sample-Distance-Max")}
 
@@ -251,7 +253,8 @@ def service_gl(service) -> str:
     import httpx
 
     info = httpx.get(f"{service.url}/healthz", timeout=30).json()
-    return str(info.get("gl", info).get("gl_renderer", "?")) if isinstance(info.get("gl", info), dict) else "?"
+    gl = info.get("gl", info)
+    return str(gl.get("gl_renderer", "?")) if isinstance(gl, dict) else "?"
 
 
 def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_ids: dict[str, str],
@@ -265,7 +268,8 @@ def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_ids: dict[str,
           flush=True)
     vox_points = [("fragment", label, desc, json.dumps({**base, **fields}).encode())
                   for label, desc, fields in voxcast_settings(distances, h)]
-    vox_points += [(m, f"{m}_still", {"d_voxels": dv}, json.dumps({**base, "sample_distance": dv * h}).encode())
+    vox_points += [(m, f"{m}_still", {"d_voxels": dv},
+                    json.dumps({**base, "sample_distance": dv * h}).encode())
                    for m in voxes if m != "fragment" for dv in distances]
     vtk_points = [(isd, dv) for isd in VTK_IMAGE_SAMPLE for dv in distances]
     acc: dict[str, list[dict]] = {}
@@ -280,7 +284,8 @@ def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_ids: dict[str,
                 f = frames[-1]
                 acc.setdefault(label, []).append(
                     {**desc, "rmse": rgb_rmse(quantise(f["img"][..., :3]), ref),
-                     "x_sample_distance": f["sample_distance"], "x_sample_distance_max": f["sample_distance_max"],
+                     "x_sample_distance": f["sample_distance"],
+                     "x_sample_distance_max": f["sample_distance_max"],
                      "rounds": []})
             point = next(p for p in acc[label] if all(p.get(k) == v for k, v in desc.items()))
             point["rounds"].append(timed(frames))
@@ -307,7 +312,8 @@ def run_scene(args, bs, size: int, bvol: BenchVolume, vol, volume_ids: dict[str,
     for label, pts in acc.items():
         entry["points"][label] = [aggregate(p) for p in pts]
         for p in entry["points"][label]:
-            what = " ".join(f"{k}={p[k]:g}" for k in ("image_sample_distance", "d_voxels", "error_target") if k in p)
+            what = " ".join(f"{k}={p[k]:g}" for k in ("image_sample_distance", "d_voxels", "error_target")
+                            if k in p)
             print(f"  {label:24} {what:22} {p['ms']:8.1f} ms (+-{100 * p['ms_spread'] / 2:.0f} %) "
                   f"{p['cpu_ms']:8.1f} cpu-ms  rmse {p['rmse']:.2e}", flush=True)
     entry["pairs"] = compare(entry["points"])
@@ -338,7 +344,8 @@ def goal(pts: dict, key: str = "ms") -> dict | None:
     still = time_at_error(curve(pts, ["voxcast_still"], key), level)
     compute = time_at_error(curve(pts, ["compute_still"], key), level) if "compute_still" in pts else None
     with_render = [k for k in voxcast_labels(pts) if all("render_ms" in p for p in pts[k])]
-    render = time_at_error(curve(pts, with_render, "render_ms"), level) if key == "ms" and with_render else None
+    render = (time_at_error(curve(pts, with_render, "render_ms"), level)
+              if key == "ms" and with_render else None)
     return {"level": level, "voxcast": v, "voxcast_render": render, "voxcast_still": still,
             "compute_still": compute,
             "vtk_cpu_level": cpu_level, "vtk_cpu": c,
@@ -370,8 +377,8 @@ def versus_previous(entry: dict, previous: dict | None) -> dict | None:
     if previous is None:
         return None
     size = previous.get("meta", {}).get("size")
-    old = next((s for s in previous["scenes"] if s["scene"] == entry["scene"] and s.get("size", size) == entry["size"]),
-               None)
+    old = next((s for s in previous["scenes"]
+                if s["scene"] == entry["scene"] and s.get("size", size) == entry["size"]), None)
     if old is None:
         return None
     ratios = []
@@ -387,7 +394,8 @@ def versus_previous(entry: dict, previous: dict | None) -> dict | None:
     new_front = curve(entry["points"], voxcast_labels(entry["points"]), "render_ms_min")
     front = [t / t_old for e, t_old in pareto(old_front) if (t := time_at_error(new_front, e))]
     worst = max(ratios) if ratios else None
-    return {"worst_point": worst, "points": len(ratios), "front_ratio": [min(front), max(front)] if front else None}
+    return {"worst_point": worst, "points": len(ratios),
+            "front_ratio": [min(front), max(front)] if front else None}
 
 
 def cost_table(cost: dict) -> str:
@@ -418,8 +426,9 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
     out.append("Goal (issue #20): at VTK GPU's error, voxcast's time / VTK CPU's time for its best frame "
                f"<= {GOAL_RATIO} (wall ms through HTTP; CPU ms in brackets)")
     out.append("")
-    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) [cpu] | of it the render | compute path "
-               "still ms | VTK CPU ms (its RMSE) [cpu] | voxcast / VTK CPU [cpu] | met (else: x to go) |")
+    out.append("| scene | size | VTK GPU's error | voxcast ms (still only) [cpu] | of it the render | "
+               "compute path still ms | VTK CPU ms (its RMSE) [cpu] | voxcast / VTK CPU [cpu] | met (else: "
+               "x to go) |")
     out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results:
         g, gc = r.get("goal"), r.get("goal_cpu")
@@ -428,8 +437,8 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
         ratio = "-" if g["ratio"] is None else f"{g['ratio']:.2f}"
         ratio_cpu = "-" if not gc or gc["ratio"] is None else f"{gc['ratio']:.2f}"
         togo = "yes" if g["met"] else ("-" if g["ratio"] is None else f"no ({g['ratio'] / GOAL_RATIO:.1f}x)")
-        out.append(f"| {r['scene']} | {r['size']} | {g['level']:.2e} | {ms(g['voxcast'])} ({ms(g['voxcast_still'])}) "
-                   f"[{ms(gc['voxcast'])}] | {ms(g['voxcast_render'])} | "
+        out.append(f"| {r['scene']} | {r['size']} | {g['level']:.2e} | {ms(g['voxcast'])} "
+                   f"({ms(g['voxcast_still'])}) [{ms(gc['voxcast'])}] | {ms(g['voxcast_render'])} | "
                    f"{'-' if g['compute_still'] is None else ms(g['compute_still'])} | "
                    f"{ms(g['vtk_cpu'])} ({g['vtk_cpu_level'] / LEVEL_ABOVE_FLOOR:.2e}) "
                    f"[{ms(gc['vtk_cpu'])}] | {ratio} [{ratio_cpu}] | {togo} |")
@@ -439,8 +448,8 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
         out.append("")
         head = ["scene", "size"]
         for k in kinds:
-            head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)", f"VTK {k.upper()} {unit}",
-                     "VTK / voxcast", "along VTK's front"]
+            head += [f"RMSE level (vs VTK {k.upper()})", f"voxcast {unit} (still only)",
+                     f"VTK {k.upper()} {unit}", "VTK / voxcast", "along VTK's front"]
         out.append("| " + " | ".join(head) + " |")
         out.append("|" + " --- |" * len(head))
         for r in results:

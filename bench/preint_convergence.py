@@ -94,7 +94,8 @@ def twin(data, geometry, scene, d_world: float, pre: bool, split: int = 1, chunk
                 a = -np.expm1(-tau)
                 trans = np.concatenate([[1.0], np.cumprod(1.0 - a)])
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    mean_c = np.where(tot[:, None] > 0, (cs[:-1] + cs[1:]) / np.where(tot > 0, tot, 1)[:, None],
+                    mean_c = np.where(tot[:, None] > 0,
+                                      (cs[:-1] + cs[1:]) / np.where(tot > 0, tot, 1)[:, None],
                                       0.0)
                 col = (trans[:-1, None] * mean_c * a[:, None]).sum(axis=0)
             out[pix[0] + r, :3] = col + trans[-1] * bg
@@ -174,7 +175,8 @@ def frontier(gl: GLBench, vol, body: dict, hmin: float, distances: list[float], 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.preint_convergence", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.preint_convergence",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default="mri_composite")
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--rows", default="", help="a band of rows 'a:b' of the frame (cheaper), default all")
@@ -201,11 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         for dv in map(float, args.distances.split(",")):
             a = optical_depth(bv.data, bv.geometry, scene_of(body), dv * hmin, args.ray_stride)
             ms = np.sqrt(np.mean(a**2, axis=0))
-            print(f"{dv:6g} {len(a):5d} {ms[0]:18.3e} {ms[1]:19.3e} {a[:, 0].mean():10.2e} {a[:, 1].mean():10.2e} "
-                  f"{ms[2]:15.3e} {ms[3]:14.3e} {np.corrcoef(a[:, 2], a[:, 3])[0, 1]:6.3f} "
+            print(f"{dv:6g} {len(a):5d} {ms[0]:18.3e} {ms[1]:19.3e} {a[:, 0].mean():10.2e} "
+                  f"{a[:, 1].mean():10.2e} {ms[2]:15.3e} {ms[3]:14.3e} "
+                  f"{np.corrcoef(a[:, 2], a[:, 3])[0, 1]:6.3f} "
                   f"{np.sum(a[:, 2] * a[:, 3]) / np.sum(a[:, 3] ** 2):6.3f}", flush=True)
-        print(f"({args.scene}, {args.size} x {args.size} px, every {args.ray_stride}th ray; fit: the least-squares "
-              f"factor of the prediction; load {load0:.2f} -> {os.getloadavg()[0]:.2f})")
+        print(f"({args.scene}, {args.size} x {args.size} px, every {args.ray_stride}th ray; fit: the "
+              f"least-squares factor of the prediction; load {load0:.2f} -> {os.getloadavg()[0]:.2f})")
         return 0
     refs = {}
     for rv in map(float, args.ref.split(",")):
@@ -241,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
                     tw = twin(bv.data, bv.geometry, scene_of(body), dv * hmin, pre)[rows]
                     extra = f" {rmse(tw, refs[rv[0]]):12.3e} {rmse(img, tw):11.2e}"
                     if pre and args.chord_split > 1:
-                        tc = twin(bv.data, bv.geometry, scene_of(body), dv * hmin, pre, args.chord_split)[rows]
+                        tc = twin(bv.data, bv.geometry, scene_of(body), dv * hmin, pre,
+                                  args.chord_split)[rows]
                         extra += f" {rmse(tc, refs[rv[0]]):16.3e}"
                 print(f"{dv:6g} {'pre-int' if pre else 'trapezoid':>10} {cells}{extra}", flush=True)
     finally:

@@ -148,7 +148,8 @@ def mri_scene(size: int, d_voxels: float, camera: dict) -> dict:
             "sample_distance": d_voxels * 1.0, "format": "npy"}  # Colin27: 1 mm spacing
 
 
-def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None, volume_id: str | None = None) -> dict:
+def run(repeats: int, sizes=SIZES, distances=DISTANCES_VOXELS, service=None,
+        volume_id: str | None = None) -> dict:
     """The table's cells; starts (and stops) the service unless one (bench.service.Service) is given, and
     renders its demo head unless `volume_id` names the Colin27 volume there."""
     from bench.service import Service
@@ -217,7 +218,8 @@ def ratios(result: dict) -> str:
     for c in result["cells"]:
         o = other[(c["size"], c["d_voxels"])]
         r = [c[k] / o[k] for k in ("wall_ms", "fixed_ms", "service_cpu_ms")]
-        lines.append(f"| {c['size']}x{c['size']} | {c['d_voxels']:g} voxels | {r[0]:.2f} | {r[1]:.2f} | {r[2]:.2f} |")
+        lines.append(f"| {c['size']}x{c['size']} | {c['d_voxels']:g} voxels | {r[0]:.2f} | {r[1]:.2f} | "
+                     f"{r[2]:.2f} |")
     return "\n".join(lines)
 
 
@@ -264,7 +266,8 @@ def profile(size: int, seconds: float, rate: int = 500, top: int = 25) -> str:
         body = json.dumps(mri_scene(size, 8.0, camera_for(mri_head()))).encode()
         for _ in range(5):
             client.render(vid, body)
-        rec = subprocess.Popen([spy, "record", "--pid", str(service.proc.pid), "--format", "raw", "-o", str(out),
+        rec = subprocess.Popen([spy, "record", "--pid", str(service.proc.pid), "--format", "raw", "-o",
+                                str(out),
                                 "--rate", str(rate), "--threads", "--idle", "--nonblocking"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
         time.sleep(1.0)

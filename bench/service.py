@@ -35,13 +35,15 @@ class Service:
     def start(self, timeout: float = 60.0) -> Service:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
-        cmd = [sys.executable, "-m", "server.main", "serve", "--port", str(self.port), "--data", str(self.data_dir)]
+        cmd = [sys.executable, "-m", "server.main", "serve", "--port", str(self.port), "--data",
+               str(self.data_dir)]
         self.proc = subprocess.Popen(cmd, env=self.env, stdout=self._log, stderr=subprocess.STDOUT,
                                      cwd=self.tree)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"service exited with {self.proc.returncode}: {self.log_path.read_text()[-2000:]}")
+                raise RuntimeError(f"service exited with {self.proc.returncode}: "
+                                   f"{self.log_path.read_text()[-2000:]}")
             try:
                 if httpx.get(self.url + "/healthz", timeout=1.0).status_code in (200, 503):
                     return self

@@ -170,7 +170,8 @@ def plot(rows: list[dict], path: Path, meta: dict) -> None:
             if not r["default"]:
                 continue
             m, c = marks[r["config"]]
-            ax.plot([r["cpu_ms"]], [max(r["rmse"], 1e-9)], marker=m, color=c, markersize=15 if m == "*" else 8,
+            ax.plot([r["cpu_ms"]], [max(r["rmse"], 1e-9)], marker=m, color=c,
+                    markersize=15 if m == "*" else 8,
                     markeredgecolor="black", linestyle="none",
                     label=f"{r['config']} (default, d {r['sample_distance_voxels']:g})")
         ax.set_xscale("log")

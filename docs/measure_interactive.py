@@ -55,12 +55,14 @@ def main() -> None:
             timing = resp.headers.get("server-timing", "")
             ms = float(timing.split("render;dur=")[1].split(",")[0]) if "render;dur=" in timing else None
             rows.append({"t": time.monotonic() - t0[0], "scale": body["resolution_scale"],
-                         "size": f"{body['width']}x{body['height']}", "rays": resp.headers.get("x-render-size"),
+                         "size": f"{body['width']}x{body['height']}",
+                         "rays": resp.headers.get("x-render-size"),
                          "render_ms": ms})
 
         page.on("response", answered)
         page.goto(f"{svc.url}/?max={args.max}")
-        page.wait_for_function("() => document.querySelector('[data-testid=frame]').dataset.quality === 'still'",
+        page.wait_for_function("() => document.querySelector('[data-testid=frame]').dataset.quality === "
+                               "'still'",
                                timeout=120_000)
         box = page.locator("#viewport").bounding_box()
         cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
@@ -76,7 +78,8 @@ def main() -> None:
         page.wait_for_timeout(500)
         browser.close()
     print(f"{len(rows)} interactive frames in {args.seconds:g} s of dragging (?max={args.max})")
-    print(f"{'second':>6}  {'frames':>6}  {'scale (median)':>14}  {'rays (last)':>11}  {'render ms (median)':>18}")
+    print(f"{'second':>6}  {'frames':>6}  {'scale (median)':>14}  {'rays (last)':>11}  "
+          f"{'render ms (median)':>18}")
     for s in range(int(args.seconds) + 1):
         part = [r for r in rows if s <= r["t"] < s + 1]
         if not part:
@@ -124,7 +127,8 @@ def measure_changes(n: int, max_px: int) -> None:
             version[0] = int(page.get_attribute("[data-testid=frame]", "data-version"))
 
         def edit_tf(i: int):
-            page.evaluate("() => window.voxcast.tf.select('opacity', window.voxcast.tf.getTF().opacity.length - 1)")
+            page.evaluate("() => window.voxcast.tf.select('opacity', "
+                          "window.voxcast.tf.getTF().opacity.length - 1)")
             page.fill("[data-testid=tf-point-opacity]", str(0.5 + 0.05 * (i % 2)))
             page.dispatch_event("[data-testid=tf-point-opacity]", "change")
 
@@ -159,7 +163,8 @@ def measure_changes(n: int, max_px: int) -> None:
                 settle()
         browser.close()
     print(f"the still after an edit, {n} edits each (?max={max_px}), medians:")
-    print(f"{'edit':>16}  {'edit -> still on screen (ms)':>28}  {'still render (ms)':>17}  {'sample distance':>15}")
+    print(f"{'edit':>16}  {'edit -> still on screen (ms)':>28}  {'still render (ms)':>17}  "
+          f"{'sample distance':>15}")
     for kind in dict.fromkeys(r["kind"] for r in rows):
         part = [r for r in rows if r["kind"] == kind]
         ms = [r["render_ms"] for r in part if r["render_ms"] is not None]

@@ -22,7 +22,8 @@ class Settings(BaseSettings):
 
     # Volumes
     max_volume_bytes: int = Field(1 << 30, description="largest stored volume (nx*ny*nz*itemsize), 413 above")
-    max_upload_bytes: int = Field(2 << 30, description="largest request body, 413 above (checked while streaming)")
+    max_upload_bytes: int = Field(2 << 30,
+                                  description="largest request body, 413 above (checked while streaming)")
     demo_volume: bool = Field(True, description="load the embedded demo volume when the store is empty")
 
     # Rendering

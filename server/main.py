@@ -45,7 +45,8 @@ def load_demo(store: VolumeStore) -> None:
     store.add("demo: Colin27 T1 head (ch2)", data, geometry, volume_id=content_id)
 
 
-DESCRIPTION = """Volume rendering over HTTP: upload 3D (and 4-D) volumes, query them, render them by ray casting.
+DESCRIPTION = """Volume rendering over HTTP: upload 3D (and 4-D) volumes, query them, render
+them by ray casting.
 
 Conventions: lengths are world units (mm for medical data), the world frame is RAS (+x patient right, +y
 anterior, +z superior), arrays are C-ordered (nz, ny, nx). Every error is JSON `{"detail": "<message>"}`
@@ -120,15 +121,18 @@ def cli(argv: list[str] | None = None) -> None:
     serve = sub.add_parser("serve", help="run the HTTP service")
     serve.add_argument("--host", default=None, help="default 127.0.0.1 (VOXCAST_HOST)")
     serve.add_argument("--port", type=int, default=None, help="default 8000 (VOXCAST_PORT)")
-    serve.add_argument("--data", type=Path, default=None, help="data directory, default ./data (VOXCAST_DATA_DIR)")
+    serve.add_argument("--data", type=Path, default=None,
+                       help="data directory, default ./data (VOXCAST_DATA_DIR)")
     serve.add_argument("--log-level", default="info")
     args = parser.parse_args(argv)
 
     import uvicorn
 
-    overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("data_dir", args.data)) if v is not None}
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("data_dir", args.data))
+                 if v is not None}
     settings = Settings(**overrides)
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=args.log_level.upper(),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level)
 
 

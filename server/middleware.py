@@ -31,7 +31,8 @@ class _TooLarge(StarletteHTTPException):
 
 
 class BodyLimit:
-    """413 for bodies over `limit` bytes: at once from Content-Length, else as soon as the stream passes it."""
+    """413 for bodies over `limit` bytes: at once from Content-Length, else as soon as the
+    stream passes it."""
 
     def __init__(self, app: ASGIApp, limit: int):
         self.app, self.limit = app, limit

@@ -1,9 +1,10 @@
-"""Bearer-token access (`VOXCAST_TOKEN`) with FastAPI's HTTPBearer scheme, so the OpenAPI document declares it.
+"""Bearer-token access (`VOXCAST_TOKEN`) with FastAPI's HTTPBearer scheme, so the OpenAPI
+document declares it.
 
 `create_app` includes the routers of `/volumes*` and `/metrics` through `protect`: with a token configured
 they depend on `TokenCheck`; `/healthz`, the page and `/docs` stay open, and with no token nothing asks for
-one (nor does the OpenAPI document say it would). A missing or wrong token is `Unauthorized`: 401 `{"detail": ...}` with
-`WWW-Authenticate: Bearer` (server/api/errors.py).
+one (nor does the OpenAPI document say it would). A missing or wrong token is `Unauthorized`: 401
+`{"detail": ...}` with `WWW-Authenticate: Bearer` (server/api/errors.py).
 
 FastAPI reads a request's body (JSON into memory, multipart onto disk) before it runs dependencies, so the
 dependency alone would let a stranger push a body of up to VOXCAST_MAX_UPLOAD_BYTES into the service

@@ -73,8 +73,8 @@ class ClipPlane(BaseModel):
 
 class Segment(BaseModel):
     label: int = Field(description="the integer label this segment applies to (distinct within the list)")
-    color: tuple[Unit, Unit, Unit] = Field((1.0, 1.0, 1.0), description="linear RGB in [0, 1]: replaces the TF "
-                                           "colour of the segment's points (composite, isosurface)")
+    color: tuple[Unit, Unit, Unit] = Field((1.0, 1.0, 1.0), description="linear RGB in [0, 1]: replaces the "
+                                           "TF colour of the segment's points (composite, isosurface)")
     opacity: Unit = Field(1.0, description="0 masks the segment's points out of the domain")
 
     def to_core(self) -> core.Segment:
@@ -114,11 +114,11 @@ def check_gradient_opacity(points) -> None:
 
 
 class PickResult(BaseModel):
-    hit: bool = Field(description="whether the ray found a point (composite: 1 - T reaches 0.5; isosurface: the "
-                      "hit; mip / minip: the first point where v equals the extreme; average: never)")
+    hit: bool = Field(description="whether the ray found a point (composite: 1 - T reaches 0.5; isosurface: "
+                      "the hit; mip / minip: the first point where v equals the extreme; average: never)")
     world: Vec3 | None = Field(None, description="the point, world [x, y, z]; null when not hit")
-    distance: float | None = Field(None, description="world distance from the ray's origin (off by at most the "
-                                   "sample distance); null when not hit")
+    distance: float | None = Field(None, description="world distance from the ray's origin (off by at most "
+                                   "the sample distance); null when not hit")
     value: float | None = Field(None, description="the value there with the scene's interpolation; null when "
                                 "not hit")
     label: float | None = Field(None, description="the label volume's raw value there when the scene has "

@@ -92,7 +92,8 @@ def install_handlers(app: FastAPI) -> None:
             return error_response(InsufficientStorage(SPOOL_FULL))
         if _caused_by(exc, lambda e: isinstance(e, UnicodeDecodeError)):
             # a JSON body that is not even UTF-8: FastAPI says 400, the contract says 422 for invalid JSON
-            return JSONResponse({"detail": "the body is not valid JSON: it is not UTF-8 text"}, status_code=422)
+            return JSONResponse({"detail": "the body is not valid JSON: it is not UTF-8 text"},
+                                status_code=422)
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
 

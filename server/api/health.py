@@ -27,8 +27,8 @@ class Healthy(BaseModel):
     gl_version: str = Field(description="GL_VERSION of the context")
     gl_restarts: int = Field(description="extension: GL contexts rebuilt after faults since start")
     render_queue_size: int = Field(description="extension: renders a client may have in flight before 503s")
-    march: Literal["fragment", "compute"] = Field(description="extension: the ray march's shader stage on this "
-                                                  "host (VOXCAST_MARCH): one fragment or one compute "
+    march: Literal["fragment", "compute"] = Field(description="extension: the ray march's shader stage on "
+                                                  "this host (VOXCAST_MARCH): one fragment or one compute "
                                                   "invocation per pixel")
     store: dict = Field(description="extension: the volume store's backend and whether it can be reached")
 
@@ -63,7 +63,8 @@ async def healthz(renderer: RenderDep, settings: SettingsDep, request: Request):
     if stats.status == "ok":
         # render_queue_size (an extension): how many renders a client may have in flight before 503s
         return {"status": "ok", **stats.gl, "gl_restarts": stats.restarts,
-                "render_queue_size": settings.render_queue_size, "march": stats.renderer.march, "store": store}
+                "render_queue_size": settings.render_queue_size, "march": stats.renderer.march,
+                "store": store}
     return JSONResponse({"status": stats.status, "detail": stats.detail, **stats.gl, "store": store},
                         status_code=503)
 
@@ -85,6 +86,7 @@ async def readyz(renderer: RenderDep, request: Request):
     return {"status": "ready"}
 
 
-@router.get("/livez", summary="The process answers", responses={200: {"model": Alive, "description": "alive"}})
+@router.get("/livez", summary="The process answers",
+            responses={200: {"model": Alive, "description": "alive"}})
 async def livez():
     return {"status": "alive"}

@@ -28,13 +28,15 @@ class Metrics:
         self.latency = Histogram("voxcast_http_request_seconds", "HTTP request latency", ["route"],
                                  buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30),
                                  registry=self.registry)
-        self.renders = Counter("voxcast_renders_total", "renders finished", ["mode", "format"], registry=self.registry)
+        self.renders = Counter("voxcast_renders_total", "renders finished", ["mode", "format"],
+                               registry=self.registry)
         self.render_seconds = Histogram("voxcast_render_seconds", "GL time per render", ["mode"],
                                         buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
                                         registry=self.registry)
         self.queue_depth = Gauge("voxcast_render_queue_depth", "renders waiting for the GL thread",
                                  registry=self.registry)
-        self.drawing = Gauge("voxcast_render_drawing", "1 while the GL thread runs a job (a render, an upload)",
+        self.drawing = Gauge("voxcast_render_drawing",
+                             "1 while the GL thread runs a job (a render, an upload)",
                              registry=self.registry)
         self.gpu_bytes = Gauge("voxcast_gpu_texture_bytes", "GPU memory held by volume textures",
                                registry=self.registry)

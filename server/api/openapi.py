@@ -22,7 +22,8 @@ def install(app: FastAPI, token_required: bool) -> None:
                               routes=app.routes)  # fmt: skip
             for ops in doc.get("paths", {}).values():
                 for op in ops.values():
-                    body = op.get("responses", {}).get("422", {}).get("content", {}).get("application/json", {})
+                    body = (op.get("responses", {}).get("422", {}).get("content", {})
+                            .get("application/json", {}))
                     if body.get("schema", {}).get("$ref") == AUTOMATIC:
                         del op["responses"]["422"]
                     if not token_required:

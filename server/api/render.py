@@ -34,8 +34,8 @@ router = APIRouter(tags=["render"])
     responses={
         200: {
             "content": {t: {} for t in ("image/png", "image/jpeg", "image/webp", "application/x-npy")},
-            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance (the smallest "
-            "step used), X-Sample-Distance-Max (the largest: more than X-Sample-Distance only with "
+            "description": "The image; headers Server-Timing (render;dur=ms), X-Sample-Distance (the "
+            "smallest step used), X-Sample-Distance-Max (the largest: more than X-Sample-Distance only with "
             "error_target's per-brick steps), "
             "X-Render-Size (the ray-cast width x height), X-Render-Variant (the shader variant that ran; "
             "ending in /compute on a host with VOXCAST_MARCH=compute), "

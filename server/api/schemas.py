@@ -31,12 +31,13 @@ Vec3 = tuple[Finite, Finite, Finite]
 class ErrorBody(BaseModel):
     """Every error answer's body."""
 
-    detail: str = Field(description="what was wrong, naming the field and the allowed range, so that a person "
-                        "can act on it")
+    detail: str = Field(description="what was wrong, naming the field and the allowed range, so that a "
+                        "person can act on it")
 
 
 ERROR_MEANINGS = {
-    400: "the file is damaged, truncated or not the format its name says (or the multipart body is malformed)",
+    400: "the file is damaged, truncated or not the format its name says (or the multipart body is "
+    "malformed)",
     401: "the service has a token (VOXCAST_TOKEN) and the request lacks `Authorization: Bearer <token>`",
     404: "no volume with that id (GET /volumes lists them)",
     413: "over a size limit: the request body (VOXCAST_MAX_UPLOAD_BYTES), the stored volume "
@@ -44,8 +45,8 @@ ERROR_MEANINGS = {
     415: "the file's extension names no supported format (and its content is not DICOM), or a DICOM "
     "transfer syntax no installed decoder reads",
     422: "a field is missing or out of range; the message names the field and the allowed range",
-    503: "the renderer is busy (the render queue is full; Retry-After says when to try again) or unavailable, "
-    "or the volume store (an object store shared by replicas) cannot be reached",
+    503: "the renderer is busy (the render queue is full; Retry-After says when to try again) or "
+    "unavailable, or the volume store (an object store shared by replicas) cannot be reached",
     507: "the server's disk is full; nothing was stored",
 }
 
@@ -74,7 +75,8 @@ class VolumeInfo(BaseModel):
                       "description) or the file name")
     dims: list[int] = Field(description="[nx, ny, nz]: samples along the i, j and k index axes (each >= 2)")
     dtype: str = Field(description="the stored sample type: uint8, int8, uint16, int16 or float32")
-    spacing: list[float] = Field(description="[dx, dy, dz]: world distance (mm) between samples along i, j, k")
+    spacing: list[float] = Field(description="[dx, dy, dz]: world distance (mm) between samples along i, "
+                                 "j, k")
     origin: list[float] = Field(description="[x, y, z]: the world (RAS) position of sample (0, 0, 0)")
     direction: list[list[float]] = Field(description="3 rows of D: direction[r][c] is world component r of "
                                          "index axis c (the columns are the world directions of i, j, k)")
@@ -136,12 +138,14 @@ class Camera(BaseModel):
         if not np.any(fwd != 0.0):
             raise ValueError("camera.position must differ from camera.target")
         if not np.any(up != 0.0):
-            raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
+            raise ValueError("camera.up must not be parallel to the view direction (target - position) or "
+                             "zero")
         # scaled by the largest component first: the norm of a vector like (0, 0, 1e-300) underflows to 0
         fwd, up = fwd / np.max(np.abs(fwd)), up / np.max(np.abs(up))
         fwd = fwd / np.linalg.norm(fwd)
         if np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up):
-            raise ValueError("camera.up must not be parallel to the view direction (target - position) or zero")
+            raise ValueError("camera.up must not be parallel to the view direction (target - position) or "
+                             "zero")
         if self.projection == "orthographic" and self.ortho_height is None:
             raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
         return self
@@ -155,7 +159,8 @@ def _check_sorted(points, name: str) -> None:
     for a, b in zip(points, points[1:]):
         if b[0] < a[0]:
             raise ValueError(
-                f"transfer_function.{name} points must be in non-decreasing value order; {b[0]} follows {a[0]}"
+                f"transfer_function.{name} points must be in non-decreasing value order; {b[0]} follows "
+                f"{a[0]}"
             )
 
 
@@ -178,13 +183,14 @@ class TransferFunction(BaseModel):
         return self
 
     def to_core(self) -> core.TransferFunction:
-        return core.TransferFunction(tuple(tuple(p) for p in self.color), tuple(tuple(p) for p in self.opacity),
+        return core.TransferFunction(tuple(tuple(p) for p in self.color),
+                                     tuple(tuple(p) for p in self.opacity),
                                      float(self.unit_distance))
 
 
 class Shading(BaseModel):
-    """Phong shading with a headlight (or `light`): min(c (ambient + diffuse |N.L|) + specular |N.H|^shininess,
-    1) per channel; N = -grad v / |grad v| of the trilinear reconstruction."""
+    """Phong shading with a headlight (or `light`): min(c (ambient + diffuse |N.L|) +
+    specular |N.H|^shininess, 1) per channel; N = -grad v / |grad v| of the trilinear reconstruction."""
 
     ambient: Unit = Field(0.2, description="in [0, 1]")
     diffuse: Unit = Field(0.7, description="in [0, 1]")
@@ -206,19 +212,21 @@ class Scene(BaseModel):
 
     model_config = ConfigDict(extra="ignore")
 
-    width: Annotated[int, Field(ge=1, le=4096)] = Field(512, description="image width in pixels, in [1, 4096] "
-                                                        "(and width * height <= VOXCAST_MAX_IMAGE_PIXELS)")
-    height: Annotated[int, Field(ge=1, le=4096)] = Field(512, description="image height in pixels, in [1, 4096]")
+    width: Annotated[int, Field(ge=1, le=4096)] = Field(
+        512, description="image width in pixels, in [1, 4096] (and width * height <= "
+        "VOXCAST_MAX_IMAGE_PIXELS)")
+    height: Annotated[int, Field(ge=1, le=4096)] = Field(
+        512, description="image height in pixels, in [1, 4096]")
     camera: Camera = Field(description="required: where the rays come from")
     transfer_function: TransferFunction = Field(description="required: colour and opacity of data values")
     mode: Mode = Field("composite", description="composite (emission-absorption integral), mip / minip "
                        "(max / min along the ray), average (length-weighted mean) or isosurface (first point "
                        "with v >= iso_value)")
-    volume_model: VolumeModel = Field("emission_absorption", description="composite only: emission_absorption, "
-                                      "emission (pixel = min(background + integral c sigma, 1)) or absorption "
-                                      "(pixel = T_end * background)")
-    interpolation: Interpolation = Field("linear", description="reconstruction between samples: trilinear, or "
-                                         "the nearest sample")
+    volume_model: VolumeModel = Field("emission_absorption", description="composite only: "
+                                      "emission_absorption, emission (pixel = min(background + integral c "
+                                      "sigma, 1)) or absorption (pixel = T_end * background)")
+    interpolation: Interpolation = Field("linear", description="reconstruction between samples: trilinear, "
+                                         "or the nearest sample")
     sample_distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
         None, description="world distance between samples along a ray, > 0; null = the service's default "
         "(min(spacing) / 2); never changed by the service (422 when a ray would need too many)")
@@ -281,8 +289,8 @@ class Scene(BaseModel):
         description=f"extension: an RMSE (over R, G, B and A in [0, 1], against the converged frame) in "
         f"[{core.ERROR_TARGET_MIN:g}, {core.ERROR_TARGET_MAX:g}] that the frame's sampling should stay "
         "under: with sample_distance null, composite, mip and minip march each brick with the largest step "
-        "whose modelled error fits (X-Sample-Distance: the smallest step, X-Sample-Distance-Max: the largest; "
-        "docs/accuracy.md); ignored when sample_distance is given; null = the fixed default step")
+        "whose modelled error fits (X-Sample-Distance: the smallest step, X-Sample-Distance-Max: the "
+        "largest; docs/accuracy.md); ignored when sample_distance is given; null = the fixed default step")
     shadow_method: Literal["ray", "volume"] = Field(
         default="ray",
         description="extension: how a shadowed composite (light.shadows) gets the light's transmittance: "

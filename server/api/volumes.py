@@ -37,7 +37,8 @@ def _receive(upload: UploadFile, dest, limit: int) -> int:
             while chunk := upload.file.read(1 << 20):
                 total += len(chunk)
                 if total > limit:
-                    raise VolumeTooLarge(f"the upload is over the limit of {limit} bytes (VOXCAST_MAX_UPLOAD_BYTES)")
+                    raise VolumeTooLarge(f"the upload is over the limit of {limit} bytes "
+                                         "(VOXCAST_MAX_UPLOAD_BYTES)")
                 out.write(chunk)
     except OSError as exc:
         if exc.errno in (errno.ENOSPC, errno.EDQUOT):
@@ -86,9 +87,9 @@ async def upload_volume(
     settings: SettingsDep,
     file: Annotated[list[UploadFile], File(description=(
         "the volume file; its extension names the format (docs/api.md lists them). Several `file` parts "
-        f"(up to {MAX_FILE_PARTS}) are one DICOM series, such as a folder, whatever the files are named: DICOM "
-        "is recognised by its content and other files among them are skipped. A single file whose extension "
-        "names no format is read as DICOM when its content is DICOM."))],
+        f"(up to {MAX_FILE_PARTS}) are one DICOM series, such as a folder, whatever the files are named: "
+        "DICOM is recognised by its content and other files among them are skipped. A single file whose "
+        "extension names no format is read as DICOM when its content is DICOM."))],
     name: Annotated[str | None, Form(description="the volume's name (default: from the file)")] = None,
     spacing: Annotated[str | None, Form(description="JSON [dx, dy, dz] (formats without geometry)")] = None,
     origin: Annotated[str | None, Form(description="JSON [x, y, z]")] = None,
@@ -170,14 +171,16 @@ async def probe(volume_id: str, body: ProbeRequest, store: StoreDep):
     "/{volume_id}/slice",
     summary="One index-aligned slice as PNG, with window/level",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}, "description": "8-bit PNG (grey, or RGB with a threshold)"},
+    responses={200: {"content": {"image/png": {}},
+                     "description": "8-bit PNG (grey, or RGB with a threshold)"},
                **error_responses(401, 404, 422, 503)},
 )
 async def get_slice(
     volume_id: str,
     store: StoreDep,
     axis: Annotated[Literal["i", "j", "k"], Query(description="the index axis the slice is normal to: k -> "
-                    "rows j, columns i; j -> rows k, columns i; i -> rows k, columns j; row 0 is index 0")] = "k",
+                    "rows j, columns i; j -> rows k, columns i; i -> rows k, columns j; row 0 is "
+                    "index 0")] = "k",
     index: Annotated[int | None, Query(description="slice index; default the middle one")] = None,
     window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
     level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
@@ -194,13 +197,15 @@ async def get_slice(
 RESLICE_HEADERS = {
     "X-Pixel-Size": {"description": "the pixel size used, mm (the query's pixel_size, or its default)",
                      "schema": {"type": "string"}},
-    "X-Slice-Corner": {"description": "JSON [x, y, z]: the world point (mm, RAS) of the top-left pixel's centre",
+    "X-Slice-Corner": {"description": "JSON [x, y, z]: the world point (mm, RAS) of the top-left pixel's "
+                                      "centre",
                        "schema": {"type": "string"}},
-    "X-Slice-Axes": {"description": "extension: JSON {\"column\": [dx, dy, dz], \"row\": [dx, dy, dz]}, the world "
-                     "vectors from one pixel centre to the next column (right) and the next row (down): pixel "
-                     "(row, col) lies at corner + col * column + row * row", "schema": {"type": "string"}},
-    "X-Orientation": {"description": "extension: JSON {\"left\", \"right\", \"top\", \"bottom\"}: the patient side "
-                      "(R, L, A, P, S, I) at each image edge", "schema": {"type": "string"}},
+    "X-Slice-Axes": {"description": "extension: JSON {\"column\": [dx, dy, dz], \"row\": [dx, dy, dz]}, the "
+                     "world vectors from one pixel centre to the next column (right) and the next row "
+                     "(down): pixel (row, col) lies at corner + col * column + row * row",
+                     "schema": {"type": "string"}},
+    "X-Orientation": {"description": "extension: JSON {\"left\", \"right\", \"top\", \"bottom\"}: the "
+                      "patient side (R, L, A, P, S, I) at each image edge", "schema": {"type": "string"}},
 }
 
 
@@ -208,14 +213,15 @@ RESLICE_HEADERS = {
     "/{volume_id}/reslice",
     summary="An anatomical (axial, coronal, sagittal) slice of the RAS world as PNG",
     description=(
-        "A slice through the world (RAS) frame, whatever the volume's index order or orientation (contract v2). "
-        "The image covers the plane's cut through the world-axis-aligned bounding box [lo, hi] of the volume's "
-        "corner samples: on each in-plane axis `floor((hi - lo) / pixel_size + 1e-6) + 1` pixel centres at "
-        "`lo + n pixel_size`. Display (radiological): axial - image left = patient right (+x), top = anterior "
-        "(+y); coronal - left = patient right, top = superior (+z); sagittal - left = anterior, top = superior. "
-        "`neurological` mirrors axial and coronal left-right. Each pixel is the volume reconstructed at its "
-        "centre (as `probe`), then windowed like `slice`; points outside the volume's domain are black. "
-        "422 for a position outside the box or an image over VOXCAST_MAX_IMAGE_PIXELS pixels."
+        "A slice through the world (RAS) frame, whatever the volume's index order or orientation (contract "
+        "v2). The image covers the plane's cut through the world-axis-aligned bounding box [lo, hi] of the "
+        "volume's corner samples: on each in-plane axis `floor((hi - lo) / pixel_size + 1e-6) + 1` pixel "
+        "centres at `lo + n pixel_size`. Display (radiological): axial - image left = patient right (+x), "
+        "top = anterior (+y); coronal - left = patient right, top = superior (+z); sagittal - left = "
+        "anterior, top = superior. `neurological` mirrors axial and coronal left-right. Each pixel is the "
+        "volume reconstructed at its centre (as `probe`), then windowed like `slice`; points outside the "
+        "volume's domain are black. 422 for a position outside the box or an image over "
+        "VOXCAST_MAX_IMAGE_PIXELS pixels."
     ),
     response_class=Response,
     responses={200: {"content": {"image/png": {}}, "headers": RESLICE_HEADERS,
@@ -228,16 +234,16 @@ async def get_reslice(
     settings: SettingsDep,
     plane: Annotated[Literal["axial", "coronal", "sagittal"], Query(description="the world plane: axial "
                      "(normal z), coronal (normal y) or sagittal (normal x)")],
-    position: Annotated[float | None, Query(description="world coordinate (mm) along the plane's normal: z for "
-                        "axial, y for coronal, x for sagittal; inside the volume's bounding box; default its "
-                        "centre")] = None,
+    position: Annotated[float | None, Query(description="world coordinate (mm) along the plane's normal: z "
+                        "for axial, y for coronal, x for sagittal; inside the volume's bounding box; "
+                        "default its centre")] = None,
     pixel_size: Annotated[float | None, Query(gt=0, description="mm per pixel; default the volume's smallest "
                           "spacing")] = None,
     convention: Annotated[Literal["radiological", "neurological"], Query(
         description="radiological: patient right on the image's left (axial, coronal); neurological: "
         "mirrored")] = "radiological",
-    interpolation: Annotated[Literal["linear", "nearest"], Query(description="trilinear or nearest sample, as "
-                             "for probe")] = "linear",
+    interpolation: Annotated[Literal["linear", "nearest"], Query(description="trilinear or nearest sample, "
+                             "as for probe")] = "linear",
     window: Annotated[float | None, Query(gt=0, description="window width; default the value range")] = None,
     level: Annotated[float | None, Query(description="window centre; default mid-range")] = None,
     threshold: Annotated[float | None, Query(description="tint samples >= threshold red")] = None,

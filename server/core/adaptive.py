@@ -87,7 +87,8 @@ def _over_cells(a: np.ndarray, axis: int, brick: int, n: int) -> np.ndarray:
 
 
 def _reduce(a: np.ndarray, cell_axes: tuple[int, ...], dims: tuple[int, int, int], brick: int) -> np.ndarray:
-    """Per-brick max of an array over the volume's (z, y, x) axes: cells along cell_axes, samples elsewhere."""
+    """Per-brick max of an array over the volume's (z, y, x) axes: cells along cell_axes,
+    samples elsewhere."""
     for axis in (0, 1, 2):
         a = _over_cells(a, axis, brick, dims[axis]) if axis in cell_axes else _over_samples(a, axis, brick)
     return a

@@ -19,7 +19,8 @@ from server.core.reference_tf import FieldRef
 from server.core.scene import Camera, Scene
 from server.volumes.model import Geometry
 
-BOX_EPS = 1e-9  # voxels of slack for rays parallel to an axis (rounding of world->index), see reference_rays.clip_to_box
+# voxels of slack for rays parallel to an axis (rounding of world->index), see reference_rays.clip_to_box
+BOX_EPS = 1e-9
 PARALLEL_EPS = 1e-13  # |index-space direction component| per world unit below which a ray is parallel
 BLOCK = 1 << 18  # samples evaluated per vectorised block
 

@@ -31,7 +31,8 @@ class Shadow:
 
     START_EPS = 1e-6  # voxels (of the smallest spacing) past x where the isosurface's half-line starts
 
-    def __init__(self, field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene: Scene, step: float,
+    def __init__(self, field: FieldRef, geometry: Geometry, tf: TransferFunctionRef, scene: Scene,
+                 step: float,
                  label_field: LabelField | None) -> None:
         self.field, self.geometry, self.tf = field, geometry, tf
         self.step, self.label_field = step, label_field

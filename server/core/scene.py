@@ -177,7 +177,8 @@ class Scene:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}; got {self.mode!r}")
         if self.volume_model not in VOLUME_MODELS:
-            raise ValueError(f"volume_model must be one of {', '.join(VOLUME_MODELS)}; got {self.volume_model!r}")
+            raise ValueError(f"volume_model must be one of {', '.join(VOLUME_MODELS)}; got "
+                             f"{self.volume_model!r}")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}")
         if self.shadow_method not in SHADOW_METHODS:

@@ -333,7 +333,8 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         "u_specular": shading.specular if shading else 0.0,
         "u_shininess": shading.shininess if shading else 1.0,
         "u_iso_value": plan.iso_value,
-        "u_iso_margin": ISO_FILTER_MARGIN_8BIT * float(vmax - vmin) if np.dtype(dom.dtype).itemsize == 1 else 0.0,
+        "u_iso_margin": (ISO_FILTER_MARGIN_8BIT * float(vmax - vmin)
+                         if np.dtype(dom.dtype).itemsize == 1 else 0.0),
         "u_iso_color": plan.iso_color,
     }
     if plan.preint_pieces is not None:
@@ -380,7 +381,8 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
     shadow rays)."""
     vol = textures.get(volume)
     defines = plan_variant(plan)
-    units: dict[int, Any] = {VOLUME_UNIT: vol.texture, TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
+    units: dict[int, Any] = {VOLUME_UNIT: vol.texture,
+                             TF_UNIT: table_texture(plan.tf_key, plan.tf_table.rgba)}
     twin = corners_variant(defines, volume.data.dtype.itemsize)
     if twin is not None and (corners := textures.corners(volume)) is not None:
         defines = twin  # a cell's 8 samples in 2 fetches

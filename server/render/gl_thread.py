@@ -199,7 +199,8 @@ class GLThread:
             self._queue.put_nowait((fn, fut))
         except queue.Full:
             raise RendererBusy(
-                f"the renderer is busy ({self._queue.maxsize} renders waiting); retry shortly", retry_after_s=1
+                f"the renderer is busy ({self._queue.maxsize} renders waiting); retry shortly",
+                retry_after_s=1
             ) from None
         return fut
 

@@ -118,7 +118,8 @@ def _box_any(s: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def brick_reach(volume_dims: tuple[int, int, int], bricks: tuple[int, int, int], brick: int,
-                to_label: np.ndarray, sets: LabelSets) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                to_label: np.ndarray,
+                sets: LabelSets) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per rendered brick (flat, z-major; bricks = (bx, by, bz)): the label blocks its points can read,
     as an inclusive box (lo, hi) of (x, y, z) block indices, whether it reads any label sample at all,
     and whether a point of it can lie outside the label box."""
@@ -178,7 +179,8 @@ def _reaches_outside(volume_dims, to_label: np.ndarray, label_dims) -> bool:
     return bool(np.any((q < -edge) | (q > np.asarray(label_dims, dtype=np.float64) - 1.0 + edge)))
 
 
-def unmasked_box(sets: LabelSets, data: np.ndarray, volume_dims, listed: tuple[float, ...], opacity: np.ndarray,
+def unmasked_box(sets: LabelSets, data: np.ndarray, volume_dims, listed: tuple[float, ...],
+                 opacity: np.ndarray,
                  to_label: np.ndarray):
     """The rendered volume's index-space box (lo, hi), each (x, y, z), holding every point whose label is
     not a mask (lo > hi: none), or None when that is not smaller than the volume (label 0 unmasked and

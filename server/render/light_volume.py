@@ -53,7 +53,8 @@ class LightVolumes:
         return key in self._lru
 
     def release_volumes(self, volume_ids: set[str]) -> None:
-        """Drop the light volumes built from these (deleted) volumes at once, not when the LRU gets to them."""
+        """Drop the light volumes built from these (deleted) volumes at once, not when the
+        LRU gets to them."""
         for key in [k for k in self._lru if self._owners.get(k) in volume_ids]:
             self._lru.pop(key).release()
 

@@ -443,7 +443,8 @@ def _color_at(color, opacity, value: float) -> tuple[float, float, float]:
 def build_plan(scene: Scene, volume: Volume, settings: Settings,
                label_volume: Volume | None = None) -> RenderPlan:
     """Everything the GL thread needs to draw this scene; raises InvalidRequest on limits. It builds the
-    TF (and label) tables and checks limits over the frame: call it off the event loop (RenderService.plan)."""
+    TF (and label) tables and checks limits over the frame: call it off the event loop
+    (RenderService.plan)."""
     given = scene.sample_distance is not None
     plain_d = default_sample_distance(volume, settings.max_samples_per_ray)
     d = float(scene.sample_distance) if given else plain_d

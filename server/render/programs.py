@@ -117,7 +117,8 @@ class ProgramCache:
         return self.ctx.version_code >= COMPUTE_VERSION
 
     def compile_all(self, variants: list[Defines] | None = None) -> float:
-        """Build these variants (default: the boot set, so a shader bug fails at boot); the seconds it took."""
+        """Build these variants (default: the boot set, so a shader bug fails at boot); the
+        seconds it took."""
         t = time.perf_counter()
         for d in boot_variants() if variants is None else variants:
             self.get(d)

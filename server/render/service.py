@@ -42,7 +42,8 @@ class RendererSnapshot:
 
     gpu_bytes: int = 0  # volume textures, brick grids, corner textures, TF tables, frame buffers
     resident_volumes: tuple[str, ...] = ()  # volume ids with a texture on the GPU (some frame), sorted
-    resident_frames: dict[str, tuple[int, ...]] = field(default_factory=dict)  # volume id -> frames on the GPU
+    # volume id -> frames on the GPU
+    resident_frames: dict[str, tuple[int, ...]] = field(default_factory=dict)
     programs: int = 0  # compiled shader variants
     march: str = "fragment"  # the ray march's stage on this host (Settings.march): fragment or compute
 
@@ -144,7 +145,8 @@ class RenderService:
         """The latest snapshot the GL thread published, with the thread's status and queue depth."""
         gl = self.gl
         status = gl.status
-        detail = None if status == "ok" else (gl.degraded if status == "degraded" else gl.error or "GL context not up")
+        detail = None if status == "ok" else (gl.degraded if status == "degraded"
+                                              else gl.error or "GL context not up")
         return RenderStats(status, detail, dict(gl.info), gl.restarts, gl.queue_depth, gl.drawing,
                            self._snapshot)
 
@@ -156,7 +158,8 @@ class RenderService:
         def job(_ctx) -> Any:
             renderer = self.gl.state
             if renderer is None:
-                raise RendererUnavailable(f"the renderer is not available: {self.gl.error or 'no GL context'}")
+                raise RendererUnavailable(
+                    f"the renderer is not available: {self.gl.error or 'no GL context'}")
             try:
                 return fn(renderer)
             finally:

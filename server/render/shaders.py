@@ -4,9 +4,9 @@ GLSL's `#line N S` takes a source-string NUMBER, not a file name, so the loader 
 includes (0 = the entry file) and rewrites compile logs back to `shaders/<file>:<line>`, for both Mesa's
 `0:12(5): error` and NVIDIA's `0(12) : error` forms. Mesa reports some errors (inside expressions) with
 source-string 0 whatever `#line` said, so the file number is ALSO carried in the line number: line L of
-file F is numbered F * LINE_BASE + L, and the log's line alone tells file and line. Specialisation #defines are inserted right after the
-entry file's `#version` line. No moderngl here: programs are built and cached in programs.py; which
-variants exist is server/render/binding.py's.
+file F is numbered F * LINE_BASE + L, and the log's line alone tells file and line. Specialisation #defines
+are inserted right after the entry file's `#version` line. No moderngl here: programs are built and cached in
+programs.py; which variants exist is server/render/binding.py's.
 """
 
 from __future__ import annotations

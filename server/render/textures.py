@@ -206,7 +206,8 @@ class TextureCache:
 
     def make_room(self, nbytes: int, why: str) -> bool:
         """Evict the least recently used volumes, never the most recent one (the volume being drawn), until
-        `nbytes` held elsewhere (the light volumes) fit the budget beside what is resident; whether they do."""
+        `nbytes` held elsewhere (the light volumes) fit the budget beside what is resident;
+        whether they do."""
         while len(self._textures) > 1 and self.bytes_used + nbytes > self.budget:
             self._evict_oldest(why)
         return self.bytes_used + nbytes <= self.budget

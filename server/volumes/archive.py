@@ -56,12 +56,13 @@ class ZipMembers:
             if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(info.compress_size, 1):
                 raise BadRequest(
                     f"the archive member {info.filename!r} claims a compression ratio of "
-                    f"{info.file_size / max(info.compress_size, 1):.0f}:1 (over {MAX_RATIO}:1); refused as a zip bomb"
+                    f"{info.file_size / max(info.compress_size, 1):.0f}:1 (over {MAX_RATIO}:1); refused as "
+                    "a zip bomb"
                 )
         if limit is not None and total > limit:
             raise VolumeTooLarge(
-                f"the archive unpacks to {total} bytes, over the limit of {limit} bytes for a volume of at most "
-                f"{max_bytes} bytes"
+                f"the archive unpacks to {total} bytes, over the limit of {limit} bytes for a volume of at "
+                f"most {max_bytes} bytes"
             )
         self.names = list(self._infos)
 

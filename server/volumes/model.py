@@ -67,7 +67,8 @@ def validate_geometry(spacing, origin, direction) -> Geometry:
         raise InvalidVolume(f"origin must be 3 finite numbers [x, y, z], got {np.asarray(origin).tolist()}")
     if d.shape != (3, 3) or not np.all(np.isfinite(d)):
         raise InvalidVolume(
-            f"direction must be a 3x3 matrix given as 3 rows of 3 finite numbers, got {np.asarray(direction).tolist()}"
+            "direction must be a 3x3 matrix given as 3 rows of 3 finite numbers, got "
+            f"{np.asarray(direction).tolist()}"
         )
     err = float(np.max(np.abs(d.T @ d - np.eye(3))))
     if err > ORTHONORMAL_TOL:
@@ -99,7 +100,8 @@ def normalize_array(data: np.ndarray, max_bytes: int | None = None) -> np.ndarra
             f"shape {data.shape}"
         )
     if data.ndim == 4 and data.shape[0] < 1:
-        raise InvalidVolume(f"a 4-D array (frames, nz, ny, nx) needs at least one frame; got shape {data.shape}")
+        raise InvalidVolume("a 4-D array (frames, nz, ny, nx) needs at least one frame; got shape "
+                            f"{data.shape}")
     if min(data.shape[-3:]) < 2:
         nz, ny, nx = data.shape[-3:]
         raise InvalidVolume(
@@ -118,13 +120,15 @@ def normalize_array(data: np.ndarray, max_bytes: int | None = None) -> np.ndarra
     nbytes = int(np.prod(data.shape)) * target.itemsize
     if max_bytes is not None and nbytes > max_bytes:
         raise VolumeTooLarge(
-            f"the volume needs {nbytes} bytes stored, over the limit of {max_bytes} bytes (VOXCAST_MAX_VOLUME_BYTES)"
+            f"the volume needs {nbytes} bytes stored, over the limit of {max_bytes} bytes "
+            "(VOXCAST_MAX_VOLUME_BYTES)"
         )
     out = np.ascontiguousarray(data, dtype=target)
     if target.kind == "f":
         bad = int(np.count_nonzero(~np.isfinite(out)))
         if bad:
-            raise InvalidVolume(f"the data holds {bad} non-finite samples (NaN or Inf); every sample must be finite")
+            raise InvalidVolume(f"the data holds {bad} non-finite samples (NaN or Inf); every sample must "
+                                "be finite")
     return out
 
 

@@ -1,11 +1,11 @@
 """Anatomical slices: axial, coronal and sagittal planes of the RAS world, whatever the volume's index order.
 
-The contract's `GET /volumes/{id}/reslice` (v2). The image covers the plane's cut through the world-axis-aligned
-bounding box of the volume's corner samples: on each in-plane world axis, with the box spanning [lo, hi],
-`floor((hi - lo) / pixel_size + 1e-6) + 1` pixel centres at `lo + n pixel_size`. Each pixel centre is a world
-point, reconstructed like a probe (trilinear or nearest, in the volume's own index space); points outside the
-volume's domain are black. So an object gives the same value at a world point whether it was stored axially,
-coronally, LPS or obliquely.
+The contract's `GET /volumes/{id}/reslice` (v2). The image covers the plane's cut through the
+world-axis-aligned bounding box of the volume's corner samples: on each in-plane world axis, with the box
+spanning [lo, hi], `floor((hi - lo) / pixel_size + 1e-6) + 1` pixel centres at `lo + n pixel_size`. Each
+pixel centre is a world point, reconstructed like a probe (trilinear or nearest, in the volume's own index
+space); points outside the volume's domain are black. So an object gives the same value at a world point
+whether it was stored axially, coronally, LPS or obliquely.
 
 Display orientation (radiological, the default): axial - image left = patient right (+x), top = anterior (+y);
 coronal - left = patient right, top = superior (+z); sagittal - left = anterior (+y), top = superior.
@@ -69,13 +69,15 @@ class ResliceGrid:
         """World points (n_rows * width, 3) of the pixel centres in `rows`, row-major."""
         r = np.arange(self.height)[rows].astype(np.float64)
         c = np.arange(self.width, dtype=np.float64)
-        corner, cs, rs = (np.asarray(v, dtype=np.float64) for v in (self.corner, self.column_step, self.row_step))
+        corner, cs, rs = (np.asarray(v, dtype=np.float64) for v in (self.corner, self.column_step,
+                                                                    self.row_step))
         return (corner + r[:, None, None] * rs + c[None, :, None] * cs).reshape(-1, 3)
 
 
 def reslice_grid(volume: Volume, plane: str, position: float | None, pixel_size: float | None,
                  convention: str = "radiological", max_pixels: int | None = None) -> ResliceGrid:
-    """The contract's grid for a plane of `volume`; InvalidRequest (422) naming the field when out of range."""
+    """The contract's grid for a plane of `volume`; InvalidRequest (422) naming the field
+    when out of range."""
     if plane not in PLANES:
         raise InvalidRequest(f"plane must be one of {', '.join(PLANES)}; got {plane!r}")
     if convention not in CONVENTIONS:
@@ -109,7 +111,8 @@ def reslice_grid(volume: Volume, plane: str, position: float | None, pixel_size:
     corner = np.zeros(3)
     corner[normal] = position
     col_step, row_step = np.zeros(3), np.zeros(3)
-    for axis, sign, count, step in ((col_axis, col_sign, width, col_step), (row_axis, row_sign, height, row_step)):
+    for axis, sign, count, step in ((col_axis, col_sign, width, col_step),
+                                    (row_axis, row_sign, height, row_step)):
         step[axis] = sign * pixel_size
         # the pixel centres are lo + n pixel_size, n = 0 .. count - 1; a falling axis starts at the last one
         corner[axis] = lo[axis] + (count - 1) * pixel_size if sign < 0 else lo[axis]
@@ -119,7 +122,8 @@ def reslice_grid(volume: Volume, plane: str, position: float | None, pixel_size:
 
 
 def reslice_values(volume: Volume, grid: ResliceGrid, interpolation: str = "linear") -> np.ndarray:
-    """The reconstructed values (height, width) float64 at the grid's pixel centres; NaN outside the domain."""
+    """The reconstructed values (height, width) float64 at the grid's pixel centres; NaN
+    outside the domain."""
     out = np.empty((grid.height, grid.width))
     rows_per_chunk = max(1, CHUNK_POINTS // grid.width)
     for r0 in range(0, grid.height, rows_per_chunk):

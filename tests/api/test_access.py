@@ -26,7 +26,8 @@ def test_token_guards_the_api_but_not_health(tmp_path):
         assert c.get("/metrics").status_code == 401
         ok = {"Authorization": "Bearer s3cret"}
         assert c.get("/volumes", headers=ok).json() == []
-        r = c.post("/volumes", files={"file": ("v.npy", npy_bytes(np.zeros((2, 2, 2), np.uint8)))}, headers=ok)
+        r = c.post("/volumes", files={"file": ("v.npy", npy_bytes(np.zeros((2, 2, 2), np.uint8)))},
+                   headers=ok)
         assert r.status_code == 201
 
 
@@ -68,7 +69,8 @@ def test_a_body_without_the_token_is_refused_before_it_is_read(tmp_path):
                           ("/volumes/0123456789abcdef/render", [(b"content-length", b"900000000"),
                                                                  (b"content-type", b"application/json")])):
         sent.clear()
-        scope = {"type": "http", "method": "POST", "path": path, "raw_path": path.encode(), "query_string": b"",
+        scope = {"type": "http", "method": "POST", "path": path, "raw_path": path.encode(),
+                 "query_string": b"",
                  "root_path": "", "scheme": "http", "server": ("testserver", 80), "headers": headers}
         asyncio.run(app(scope, receive, send))
         start = sent[0]

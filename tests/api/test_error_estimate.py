@@ -76,11 +76,14 @@ SPIKES = {"color": TF["color"], "opacity": [[230, 0], [240, 0.6], [250, 0], [470
     # thinner than a voxel that d = 1 misses as much as d = 2 (a half-step companion would see nothing)
     {"mode": "isosurface", "iso_value": 150.0, "sample_distance": 2.0, "shading": {}},
     {"mode": "isosurface", "iso_value": 150.0, "sample_distance": 0.5, "shading": {}},
-    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 2.0, "shading": {}, "width": 48, "height": 40,
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 2.0, "shading": {}, "width": 48,
+     "height": 40,
      "camera": {**CAM, "fov_deg": 8}},
-    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 1.0, "shading": {}, "width": 48, "height": 40,
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 1.0, "shading": {}, "width": 48,
+     "height": 40,
      "camera": {**CAM, "fov_deg": 8}},
-    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 0.5, "shading": {}, "width": 48, "height": 40,
+    {"mode": "isosurface", "iso_value": 970.0, "sample_distance": 0.5, "shading": {}, "width": 48,
+     "height": 40,
      "camera": {**CAM, "fov_deg": 8}},
 ])
 def test_the_estimate_is_within_a_factor_of_two_of_the_true_error(client, blob_id, extra):

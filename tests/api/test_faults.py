@@ -1,4 +1,5 @@
-"""Faults: a full disk, a crash mid-upload (kill -9), damaged files in the store. Nothing acknowledged is lost."""
+"""Faults: a full disk, a crash mid-upload (kill -9), damaged files in the store. Nothing
+acknowledged is lost."""
 
 from __future__ import annotations
 
@@ -158,7 +159,8 @@ def test_kill_9_during_renders_then_restart(tmp_path):
             pending = [pool.submit(httpx.post, url, json=scene, timeout=120) for _ in range(3)]
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:  # kill once one render runs and another waits behind it
-                if re.search(r"^voxcast_render_queue_depth [1-9]", httpx.get(svc.url + "/metrics").text, re.M):
+                if re.search(r"^voxcast_render_queue_depth [1-9]", httpx.get(svc.url + "/metrics").text,
+                             re.M):
                     break
                 time.sleep(0.02)
             os.kill(svc.proc.pid, signal.SIGKILL)

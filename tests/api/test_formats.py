@@ -135,7 +135,8 @@ def test_a_label_volume_uploads_in_every_format(client, tmp_path, filename, monk
     assert np.allclose(meta["origin"], ORIGIN, atol=1e-5) and np.allclose(meta["direction"], D, atol=1e-5)
     centre = ORIGIN + D @ ((np.array(VOL.shape[::-1]) - 1) / 2 * SPACING)
     scene = {"width": 16, "height": 16, "format": "npy", "mode": "mip",
-             "camera": {"position": (centre + [0, 0, 40]).tolist(), "target": centre.tolist(), "up": [0, 1, 0],
+             "camera": {"position": (centre + [0, 0, 40]).tolist(), "target": centre.tolist(),
+                        "up": [0, 1, 0],
                         "fov_deg": 40},
              "transfer_function": {"color": [[0, 0, 0, 0], [4, 1, 1, 1]], "opacity": [[0, 1], [4, 1]]}}
     drawn = []

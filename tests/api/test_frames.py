@@ -85,7 +85,8 @@ def test_4d_nifti_frames_and_interval(client, tmp_path):
     with open(tmp_path / "fmri.nii.gz", "rb") as f:
         meta = client.post("/volumes", files={"file": ("fmri.nii.gz", f)}).json()
     assert meta["frames"] == FRAMES and meta["frame_interval_s"] == pytest.approx(2.5)
-    r = client.post(f"/volumes/{meta['id']}/probe", json={"points": [[10, 0, 0]], "frame": 3, "interpolation": "nearest"})
+    r = client.post(f"/volumes/{meta['id']}/probe",
+                    json={"points": [[10, 0, 0]], "frame": 3, "interpolation": "nearest"})
     assert r.json()["values"] == [50.0 + 120]
 
 
@@ -96,7 +97,8 @@ def test_frames_persist_across_restart(settings):
     with TestClient(create_app(settings)) as c:
         meta = c.get(f"/volumes/{vid}").json()
         assert meta["frames"] == FRAMES and meta["range"] == [0.0, 170.0]
-        r = c.post(f"/volumes/{vid}/probe", json={"points": [[5, 4, 3]], "frame": 3, "interpolation": "nearest"})
+        r = c.post(f"/volumes/{vid}/probe",
+                   json={"points": [[5, 4, 3]], "frame": 3, "interpolation": "nearest"})
         assert r.json()["values"] == [170.0]
 
 
@@ -108,7 +110,8 @@ def test_render_draws_the_frame_asked_for(client):
     scene = {"width": 8, "height": 8, "format": "npy", "mode": "mip",
              "camera": {"position": [2.5, 2, 30], "target": [2.5, 2, 0], "up": [0, 1, 0],
                         "projection": "orthographic", "ortho_height": 8.0},
-             "transfer_function": {"color": [[0, 0, 0, 0], [170, 1, 1, 1]], "opacity": [[0, 1], [170, 1]]}}  # fmt: skip
+             "transfer_function": {"color": [[0, 0, 0, 0], [170, 1, 1, 1]],
+                                   "opacity": [[0, 1], [170, 1]]}}  # fmt: skip
     frames = []
     for f in (0, 2, 0, 3):  # back and forth: a cached frame must not answer for another
         r = client.post(f"/volumes/{vid}/render", json={**scene, "frame": f})
@@ -127,8 +130,10 @@ def test_render_draws_the_frame_asked_for(client):
 
 @pytest.mark.gl
 def test_metadata_says_which_frames_are_on_the_gpu(settings):
-    """gpu_resident / gpu_frames: what a client reads to say "uploading to the GPU" before a slow first frame."""
-    settings = settings.model_copy(update={"gpu_budget_bytes": 1300})  # 2 frames of 480 bytes and their brick grids
+    """gpu_resident / gpu_frames: what a client reads to say "uploading to the GPU" before a
+    slow first frame."""
+    # 2 frames of 480 bytes and their brick grids
+    settings = settings.model_copy(update={"gpu_budget_bytes": 1300})
     scene = {"width": 4, "height": 4, "format": "npy", "mode": "mip",
              "camera": {"position": [2.5, 2, 30], "target": [2.5, 2, 0], "up": [0, 1, 0],
                         "projection": "orthographic", "ortho_height": 8.0},

@@ -114,10 +114,12 @@ def test_a_layered_seg_nrrd_without_index_lists_every_layer_and_becomes_their_un
     ]
     ijk = np.array([[0, 0, 0], [1, 1, 0], [3, 2, 1], [2, 0, 1], [2, 2, 0]], float)
     world = np.array(meta["origin"]) + (ijk * [0.5, 0.5, 2.0]) @ np.array(meta["direction"]).T
-    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": world.tolist(), "interpolation": "nearest"})
+    got = client.post(f"/volumes/{meta['id']}/probe",
+                      json={"points": world.tolist(), "interpolation": "nearest"})
     assert got.json()["values"] == [1.0, 2.0, 3.0, 4.0, 0.0]  # each layer's voxels, relabelled, in one volume
     # and a scene draws segments of both layers at once
-    scene = {"width": 8, "height": 8, "format": "npy", "camera": {"position": [0, 0, 100], "target": [0, 0, 0],
+    scene = {"width": 8, "height": 8, "format": "npy",
+             "camera": {"position": [0, 0, 100], "target": [0, 0, 0],
              "up": [0, 1, 0]}, "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0]]},
              "labels": {"volume_id": meta["id"], "segments": [{"label": 1, "color": [1, 0, 0], "opacity": 1},
                                                              {"label": 3, "color": [0, 1, 0], "opacity": 1}]}}
@@ -181,7 +183,8 @@ def test_a_segmentation_is_drawn_and_a_hidden_segment_disappears(client):
     lab[:, :, :4] = 3  # the left half (x < 3.5) is segment 3
     lid = upload_array(client, lab, is_labels="true").json()["id"]
     scene = {"width": 16, "height": 16, "format": "npy",
-             "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20},
+             "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0],
+                        "fov_deg": 20},
              "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.2]]}}
 
     def frame(opacity):

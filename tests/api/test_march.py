@@ -24,14 +24,16 @@ TF = {"color": [[0, 0.1, 0.4, 0.9], [255, 1, 0.8, 0.3]], "opacity": [[0, 0], [60
 BODIES = [
     {"shading": {}},
     {"mode": "mip"},
-    {"mode": "isosurface", "iso_value": 120, "shading": {}, "light": {"direction": [0, 1, -1], "shadows": True}},
+    {"mode": "isosurface", "iso_value": 120, "shading": {},
+     "light": {"direction": [0, 1, -1], "shadows": True}},
     {"quality": "interactive", "resolution_scale": 0.5, "samples_per_pixel": 2},
 ]
 
 
 def data() -> np.ndarray:
     k, j, i = np.mgrid[0:16, 0:16, 0:16]
-    return np.clip(255 * np.exp(-((i - 7.5) ** 2 + (j - 7) ** 2 + (k - 8) ** 2) / 30), 0, 255).astype(np.uint8)
+    return np.clip(255 * np.exp(-((i - 7.5) ** 2 + (j - 7) ** 2 + (k - 8) ** 2) / 30), 0,
+                   255).astype(np.uint8)
 
 
 def frames(client) -> list[tuple[np.ndarray, str]]:
@@ -57,7 +59,8 @@ def test_a_service_started_with_compute_marches_with_compute_shaders(tmp_path, m
         assert health["status"] == "ok" and health["march"] == "compute"
         gl = compute.app.state.render.gl
         # the boot set compiled at start-up, as compute shaders (the rest follows between renders)
-        assert gl.call(lambda ctx: (gl.state.march, all(d in gl.state.programs for d in boot_variants()))) == (
+        assert gl.call(lambda ctx: (gl.state.march,
+                                    all(d in gl.state.programs for d in boot_variants()))) == (
             "compute", True)
         got = frames(compute)
     for (want, want_name), (image, name) in zip(expected, got):

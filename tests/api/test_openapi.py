@@ -1,4 +1,5 @@
-"""The OpenAPI document and its browsable pages: offline (no CDN), every field described, every error listed."""
+"""The OpenAPI document and its browsable pages: offline (no CDN), every field described,
+every error listed."""
 
 from __future__ import annotations
 
@@ -111,5 +112,6 @@ def test_every_field_and_parameter_is_described(doc):
 
 def test_a_body_that_is_not_utf8_is_invalid_json_422(client):
     vid = upload_array(client, np.zeros((2, 2, 2), np.uint8)).json()["id"]
-    r = client.post(f"/volumes/{vid}/probe", content=b"\xff\xfe$B\x11N", headers={"content-type": "application/json"})
+    r = client.post(f"/volumes/{vid}/probe", content=b"\xff\xfe$B\x11N",
+                    headers={"content-type": "application/json"})
     assert r.status_code == 422 and "not valid JSON" in r.json()["detail"]

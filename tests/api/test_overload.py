@@ -36,7 +36,8 @@ def busy_service(tmp_path_factory):
 
 def _renders_done(svc) -> float:
     text = httpx.get(svc.url + "/metrics").text
-    return sum(float(line.split()[-1]) for line in text.splitlines() if line.startswith("voxcast_renders_total{"))
+    return sum(float(line.split()[-1]) for line in text.splitlines()
+               if line.startswith("voxcast_renders_total{"))
 
 
 def test_overload_answers_503_with_retry_after(busy_service):

@@ -94,7 +94,8 @@ def test_error_target_reports_the_smallest_and_largest_step(client):
 
 
 def test_the_variant_that_ran_is_named_in_a_header(client, constant_id):
-    assert post(client, constant_id).headers["x-render-variant"] == "composite/emission_absorption/linear/corners"
+    variant = post(client, constant_id).headers["x-render-variant"]
+    assert variant == "composite/emission_absorption/linear/corners"
     shaded = post(client, constant_id, shading={}, interpolation="nearest")
     assert shaded.headers["x-render-variant"] == "composite/emission_absorption/nearest/shaded/corners"
     assert post(client, constant_id, mode="mip").headers["x-render-variant"] == "mip/linear"
@@ -316,10 +317,12 @@ def test_a_shader_bug_fails_the_boot(tmp_path, monkeypatch):
 def test_a_cropped_render_draws_the_clip_variant_and_removes_what_is_outside(client):
     vid = upload_array(client, np.full((8, 8, 8), 200, np.uint8)).json()["id"]
     base = {"width": 16, "height": 16, "format": "npy",
-            "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0], "fov_deg": 20},
+            "camera": {"position": [3.5, 3.5, -30], "target": [3.5, 3.5, 3.5], "up": [0, 1, 0],
+                       "fov_deg": 20},
             "transfer_function": {"color": [[0, 1, 1, 1]], "opacity": [[0, 0.5]]}}
     whole = client.post(f"/volumes/{vid}/render", json=base)
-    cropped = client.post(f"/volumes/{vid}/render", json={**base, "crop": {"min": [0, 0, 0], "max": [3, 7, 7]}})
+    cropped = client.post(f"/volumes/{vid}/render",
+                          json={**base, "crop": {"min": [0, 0, 0], "max": [3, 7, 7]}})
     assert cropped.status_code == 200, cropped.text
     assert "clip" in cropped.headers["x-render-variant"] and "clip" not in whole.headers["x-render-variant"]
     a_whole = np.load(io.BytesIO(whole.content))[..., 3]

@@ -85,7 +85,8 @@ def gl_thread_only(monkeypatch):
         real = getattr(cls, name)
 
         def checked(self, real=real, name=name):
-            assert threading.current_thread().name == "voxcast-gl", f"{name} read on {threading.current_thread().name}"
+            assert threading.current_thread().name == "voxcast-gl", (
+                f"{name} read on {threading.current_thread().name}")
             return real.fget(self)
 
         monkeypatch.setattr(cls, name, property(checked))
@@ -94,7 +95,8 @@ def gl_thread_only(monkeypatch):
 def test_metrics_hammered_while_renders_evict_and_add_textures(client, monkeypatch):
     gl_thread_only(monkeypatch)
     rng = np.random.default_rng(1)
-    ids = [upload_array(client, rng.integers(0, 255, (N, N, N), dtype=np.uint8)).json()["id"] for _ in range(3)]
+    ids = [upload_array(client, rng.integers(0, 255, (N, N, N), dtype=np.uint8)).json()["id"]
+           for _ in range(3)]
     errors: list = []
     done = threading.Event()
 
@@ -148,7 +150,8 @@ def test_a_slow_plan_does_not_delay_healthz(client, monkeypatch):
 
     monkeypatch.setattr(service_module, "build_plan", slow_plan)
     result: list = []
-    render = threading.Thread(target=lambda: result.append(client.post(f"/volumes/{vid}/render", json=body())))
+    render = threading.Thread(target=lambda: result.append(client.post(f"/volumes/{vid}/render",
+                                                                       json=body())))
     render.start()
     try:
         assert started.wait(10)

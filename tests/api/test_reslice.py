@@ -184,7 +184,8 @@ def test_grid_and_corner_closed_form(client):
 
 def test_outside_the_domain_is_black_and_never_tinted(client):
     s = _oblique()
-    vid = upload_array(client, s["arr"], spacing=s["spacing"], origin=s["origin"], direction=s["direction"]).json()["id"]
+    vid = upload_array(client, s["arr"], spacing=s["spacing"], origin=s["origin"],
+                       direction=s["direction"]).json()["id"]
     r = client.get(f"/volumes/{vid}/reslice", params={"plane": "axial", "threshold": 0.0})
     img = np.asarray(Image.open(io.BytesIO(r.content)))
     assert img.ndim == 3

@@ -46,7 +46,8 @@ UPLOADS = {
     "My Scan.tif": (tiff_bytes, {}),
     "My Scan.raw": (lambda: VOL.astype("<i2").tobytes(), {"dims": "[6, 5, 4]", "dtype": "int16"}),
     "My Series.zip": (lambda: zip_bytes(dicom_series(VOL.astype(np.uint16))), {}),
-    "My Slices.zip": (lambda: zip_bytes({f"s{k}.png": png_bytes(VOL[k].astype(np.uint8)) for k in range(4)}), {}),
+    "My Slices.zip": (lambda: zip_bytes({f"s{k}.png": png_bytes(VOL[k].astype(np.uint8)) for k in range(4)}),
+                      {}),
     "My Header.zip": (lambda: zip_bytes({"h.mhd": MHD.format("h.raw").encode(),
                                          "h.raw": VOL.astype("<i2").tobytes()}), {}),
     "My Scan.dcm": (lambda: next(iter(dicom_series(VOL.astype(np.uint16)).values())), {}),
@@ -98,7 +99,8 @@ def test_lone_metaimage_header_advice_works(client):
     for lone in ("scan.mhd", "scan.mha"):
         r = client.post("/volumes", files={"file": (lone, header)})
         assert r.status_code == 400
-        assert "together" in r.json()["detail"] and ".zip" in r.json()["detail"] and "scan.raw" in r.json()["detail"]
+        detail = r.json()["detail"]
+        assert "together" in detail and ".zip" in detail and "scan.raw" in detail
         # as it says: one .zip holding both (an ITK .mha header may name a data file too)
         r = client.post("/volumes", files={"file": ("scan.zip", zip_bytes({lone: header, "scan.raw": data}))})
         assert r.status_code == 201, r.text
@@ -117,7 +119,9 @@ def test_lone_metaimage_header_advice_works(client):
 
 
 def test_detached_nrrd_as_two_file_parts(client):
-    head = b"NRRD0004\ntype: short\ndimension: 3\nsizes: 6 5 4\nendian: little\nencoding: raw\ndata file: v.raw\n"
-    r = client.post("/volumes", files=[("file", ("v.nhdr", head)), ("file", ("v.raw", VOL.astype("<i2").tobytes()))])
+    head = (b"NRRD0004\ntype: short\ndimension: 3\nsizes: 6 5 4\nendian: little\nencoding: raw\n"
+            b"data file: v.raw\n")
+    r = client.post("/volumes",
+                    files=[("file", ("v.nhdr", head)), ("file", ("v.raw", VOL.astype("<i2").tobytes()))])
     assert r.status_code == 201, r.text
     assert r.json()["range"] == [float(VOL.min()), float(VOL.max())]

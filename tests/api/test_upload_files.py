@@ -38,7 +38,8 @@ def slice_png(client, vid: str) -> np.ndarray:
 def test_a_folder_of_dicom_files_is_one_series(client):
     vol = asymmetric_volume((5, 6, 7), np.int16)
     files = dicom_series(vol, orientation=ORIENTATION, dz=1.5)
-    parts = scanner_names(files) + [("README.txt", b"exported by a PACS"), ("Thumbs.db", b"\x00\x01junk" * 40)]
+    parts = scanner_names(files) + [("README.txt", b"exported by a PACS"),
+                                    ("Thumbs.db", b"\x00\x01junk" * 40)]
     r = post_files(client, parts)
     assert r.status_code == 201, r.text
     meta = r.json()
@@ -139,8 +140,10 @@ def test_a_dynamic_dicom_folder_is_4d(client):
     r = post_files(client, parts[::-1])
     assert r.status_code == 201, r.text
     meta = r.json()
-    assert meta["frames"] == 2 and meta["frame_interval_s"] == pytest.approx(1.5) and meta["dims"] == [5, 4, 3]
+    assert meta["frames"] == 2 and meta["frame_interval_s"] == pytest.approx(1.5)
+    assert meta["dims"] == [5, 4, 3]
     # sample (i, j, k) = (4, 3, 2) of frame 1: LPS (10 + 4 * 0.6, -20 + 3 * 0.8, 30 + 2 * 2) -> RAS
     point = [-(10 + 4 * 0.6), -(-20 + 3 * 0.8), 30 + 2 * 2.0]
-    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": [point], "frame": 1, "interpolation": "nearest"})
+    got = client.post(f"/volumes/{meta['id']}/probe",
+                      json={"points": [point], "frame": 1, "interpolation": "nearest"})
     assert got.json()["values"] == [float(vols[1][2, 3, 4])]

@@ -69,7 +69,8 @@ def test_missing_file_field(client):
     assert r.status_code == 422 and "file" in r.json()["detail"]
 
 
-@pytest.mark.parametrize("payload", [b"", b"\x93NUMPY\x01\x00garbage", npy_bytes(np.zeros((8, 8, 8), np.uint8))[:200]])
+@pytest.mark.parametrize("payload",
+                         [b"", b"\x93NUMPY\x01\x00garbage", npy_bytes(np.zeros((8, 8, 8), np.uint8))[:200]])
 def test_damaged_npy_is_400(client, payload):
     r = client.post("/volumes", files={"file": ("v.npy", payload)})
     assert r.status_code == 400, r.text

@@ -35,7 +35,8 @@ def test_stored_dtypes_round_trip(client, dtype):
     # nearest-sample probes read the stored values back exactly
     ijk = np.array([[0, 0, 0], [4, 3, 2], [2, 1, 1]])
     world = np.array([1, -2, 3]) + ijk * np.array([0.5, 2, 3])
-    got = client.post(f"/volumes/{meta['id']}/probe", json={"points": world.tolist(), "interpolation": "nearest"})
+    got = client.post(f"/volumes/{meta['id']}/probe",
+                      json={"points": world.tolist(), "interpolation": "nearest"})
     assert got.json()["values"] == [float(arr[k, j, i]) for i, j, k in ijk]
 
 
@@ -115,7 +116,8 @@ def test_slice_window_level(client):
     arr = np.zeros((3, 4, 5), dtype=np.int16)
     arr[1] = np.arange(5, dtype=np.int16)[None, :] * 100  # along i: 0, 100, ..., 400
     meta = upload_array(client, arr).json()
-    r = client.get(f"/volumes/{meta['id']}/slice", params={"axis": "k", "index": 1, "window": 200, "level": 200})
+    r = client.get(f"/volumes/{meta['id']}/slice",
+                   params={"axis": "k", "index": 1, "window": 200, "level": 200})
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     img = np.asarray(Image.open(io.BytesIO(r.content)))
     assert img.shape == (4, 5)  # rows along j, columns along i

@@ -17,7 +17,8 @@ def wait_still(page, after: int = -1) -> int:
     """Wait for a still (full-quality) frame newer than version `after`; returns its version."""
     page.wait_for_function(
         """(after) => { const f = document.querySelector('[data-testid=frame]');
-             return f.dataset.quality === 'still' && Number(f.dataset.version) > after && f.complete && f.naturalWidth > 0; }""",
+             return f.dataset.quality === 'still' && Number(f.dataset.version) > after
+               && f.complete && f.naturalWidth > 0; }""",
         arg=after,
         timeout=STILL_TIMEOUT_MS,
     )
@@ -85,7 +86,8 @@ def wait_current_still(page) -> int:
     """Wait for the still frame of the page's CURRENT state (every change so far); returns its version."""
     page.wait_for_function(
         """() => { const f = document.querySelector('[data-testid=frame]');
-             return f.dataset.quality === 'still' && Number(f.dataset.version) === window.voxcast.viewer.version
+             return f.dataset.quality === 'still'
+               && Number(f.dataset.version) === window.voxcast.viewer.version
                && f.complete && f.naturalWidth > 0; }""",
         timeout=STILL_TIMEOUT_MS,
     )

@@ -19,7 +19,8 @@ pytestmark = pytest.mark.browser
 
 def set_range(page, testid: str, value: float) -> None:
     page.eval_on_selector(f"[data-testid={testid}]",
-                          "(el, v) => { el.value = String(v); el.dispatchEvent(new Event('input', {bubbles: true})); }",
+                          "(el, v) => { el.value = String(v); el.dispatchEvent(new Event('input', {bubbles: "
+                          "true})); }",
                           value)
 
 
@@ -104,7 +105,8 @@ def test_up_to_six_clip_planes_from_every_slice_view(page):
         v = wait_still(page, v)
     planes = log.bodies[-1]["clip_planes"]
     assert len(planes) == 6
-    assert sorted(tuple(abs(c) for c in p["normal"]) for p in planes) == sorted([(0, 0, 1), (0, 1, 0), (1, 0, 0)] * 2)
+    assert (sorted(tuple(abs(c) for c in p["normal"]) for p in planes)
+            == sorted([(0, 0, 1), (0, 1, 0), (1, 0, 0)] * 2))
     for name in ("axial", "coronal", "sagittal"):  # a seventh cannot be added
         assert page.is_disabled(f"[data-testid=clip-add-{name}]")
     page.click("[data-testid=clip-list] [data-act=remove]")
@@ -132,7 +134,8 @@ def test_segments_panel_colours_and_hides_a_segment(page, service):
         seg = log.bodies[-1]["labels"]["segments"]
         assert [s["label"] for s in seg] == [7] and seg[0]["opacity"] > 0
         page.eval_on_selector("[data-testid=segment-7-color]",
-                              "el => { el.value = '#ff0000'; el.dispatchEvent(new Event('input', {bubbles: true})); }")
+                              "el => { el.value = '#ff0000'; el.dispatchEvent(new Event('input', {bubbles: "
+                              "true})); }")
         set_range(page, "segment-7-opacity", 0.9)
         v = wait_still(page, v)
         img = frame_image(page)
@@ -142,7 +145,8 @@ def test_segments_panel_colours_and_hides_a_segment(page, service):
         # its label in the pick read-out
         box = page.locator("#viewport").bounding_box()
         page.mouse.click(box["x"] + 0.56 * box["width"], box["y"] + box["height"] / 2)
-        page.wait_for_function("() => document.querySelector('[data-testid=pick-readout]').textContent.includes('mm')")
+        page.wait_for_function("() => "
+                               "document.querySelector('[data-testid=pick-readout]').textContent.includes('mm')")
         assert "label 7" in page.inner_text("[data-testid=pick-readout]")
         page.uncheck("[data-testid=segment-7-visible]")
         v = wait_still(page, v)
@@ -177,7 +181,8 @@ def test_click_picks_a_point_and_moves_the_slices(page):
     page.on("request", lambda q: q.url.endswith("/pick") and picks.append(q.post_data_json))
     box = page.locator("#viewport").bounding_box()
     page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-    page.wait_for_function("() => document.querySelector('[data-testid=pick-readout]').textContent.includes('mm')")
+    page.wait_for_function("() => "
+                           "document.querySelector('[data-testid=pick-readout]').textContent.includes('mm')")
     text = page.inner_text("[data-testid=pick-readout]")
     assert "value" in text
     (body,) = picks
@@ -185,7 +190,8 @@ def test_click_picks_a_point_and_moves_the_slices(page):
     assert body["scene"]["width"] / 2 - 1 <= col <= body["scene"]["width"] / 2 + 1
     assert body["scene"]["height"] / 2 - 1 <= row <= body["scene"]["height"] / 2 + 1
     page.wait_for_function(
-        "(b) => { const w = window.voxcast.slices.world(); return w.x !== b[0] || w.y !== b[1] || w.z !== b[2]; }",
+        "(b) => { const w = window.voxcast.slices.world(); return w.x !== b[0] || w.y !== b[1] || w.z !== "
+        "b[2]; }",
         arg=before)
     after = page.evaluate("(() => { const w = window.voxcast.slices.world(); return [w.x, w.y, w.z]; })()")
     world = [float(v) for v in text.split(" mm")[0].split(",")]

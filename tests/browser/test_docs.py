@@ -49,6 +49,7 @@ def test_redoc_renders_offline(offline_page, service):
     pg.goto(service.url + "/redoc")
     pg.wait_for_selector("h1", timeout=30_000)
     assert "voxcast" in pg.inner_text("h1")
-    pg.get_by_text("An anatomical (axial, coronal, sagittal) slice").first.wait_for(state="attached", timeout=30_000)
+    pg.get_by_text("An anatomical (axial, coronal, sagittal) slice").first.wait_for(state="attached",
+                                                                                    timeout=30_000)
     # ReDoc's script asks for its own "powered by" logo image from its CDN; refused, the page is whole
     assert all(u.startswith("https://cdn.redoc.ly/redoc/logo") for u in pg.outside), pg.outside

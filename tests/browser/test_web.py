@@ -118,7 +118,8 @@ def test_a_still_in_flight_is_aborted_when_interaction_resumes(page):
     page.mouse.move(cx, cy)
     page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
     page.wait_for_function(
-        "() => document.querySelector('#viewport').dataset.busy && window.voxcast.viewer.scheduler.current?.quality === 'still'"
+        "() => document.querySelector('#viewport').dataset.busy && "
+        "window.voxcast.viewer.scheduler.current?.quality === 'still'"
     )
     drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
     wait_still(page, v0)
@@ -146,7 +147,8 @@ def test_tf_editor_add_delete_colour_and_presets(page):
     assert stops.count() == s0 + 1
     # A click on a stop arms the colour picker for it; picking a colour changes that stop.
     page.evaluate("""() => { const t = window.voxcast.tf; t.pickColour(1);
-                      const p = document.getElementById('tf-picker'); p.value = '#00ff00'; p.dispatchEvent(new Event('input')); }""")
+                      const p = document.getElementById('tf-picker'); p.value = '#00ff00';
+                      p.dispatchEvent(new Event('input')); }""")
     assert page.evaluate("window.voxcast.tf.getTF().color[1]")[1:] == [0, 1, 0]
     wait_still(page, v0)
     page.select_option("#preset", "mip.json")
@@ -252,7 +254,8 @@ def test_moving_a_slice_and_window_level(page):
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
 def test_overlay_projection_agrees_with_the_renderer(page, service, projection):
-    """The slice outlines are drawn with geometry.js; the box they project must be the box the service renders."""
+    """The slice outlines are drawn with geometry.js; the box they project must be the box the
+    service renders."""
     arr = np.full((10, 20, 30), 200, np.uint8)
     c, s = np.cos(0.4), np.sin(0.4)
     direction = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
@@ -289,7 +292,8 @@ def test_overlay_projection_agrees_with_the_renderer(page, service, projection):
         )
         u = [p["u"] for p in pts]
         v = [p["v"] for p in pts]
-        # Pixel edges of the rendered silhouette vs the projected corners, within a pixel (clipped to the frame).
+        # Pixel edges of the rendered silhouette vs the projected corners, within a pixel
+        # (clipped to the frame).
         assert cols.min() == pytest.approx(max(0, min(u)), abs=1.0)
         assert cols.max() + 1 == pytest.approx(min(w, max(u)), abs=1.0)
         assert rows.min() == pytest.approx(max(0, min(v)), abs=1.0)
@@ -308,7 +312,8 @@ def test_upload_lists_the_new_volume(page):
     )
     page.wait_for_function(
         """() => { const s = document.querySelector('[data-testid=volume-select]');
-             return s.selectedOptions.length && s.selectedOptions[0].textContent.includes('tiny-sphere.npy'); }""",
+             return s.selectedOptions.length
+               && s.selectedOptions[0].textContent.includes('tiny-sphere.npy'); }""",
         timeout=30_000,
     )
     assert page.locator("[data-testid=volume-select] option").count() == listed + 1
@@ -323,7 +328,8 @@ def test_refused_upload_shows_the_service_detail(page, service):
     expected = httpx.post(service.url + "/volumes", files={"file": ("broken.npy", bad)}).json()["detail"]
     # Dropped on the drop zone this time (the file input path is covered above).
     drop = page.evaluate_handle(
-        """(text) => { const dt = new DataTransfer(); dt.items.add(new File([text], 'broken.npy')); return dt; }""",
+        """(text) => { const dt = new DataTransfer();
+             dt.items.add(new File([text], 'broken.npy')); return dt; }""",
         bad.decode(),
     )
     page.dispatch_event("#dropzone", "drop", {"dataTransfer": drop})
@@ -389,7 +395,8 @@ def test_page_tf_evaluation_matches_the_renderer_at_steps(page, service):
         fill = page.evaluate(
             """([color]) => { const t = window.voxcast.tf;
                  t.setTF({color, opacity: [[0, 0.5], [100, 0.5], [254, 0.5]], unit_distance: 1});
-                 return document.querySelectorAll('[data-testid=tf-editor] .tf-point')[1].getAttribute('fill'); }""",
+                 return document.querySelectorAll('[data-testid=tf-editor] .tf-point')[1]
+                   .getAttribute('fill'); }""",
             [color],
         )
         assert fill == "#00ff00"

@@ -392,7 +392,8 @@ def test_a_dicom_folder_uploads_as_one_series(page, service, tmp_path):
             # stayed home
             assert status.startswith("added CT_SERIES: 5 × 6 × 4") and status.endswith("from 4 files"), status
             page.wait_for_function(
-                "(ids) => window.voxcast.volume?.name === 'CT_SERIES' && !ids.includes(window.voxcast.volume.id)",
+                "(ids) => window.voxcast.volume?.name === 'CT_SERIES' && "
+                "!ids.includes(window.voxcast.volume.id)",
                 arg=[m["id"] for m in added],
             )
             added.append(page.evaluate("window.voxcast.volume"))

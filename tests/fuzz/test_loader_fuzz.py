@@ -33,7 +33,8 @@ def _nrrd_bytes(tmp_path) -> bytes:
     import nrrd
 
     path = tmp_path / "v.nrrd"
-    nrrd.write(str(path), np.arange(60, dtype=np.uint16).reshape(3, 4, 5), {"space": "left-posterior-superior",
+    nrrd.write(str(path), np.arange(60, dtype=np.uint16).reshape(3, 4, 5),
+               {"space": "left-posterior-superior",
                "space directions": np.eye(3), "space origin": [1.0, 2.0, 3.0], "encoding": "gzip"})
     return path.read_bytes()
 

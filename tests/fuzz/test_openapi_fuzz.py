@@ -29,11 +29,13 @@ CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance,
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
-    # renders are bounded to 256x256 here (a service may set lower limits) so the fuzzer stays quick on llvmpipe
+    # renders are bounded to 256x256 here (a service may set lower limits) so the fuzzer
+    # stays quick on llvmpipe
     env = {"VOXCAST_DEMO_VOLUME": "false", "VOXCAST_MAX_IMAGE_PIXELS": str(256 * 256)}
     svc = Service(tmp_path_factory.mktemp("fuzz") / "data", env=env).start()
     # one small real volume so that id-taking routes get exercised past the 404
-    r = httpx.post(svc.url + "/volumes", files={"file": ("seed.npy", npy_bytes(np.arange(64, dtype=np.uint8).reshape(4, 4, 4)))})
+    r = httpx.post(svc.url + "/volumes",
+                   files={"file": ("seed.npy", npy_bytes(np.arange(64, dtype=np.uint8).reshape(4, 4, 4)))})
     svc.seed_id = r.json()["id"]
     yield svc
     svc.stop()

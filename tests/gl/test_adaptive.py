@@ -22,8 +22,8 @@ def volumes():
 
 
 @pytest.mark.parametrize("name,fields,targets", CASES,
-                         ids=[f"{c[0]}-{c[1].get('mode', 'composite')}{'-shaded' if 'shading' in c[1] else ''}"
-                              for c in CASES])
+                         ids=[f"{c[0]}-{c[1].get('mode', 'composite')}"
+                              f"{'-shaded' if 'shading' in c[1] else ''}" for c in CASES])
 def test_the_frame_stays_under_its_error_target(gl, renderer, volumes, name, fields, targets):
     vol, cam = volumes[name]
     base = {"camera": cam, "width": SIZE, "height": SIZE, **fields}
@@ -53,8 +53,10 @@ def test_all_levels_zero_is_the_fixed_step_frame(gl, renderer, volumes):
 
 def test_coarser_levels_take_fewer_samples_and_change_the_frame_only_a_little(gl, renderer, volumes):
     vol, cam = volumes["blob"]
-    fixed = build_plan(scene(camera=cam, width=24, height=24, transfer_function=BLOB_TF), vol, renderer.settings)
-    adaptive = build_plan(scene(camera=cam, width=24, height=24, transfer_function=BLOB_TF, error_target=1e-3),
+    fixed = build_plan(scene(camera=cam, width=24, height=24, transfer_function=BLOB_TF), vol,
+                       renderer.settings)
+    adaptive = build_plan(scene(camera=cam, width=24, height=24, transfer_function=BLOB_TF,
+                                error_target=1e-3),
                           vol, renderer.settings)
     one = dataclasses.replace(adaptive, sample_distance=fixed.sample_distance,
                               step_levels=np.ones_like(adaptive.step_levels), step_key="one-levels")
@@ -70,7 +72,8 @@ REFINED = [("ct", {"transfer_function": CT_TF}), ("mri", {"transfer_function": M
            ("ct", {"transfer_function": MIP_TF, "mode": "mip"})]
 
 
-@pytest.mark.parametrize("name,fields", REFINED, ids=[f"{c[0]}-{c[1].get('mode', 'composite')}" for c in REFINED])
+@pytest.mark.parametrize("name,fields", REFINED,
+                         ids=[f"{c[0]}-{c[1].get('mode', 'composite')}" for c in REFINED])
 def test_refined_reduced_resolution_frames_stay_under_the_target(gl, renderer, volumes, name, fields):
     """error_target with fewer rays than pixels: the output-size pass marches where the coarse frame is
     not smooth (REFINE), so the target holds where the plain upscale is far over it."""
@@ -79,7 +82,8 @@ def test_refined_reduced_resolution_frames_stay_under_the_target(gl, renderer, v
     ref = render_reference(vol.data, vol.geometry, scene(**base), step=reference_step(vol, fields))
     for target in (1e-2, 3e-3):
         for scale in (0.5, 0.25):
-            plan = build_plan(scene(**base, error_target=target, resolution_scale=scale), vol, renderer.settings)
+            plan = build_plan(scene(**base, error_target=target, resolution_scale=scale), vol,
+                              renderer.settings)
             assert plan.refine_threshold is not None and plan.output_size == (SIZE, SIZE)
             frame = gl.call(lambda ctx, p=plan: renderer.draw(vol, p), timeout=300)
             assert frame.variant.endswith("/adaptive/refined") and frame.image.shape == (SIZE, SIZE, 4)
@@ -95,7 +99,8 @@ def test_the_refine_threshold_moves_between_the_upscale_and_the_full_frame(gl, r
     plan = build_plan(scene(camera=cam, width=SIZE, height=SIZE, transfer_function=CT_TF, error_target=3e-3,
                             resolution_scale=0.5), vol, renderer.settings)
     full = dataclasses.replace(plan, width=SIZE, height=SIZE, output_size=None, refine_threshold=None)
-    draws = {t: gl.call(lambda ctx, p=dataclasses.replace(plan, refine_threshold=t): renderer.draw(vol, p)).image
+    draws = {t: gl.call(lambda ctx, p=dataclasses.replace(plan, refine_threshold=t): renderer.draw(vol, p))
+                .image
              for t in (0.0, 1e9)}
     upscaled = gl.call(lambda ctx: renderer.draw(vol, dataclasses.replace(plan, refine_threshold=None))).image
     every = gl.call(lambda ctx: renderer.draw(vol, full)).image

@@ -93,7 +93,8 @@ def test_goal_is_voxcast_at_vtk_gpus_error_over_vtk_cpus_best_frame():
 
 def test_aggregate_takes_the_median_of_round_medians_and_their_spread():
     p = aggregate({"rmse": 1e-3, "rounds": [{"ms": 10.0, "ms_all": [9.0, 10.0, 12.0]},
-                                            {"ms": 14.0, "ms_all": [14.0]}, {"ms": 12.0, "ms_all": [11.0, 13.0]}]})
+                                            {"ms": 14.0, "ms_all": [14.0]},
+                                            {"ms": 12.0, "ms_all": [11.0, 13.0]}]})
     assert p["ms"] == 12.0 and p["ms_spread"] == pytest.approx(4.0 / 12.0) and p["ms_min"] == 9.0
 
 
@@ -103,7 +104,8 @@ def test_versus_previous_compares_the_same_curve_step_and_size():
                           {"d_voxels": 2.0, "rmse": 2e-3, "render_ms_min": 30.0}],
         "vtk_cpu": [{"d_voxels": 1.0, "rmse": 5e-3, "ms": 10.0}]}}
     previous = {"meta": {"size": 512}, "scenes": [{"scene": "ct_mip", "points": {
-        "voxcast_still": [{"d_voxels": 1.0, "rmse": 1e-3, "ms": 50.0}, {"d_voxels": 2.0, "rmse": 2e-3, "ms": 40.0}],
+        "voxcast_still": [{"d_voxels": 1.0, "rmse": 1e-3, "ms": 50.0},
+                          {"d_voxels": 2.0, "rmse": 2e-3, "ms": 40.0}],
         "vtk_cpu": [{"d_voxels": 1.0, "rmse": 5e-3, "ms": 1.0}]}}]}
     v = versus_previous(entry, previous)
     assert v["points"] == 2 and v["worst_point"] == (pytest.approx(1.2), "voxcast_still", 1.0)
@@ -143,7 +145,8 @@ def test_inner_loop_compares_against_the_shader_tree_it_is_given(tmp_path):
     points = [("ct_mip", 8.0), ("ct_composite", 2.0)]
     for tree, differs in ((same, False), (dimmer, True)):
         rows = measure(points, [16], repeats=2, ct_size=16, against=tree, reference=True)
-        assert [(r["scene"], r["voxels"], r["size"]) for r in rows] == [("ct_mip", 8.0, 16), ("ct_composite", 2.0, 16)]
+        assert [(r["scene"], r["voxels"], r["size"]) for r in rows] == [("ct_mip", 8.0, 16),
+                                                                        ("ct_composite", 2.0, 16)]
         for r in rows:
             assert (r["max_diff"] > 0.01) is differs, (tree, r)
             assert r["samples"] > 0 and r["this"]["samples_per_s"] > 0 and r["cpu_ratio"] > 0
@@ -172,7 +175,8 @@ def test_preint_convergence_twins_are_the_gl_integrators_in_float64():
     gl = GLBench()
     try:
         for pre in (False, True):
-            plan = build_plan(scene_of({**body, "sample_distance": 1.0, "preintegration": pre, "jitter": False,
+            plan = build_plan(scene_of({**body, "sample_distance": 1.0, "preintegration": pre,
+                                        "jitter": False,
                                         "format": "npy"}), vol, gl.settings)
             img = gl.frames(vol, dataclasses.replace(plan, termination=0.0), 0)[0].astype(np.float64)
             tw = twin(bv.data, bv.geometry, scene_of(body), 1.0, pre)

@@ -54,7 +54,8 @@ SCENES = [
     dict(mode="composite", shading={}, gradient_opacity=[[0, 0], [30, 1]],
          light={"direction": [1, -2, 0.5], "shadows": True}),
     dict(mode="composite", shading={}, transfer_function=SHARP,
-         light={"direction": [1, -2, 0.5], "shadows": True}, clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
+         light={"direction": [1, -2, 0.5], "shadows": True},
+         clip_planes=[{"point": [5, 5, 4], "normal": [1, 1, 0]}]),
     dict(mode="isosurface", iso_value=90.0, shading={}, light={"direction": [0, 0, -1], "shadows": True},
          crop={"min": [1, 1, 1], "max": [9, 8, 6]}),
     dict(mode="composite", error_target=1e-3),  # per-brick steps (ADAPTIVE)
@@ -70,7 +71,9 @@ def data(dtype) -> np.ndarray:
 
 @pytest.mark.parametrize("march", ["fragment", "compute"])
 @pytest.mark.parametrize("dtype", [np.uint8, np.float32])
-@pytest.mark.parametrize("kw", SCENES, ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items() if k != "transfer_function"))
+@pytest.mark.parametrize("kw", SCENES,
+                         ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items()
+                                                 if k != "transfer_function"))
 def test_every_uniform_and_sampler_the_program_reads_is_bound(gl, request, dtype, kw, march):
     renderer = request.getfixturevalue("renderer" if march == "fragment" else "compute_renderer")
     vol = volume(data(dtype))

@@ -1,4 +1,5 @@
-"""Frames centred on a corner of llvmpipe's tiles (server/render/centre.py) equal the plain frames, bit for bit.
+"""Frames centred on a corner of llvmpipe's tiles (server/render/centre.py) equal the plain
+frames, bit for bit.
 
 The ray caster draws the frame at an offset in a larger target and marches floor(gl_FragCoord) minus that
 offset, so every pixel's value comes from the same arithmetic on the same pixel; a wrong offset, row order,

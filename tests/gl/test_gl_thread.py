@@ -118,7 +118,8 @@ def test_a_render_does_not_hold_the_gil(renderer, gl):
     from server.render.plan import build_plan
     from server.volumes.model import Geometry, Volume
 
-    vol = Volume("gil-test", "noise", np.random.default_rng(0).random((48, 48, 48), dtype=np.float32), Geometry())
+    vol = Volume("gil-test", "noise", np.random.default_rng(0).random((48, 48, 48), dtype=np.float32),
+                 Geometry())
     scene = Scene.model_validate({
         "width": 256, "height": 256, "sample_distance": 0.02,
         "camera": {"position": [23.5, 150, 23.5], "target": [23.5, 23.5, 23.5], "up": [0, 0, 1]},

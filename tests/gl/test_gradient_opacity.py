@@ -14,7 +14,8 @@ from tests.gl.test_vs_reference import BG, CAM, TF, D, blob_volume, compare
 
 
 def rotated_linear_field():
-    """v = a . x (world) on a rotated anisotropic grid: trilinear reconstruction is exact and |grad v| = |a|."""
+    """v = a . x (world) on a rotated anisotropic grid: trilinear reconstruction is exact and
+    |grad v| = |a|."""
     c, s = math.cos(0.5), math.sin(0.5)
     direction = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
     vol = volume(

@@ -24,7 +24,8 @@ def test_interactive_frame_full_size_close_to_still_and_no_extra_memory(gl, rend
     assert plan_variant(same) == plan_variant(still_plan)
     inter = build_plan(scene(**base, quality="interactive"), vol, renderer.settings)
     assert (inter.width, inter.height, inter.output_size) == (26, 20, (51, 40))
-    assert plan_variant(inter) == plan_variant(still_plan) and inter.sample_distance == 2 * still_plan.sample_distance
+    assert plan_variant(inter) == plan_variant(still_plan)
+    assert inter.sample_distance == 2 * still_plan.sample_distance
 
     before = gl.call(lambda ctx: renderer.textures.bytes_used)
     still, _ = gl.call(lambda ctx: renderer.render(vol, still_plan))

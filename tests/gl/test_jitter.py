@@ -36,7 +36,8 @@ def low_passed(err: np.ndarray, k: int = 3) -> np.ndarray:
 
 def test_same_request_same_bytes(gl, renderer):
     vol = volume(shell())
-    sc = scene(width=24, height=20, camera=CAM, transfer_function=SHELL_TF, sample_distance=0.7, background=BG)
+    sc = scene(width=24, height=20, camera=CAM, transfer_function=SHELL_TF, sample_distance=0.7,
+               background=BG)
     a = render(gl, renderer, vol, sc)
     b = render(gl, renderer, vol, sc)
     assert np.array_equal(a, b)

@@ -100,7 +100,8 @@ def test_every_variant_builds_after_boot_between_renders(gl_settings):
     try:
         r = thread.state
         vol = volume(np.ones((9, 9, 9), np.float32))
-        sc = scene(width=8, height=8, camera={"position": [30, -20, 10], "target": [4, 4, 4], "up": [0, 0, 1]},
+        sc = scene(width=8, height=8,
+                   camera={"position": [30, -20, 10], "target": [4, 4, 4], "up": [0, 0, 1]},
                    transfer_function={"color": [[0, 1, 1, 1]], "opacity": [[0, 0.2]]},
                    clip_planes=[{"point": [4, 4, 4], "normal": [1, 0, 0]}])
         image, _ = thread.call(lambda ctx: r.render(vol, build_plan(sc, vol, gl_settings)), timeout=120)

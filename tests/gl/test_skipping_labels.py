@@ -93,7 +93,8 @@ def frames(gl, renderer, vol, labels, sc):
 
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("extra", [{}, {"shading": {}}, {"volume_model": "emission"},
-                                   {"interpolation": "nearest"}], ids=["plain", "shaded", "emission", "nearest"])
+                                   {"interpolation": "nearest"}],
+                         ids=["plain", "shaded", "emission", "nearest"])
 def test_segments_same_pixels_with_and_without_skipping(gl, renderer, case, extra):
     vol = volume(blobs(np.float32))
     lab = label_volume()
@@ -112,7 +113,8 @@ MASK_CASES = {  # label 0 masked: everything outside the balls, and outside the 
 
 
 @pytest.mark.parametrize("case", MASK_CASES)
-@pytest.mark.parametrize("mode", [{"mode": "mip"}, {"mode": "minip"}, {"mode": "isosurface", "iso_value": 20.0},
+@pytest.mark.parametrize("mode",
+                         [{"mode": "mip"}, {"mode": "minip"}, {"mode": "isosurface", "iso_value": 20.0},
                                   {"mode": "isosurface", "iso_value": 20.0, "shading": {}}],
                          ids=["mip", "minip", "iso", "iso-shaded"])
 def test_masked_bricks_skip_in_mip_minip_and_isosurface_with_the_same_pixels(gl, renderer, case, mode):
@@ -225,7 +227,8 @@ def test_chunks_no_mask_can_reach_skip_the_mask_test_with_the_same_pixels(gl, re
     if case == "all-but-1":
         assert (distance == 0).all()
         if sc.mode == "isosurface":
-            uniforms = gl.call(lambda ctx: bind(plan, vol, renderer.textures, renderer._table_texture).uniforms)
+            uniforms = gl.call(lambda ctx: bind(plan, vol, renderer.textures,
+                                                renderer._table_texture).uniforms)
             lo, hi = np.array(uniforms["u_visible_lo"]), np.array(uniforms["u_visible_hi"])
             assert np.all(hi - lo < 20.0), (lo, hi)  # the ball (radius 7) and a label cell's slack
     else:
@@ -258,7 +261,8 @@ def test_the_mask_grids_count_both_channels_in_the_gpu_bytes(gl, renderer):
         bricks = renderer.textures.bricks(vol)
         before, n = bricks.nbytes, math.prod(bricks.dims)
         shape = tuple(bricks.dims)[::-1]
-        bricks.masked_texture("test-mask", lambda: (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), None))
+        bricks.masked_texture("test-mask",
+                              lambda: (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), None))
         return bricks.nbytes - before, n
 
     added, n = gl.call(grow)

@@ -1,9 +1,10 @@
 """The GL renderer against the float64 reference renderer (server/core/reference.py), every mode.
 
 Scenes are small (about 24 x 20 pixels, 20^3 float32 voxels: R32F filters exactly on llvmpipe, see
-tests/gl/test_texture_filter.py) and the data vanish towards the box faces, so the silhouette of the box (where a
-float32 ray set-up may legitimately differ from float64) carries no signal. The reference integrates with a
-quarter of the GL sample distance d, so its own error (second order) is ~1/16 of the GL's.
+tests/gl/test_texture_filter.py) and the data vanish towards the box faces, so the silhouette
+of the box (where a float32 ray set-up may legitimately differ from float64) carries no signal. The
+reference integrates with a quarter of the GL sample distance d, so its own error (second order) is
+~1/16 of the GL's.
 
 Tolerances (max abs over RGB and alpha) and why:
 - composite, all volume models: 5e-4. Both schemes are second order; the GL trapezoid's error at d = 0.1
@@ -187,7 +188,8 @@ def test_both_integrators_converge_to_the_same_integral_and_the_default_takes_th
     that chord error does not cancel along the ray; the trapezoid's does: docs/accuracy.md,
     "Pre-integration on a smooth TF"), which is why `"preintegration": null` picks it there."""
     vol = blob_volume()
-    kw = {"width": 24, "height": 20, "camera": CAM, "transfer_function": TF, "background": BG, "jitter": False}
+    kw = {"width": 24, "height": 20, "camera": CAM, "transfer_function": TF, "background": BG,
+          "jitter": False}
     ref = render_reference(vol.data, vol.geometry, scene(**kw), step=0.8 / 64)
     errors, gaps = [], []
     for d in (1.6, 0.8, 0.4):  # 2, 1, 1/2 of the smallest spacing (finer, float32 rounding shows)

@@ -111,7 +111,8 @@ def test_a_distance_the_client_gives_is_never_changed(mode):
     vol, settings = _volume(), Settings(demo_volume=False)
     extra = {"iso_value": 500.0} if mode == "isosurface" else {}
     for kw in ({}, {"quality": "interactive"}, {"shading": None}):
-        plan = build_plan(_scene(mode=mode, sample_distance=0.37, error_target=1e-3, **extra, **kw), vol, settings)
+        plan = build_plan(_scene(mode=mode, sample_distance=0.37, error_target=1e-3, **extra, **kw), vol,
+                          settings)
         assert plan.sample_distance == plan.sample_distance_max == 0.37
         assert plan.step_levels is None
 

@@ -103,7 +103,8 @@ def test_the_project_is_pip_installed_as_setup_sh_installs_it():
     assert any(a.split()[-1] == "." and a.split()[-2] == "." for a in instructions("COPY")), "no COPY . ."
     # The dependency layer installs the lock, hashes checked; the project itself adds nothing unpinned.
     assert any("--require-hashes" in r and "-r requirements.lock" in r for r in runs), runs
-    assert any(re.search(r"pip install\b[^&]*--no-deps -e \.(\s|$)", r) for r in runs), "the -e . may pull deps"
+    assert any(re.search(r"pip install\b[^&]*--no-deps -e \.(\s|$)", r)
+               for r in runs), "the -e . may pull deps"
 
 
 def test_the_lock_pins_every_dependency_within_pyproject_ranges():
@@ -116,10 +117,12 @@ def test_the_lock_pins_every_dependency_within_pyproject_ranges():
     pins = {canonicalize_name(m.group(1)): m.group(2)
             for m in re.finditer(r"^([A-Za-z0-9_.-]+)==(\S+) \\$", lock_text, re.MULTILINE)}
     assert pins and all(f"{name}==" in lock_text for name in ("numpy", "moderngl"))
-    entries = re.findall(r"^[A-Za-z0-9_.-]+==\S+ \\\n((?:    --hash=sha256:[0-9a-f]{64}(?: \\)?\n)+)", lock_text,
+    entries = re.findall(r"^[A-Za-z0-9_.-]+==\S+ \\\n((?:    --hash=sha256:[0-9a-f]{64}(?: \\)?\n)+)",
+                         lock_text,
                          re.MULTILINE)
     assert len(entries) == len(pins), "every pin carries its hashes"
-    deps = [Requirement(d) for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]]
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    deps = [Requirement(d) for d in project["dependencies"]]
     for req in deps:
         name = canonicalize_name(req.name)
         assert name in pins, f"{req.name} is in pyproject.toml but not in the lock: run scripts/lock.sh"
@@ -231,7 +234,7 @@ def test_readme_documents_every_setting_with_its_default():
         )
 
 
-# ---- entrypoint.sh, with a fake voxcast on PATH -------------------------------------------------------------
+# ---- entrypoint.sh, with a fake voxcast on PATH ---------------------------------------------------------
 @pytest.fixture
 def entrypoint(tmp_path):
     """Run docker/entrypoint.sh in a clean environment; `voxcast` echoes its arguments."""
@@ -431,7 +434,7 @@ def test_healthcheck_without_a_server_or_with_a_bad_port():
     assert out.returncode == 1 and "not a port number" in out.stdout, out
 
 
-# ---- the real thing, minus the container: entrypoint -> voxcast serve -> healthcheck ------------------------
+# ---- the real thing, minus the container: entrypoint -> voxcast serve -> healthcheck --------------------
 def test_the_entrypoints_flags_are_the_real_clis():
     help_text = subprocess.run(
         [str(Path(sys.executable).parent / "voxcast"), "serve", "--help"],

@@ -92,7 +92,8 @@ def test_the_grid_is_conservative_and_still_skips(listed, opacity, skips):
                 lo = np.array([x, y, z]) * BRICK
                 hi = np.minimum(lo + BRICK, top)
                 pts = lo + rng.random((600, 3)) * (hi - lo)
-                pts = np.concatenate([pts, lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
+                pts = np.concatenate([pts,
+                                      lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
                 read = set(labels_read(pts, to_label, lab).tolist())
                 visible = bool(read & shown) or (bool(read - shown - masked) and tf_grid[z, y, x] > 0)
                 n_visible_truth += visible
@@ -150,7 +151,8 @@ def test_the_bricks_that_can_read_a_mask_are_all_flagged_and_the_distances_are_c
                 lo = np.array([x, y, z]) * BRICK
                 hi = np.minimum(lo + BRICK, top)
                 pts = lo + rng.random((600, 3)) * (hi - lo)
-                pts = np.concatenate([pts, lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
+                pts = np.concatenate([pts,
+                                      lo + (hi - lo) * np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T])
                 truth[z, y, x] = bool(set(labels_read(pts, to_label, lab).tolist()) & masks)
     assert truth.any()
     assert not (truth & ~may).any()  # conservative: every brick where a mask is read is flagged ...

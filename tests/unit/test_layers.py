@@ -25,7 +25,8 @@ def test_the_layer_contracts_are_kept():
 
 def test_an_upward_import_breaks_them(tmp_path):
     """A copy of the package where core imports the API: the contracts must fail, naming it."""
-    shutil.copytree(ROOT / "server", tmp_path / "server", ignore=shutil.ignore_patterns("__pycache__", "demo"))
+    shutil.copytree(ROOT / "server", tmp_path / "server",
+                    ignore=shutil.ignore_patterns("__pycache__", "demo"))
     shutil.copytree(ROOT / "bench", tmp_path / "bench", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     camera = tmp_path / "server" / "core" / "camera.py"

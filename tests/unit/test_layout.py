@@ -26,7 +26,8 @@ def imported_modules(path: Path) -> set[str]:
 
 def test_the_service_package_never_imports_the_measurement_package():
     offenders = {
-        str(p.relative_to(ROOT)): sorted(m for m in imported_modules(p) if m == "bench" or m.startswith("bench."))
+        str(p.relative_to(ROOT)): sorted(m for m in imported_modules(p)
+                                         if m == "bench" or m.startswith("bench."))
         for p in (ROOT / "server").rglob("*.py")
     }
     assert {k: v for k, v in offenders.items() if v} == {}
@@ -49,7 +50,8 @@ def test_the_measurement_commands_are_installed_and_answer_help():
 
 # A path into a sibling folder of the repository (written so that this file does not match itself).
 OUTSIDE = re.compile(r"(\.\.|/work)/shared\b|[\"']shared[\"']\s*/")
-SKIP_DIRS = {".git", ".venv", "node_modules", "__pycache__", "data", "bench-results", "test-artifacts", "build"}
+SKIP_DIRS = {".git", ".venv", "node_modules", "__pycache__", "data", "bench-results", "test-artifacts",
+             "build"}
 
 
 def repository_files() -> list[Path]:

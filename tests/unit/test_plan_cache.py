@@ -30,7 +30,8 @@ def test_same_tf_shares_tables_and_a_change_makes_new_ones(tmp_path):
     # what is shared is what building it anew gives
     fresh = build_table(SHARP["color"], SHARP["opacity"], vol.value_range, integer_data=True)
     np.testing.assert_array_equal(a.tf_table.rgba, fresh.rgba)
-    np.testing.assert_array_equal(a.preint_pieces.rgba_lo, tf_pieces(SHARP["color"], SHARP["opacity"]).rgba_lo)
+    np.testing.assert_array_equal(a.preint_pieces.rgba_lo,
+                                  tf_pieces(SHARP["color"], SHARP["opacity"]).rgba_lo)
     with pytest.raises(ValueError):  # shared between plans: nobody may write into it
         a.tf_table.rgba[0, 0] = 1.0
 

@@ -207,7 +207,8 @@ def test_multiframe_file(tmp_path):
     ds.save_as(buf, enforce_file_format=True)
     loaded = load(tmp_path, {"x": buf.getvalue()}, name="enhanced.dcm")
     assert loaded.spacing == pytest.approx([0.6, 0.8, 1.25])
-    # the normal is (0,1,0) x (0,0,-1) = -x, so k runs from the largest x down: frames at x = 3, 2, 1, 0 (x 1.25)
+    # the normal is (0,1,0) x (0,0,-1) = -x, so k runs from the largest x down: frames at x =
+    # 3, 2, 1, 0 (x 1.25)
     assert np.array_equal(loaded.data, vol[[2, 0, 3, 1]])
     assert loaded.origin == pytest.approx([-3.75, 0, 0])  # LPS x = 3.75 -> RAS
     assert np.allclose(loaded.direction, [[0, 0, 1], [-1, 0, 0], [0, -1, 0]])
@@ -242,6 +243,7 @@ def test_temporal_positions_are_frames(tmp_path):
     assert loaded.frame_interval_s == pytest.approx(0.25)
     assert loaded.spacing == pytest.approx([0.6, 0.8, 2.0])
     # without the identifier, slices at one position are refused, naming what would make them frames
-    plain = {**dicom_series(vols[0], dz=2.0), **{f"b/{k}": v for k, v in dicom_series(vols[1], dz=2.0).items()}}
+    plain = {**dicom_series(vols[0], dz=2.0),
+             **{f"b/{k}": v for k, v in dicom_series(vols[1], dz=2.0).items()}}
     with pytest.raises(Exception, match="TemporalPositionIdentifier"):
         load(tmp_path, plain)

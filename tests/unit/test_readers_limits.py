@@ -71,7 +71,8 @@ def test_stacks_and_series_are_checked_against_the_limit(tmp_path):
 
 def test_compressed_data_is_inflated_only_as_far_as_claimed(tmp_path):
     bomb = zlib.compress(b"\0" * (64 << 20), 9)  # 64 MiB of zeros in ~64 kB
-    head = b"NDims = 3\nDimSize = 4 4 4\nElementType = MET_UCHAR\nCompressedData = True\nElementDataFile = LOCAL\n"
+    head = (b"NDims = 3\nDimSize = 4 4 4\nElementType = MET_UCHAR\nCompressedData = True\n"
+            b"ElementDataFile = LOCAL\n")
     (tmp_path / "b.mha").write_bytes(head + bomb)
     nrrd = b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 4 4\nencoding: gzip\n\n" + gzip.compress(
         b"\0" * (64 << 20)

@@ -109,10 +109,12 @@ def read_files(files: list[tuple[Path, str]], fields: dict[str, str], max_bytes:
         exc.args = (exc.message,)
         raise
     except MemoryError:
-        raise VolumeTooLarge(f"the {len(paths)} DICOM files need more memory to read than the server has") from None
+        raise VolumeTooLarge(
+            f"the {len(paths)} DICOM files need more memory to read than the server has") from None
     except Exception as exc:  # as in _read: a parser failing on untrusted bytes is the client's 400
         log.warning("DICOM reader failed on %d files: %s", len(paths), exc, exc_info=True)
-        message = f"the DICOM files ({', '.join(list(paths)[:3])}{', ...' if len(paths) > 3 else ''}) are not readable ({type(exc).__name__}: {exc})"[:500]
+        message = (f"the DICOM files ({', '.join(list(paths)[:3])}{', ...' if len(paths) > 3 else ''}) "
+                   f"are not readable ({type(exc).__name__}: {exc})")[:500]
         for name, path in paths.items():
             message = scrub(message, path, name)
         raise BadRequest(message) from None
@@ -131,8 +133,9 @@ def _read_header_and_data(header: tuple[Path, str], files: list[tuple[Path, str]
     def data_file(wanted: str) -> bytes:
         found = others.get(wanted.replace("\\", "/").rsplit("/", 1)[-1].lower())
         if found is None:
-            raise BadRequest(f"the header {filename!r} names the data file {wanted[:80]!r}, which is not among "
-                             f"the uploaded files ({', '.join(n for _, n in files if n != filename)[:200]})")
+            raise BadRequest(f"the header {filename!r} names the data file {wanted[:80]!r}, which is not "
+                             "among the uploaded files "
+                             f"({', '.join(n for _, n in files if n != filename)[:200]})")
         return found.read_bytes()
 
     try:
@@ -168,9 +171,9 @@ def _read(path: Path, filename: str, fields: dict[str, str], max_bytes: int | No
     reader = _READERS.get(suffix)
     if reader is None:
         raise UnsupportedFormat(
-            f"cannot read {filename!r}: the format follows from the file name's extension ({suffix or 'none'} is "
-            f"not one of {', '.join(supported_suffixes())}), or from the content for DICOM files, and this is "
-            f"not DICOM"
+            f"cannot read {filename!r}: the format follows from the file name's extension "
+            f"({suffix or 'none'} is not one of {', '.join(supported_suffixes())}), or from the content for "
+            f"DICOM files, and this is not DICOM"
         )
     try:
         return reader(path, fields, max_bytes)

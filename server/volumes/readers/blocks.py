@@ -63,8 +63,8 @@ def inflate(fh: BinaryIO, nbytes: int, codec: str, what: str, skip: int = 0) -> 
             out += piece
     if len(out) < nbytes:
         raise BadRequest(
-            f"the {what} is truncated: its header claims {skip + nbytes} bytes of data, the compressed stream "
-            f"holds {skip - to_skip + len(out)}"
+            f"the {what} is truncated: its header claims {skip + nbytes} bytes of data, the compressed "
+            f"stream holds {skip - to_skip + len(out)}"
         )
     return out
 

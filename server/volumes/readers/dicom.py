@@ -7,7 +7,8 @@ Geometry, per PS3.3 C.7.6.2 (Image Plane):
 - `ImageOrientationPatient` = [row direction, column direction]: the first triple is the direction in which
   the COLUMN index grows along a row, i.e. our i axis; the second is our j axis (rows). The slice normal
   n = i x j is the k axis: slices are sorted by `ImagePositionPatient . n`, so D = [i, j, n] is right-handed.
-- `PixelSpacing` = [row spacing (between rows, along j), column spacing (along i)]: spacing = [ps[1], ps[0], dz].
+- `PixelSpacing` = [row spacing (between rows, along j), column spacing (along i)]: spacing =
+  [ps[1], ps[0], dz].
 - dz comes from the slice positions, never `SliceThickness`. Positions are rounded by scanners, so each may
   sit up to 1e-3 dz (relative) off the fitted line; more than that (a missing slice, uneven gaps) is refused,
   and so are slices shifted in-plane (a gantry tilt: the grid would be sheared).
@@ -47,7 +48,8 @@ PROBE_BYTES = 1 << 20  # enough for any header before the pixel data
 
 def is_dicom(path: Path) -> bool:
     """Whether a file is DICOM by its content: the 'DICM' mark after the 128-byte preamble, or (files written
-    without it) a dataset pydicom can parse from its first bytes that describes an image or names its class."""
+    without it) a dataset pydicom can parse from its first bytes that describes an image or
+    names its class."""
     with open(path, "rb") as f:
         head = f.read(PROBE_BYTES)
     if head[128:132] == b"DICM":
@@ -166,14 +168,16 @@ def _frames(ds, name: str) -> list[Frame]:
             raise InvalidRequest(f"{where} lacks its plane position, orientation or pixel measures")
         slope, inter = _rescale(pvt) if pvt is not None else _rescale(ds)
         out.append(Frame(name, f, _floats(pos, "ImagePositionPatient", 3, where),
-                         _floats(ori, "ImageOrientationPatient", 6, where), _floats(meas, "PixelSpacing", 2, where),
+                         _floats(ori, "ImageOrientationPatient", 6, where),
+                         _floats(meas, "PixelSpacing", 2, where),
                          slope, inter))  # fmt: skip
     return out
 
 
 def _describe(ds, count: int) -> str:
     return (f"{ds.get('SeriesInstanceUID', '?')} (series {ds.get('SeriesNumber', '?')}, "
-            f"{ds.get('Modality', '?')}, {str(ds.get('SeriesDescription', '')).strip() or 'no description'!r}, "
+            f"{ds.get('Modality', '?')}, "
+            f"{str(ds.get('SeriesDescription', '')).strip() or 'no description'!r}, "
             f"{count} images)")  # fmt: skip
 
 
@@ -181,18 +185,20 @@ def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[flo
     """Sort the frames along the slice normal; spacing, origin (LPS) and D (LPS) of the grid they form."""
     if len(frames) < 2:
         raise InvalidRequest(
-            "the DICOM upload holds a single image; a volume needs at least 2 slices (upload every file of the "
-            "series: a folder, several file parts in one POST, or a .zip)"
+            "the DICOM upload holds a single image; a volume needs at least 2 slices (upload every file of "
+            "the series: a folder, several file parts in one POST, or a .zip)"
         )
     ori = frames[0].orientation
     for f in frames:
         if np.max(np.abs(f.orientation - ori)) > ORIENTATION_TOL:
             raise InvalidRequest(
-                f"the slices have differing orientations ({f.source}: {f.orientation.tolist()} vs {ori.tolist()}); one stack needs one orientation"
+                f"the slices have differing orientations ({f.source}: {f.orientation.tolist()} vs "
+                f"{ori.tolist()}); one stack needs one orientation"
             )
         if np.max(np.abs(f.pixel_spacing - frames[0].pixel_spacing)) > 1e-6 * frames[0].pixel_spacing.max():
             raise InvalidRequest(
-                f"the slices have differing PixelSpacing ({f.source}: {f.pixel_spacing.tolist()} vs {frames[0].pixel_spacing.tolist()})"
+                f"the slices have differing PixelSpacing ({f.source}: {f.pixel_spacing.tolist()} vs "
+                f"{frames[0].pixel_spacing.tolist()})"
             )
     d = np.stack([ori[:3], ori[3:], np.cross(ori[:3], ori[3:])], axis=1)
     err = float(np.max(np.abs(d.T @ d - np.eye(3))))
@@ -209,10 +215,11 @@ def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[flo
     gaps = np.diff(s)
     if np.any(gaps <= 1e-6 * max(abs(s[-1] - s[0]), 1.0)):
         k = int(np.argmin(gaps))
-        raise InvalidRequest(f"two slices lie at the same position ({frames[k].source} and {frames[k + 1].source}, "
-                             f"{s[k]:.4f} mm along the normal): a series with several images per position is one "
-                             f"volume per time point only when its files say which (TemporalPositionIdentifier); "
-                             f"echoes or other repeats are not one volume")  # fmt: skip
+        raise InvalidRequest(f"two slices lie at the same position ({frames[k].source} and "
+                             f"{frames[k + 1].source}, {s[k]:.4f} mm along the normal): a series with "
+                             "several images per position is one volume per time point only when its files "
+                             "say which (TemporalPositionIdentifier); echoes or other repeats are not one "
+                             "volume")  # fmt: skip
     k_idx = np.arange(len(s))
     dz, s0 = np.polyfit(k_idx, s, 1)
     resid = s - (s0 + dz * k_idx)
@@ -221,15 +228,16 @@ def plan_series(frames: list[Frame]) -> tuple[list[Frame], list[float], list[flo
         listed = ", ".join(f"{v:g} mm x{c}" for v, c in zip(values[:6], counts[:6], strict=False))
         worst = int(np.argmax(np.abs(gaps - np.median(gaps))))
         raise InvalidRequest(
-            f"the slice gaps are not uniform ({listed}; e.g. {gaps[worst]:.4g} mm between {frames[worst].source} and "
-            f"{frames[worst + 1].source}, a missing slice?): a volume needs evenly spaced slices"
+            f"the slice gaps are not uniform ({listed}; e.g. {gaps[worst]:.4g} mm between "
+            f"{frames[worst].source} and {frames[worst + 1].source}, a missing slice?): a volume needs "
+            "evenly spaced slices"
         )
     p = np.stack([f.position for f in frames])
     inplane = p - np.outer(p @ normal, normal)
     drift = float(np.max(np.linalg.norm(inplane - inplane[0], axis=1)))
     if drift > max(0.02 * float(frames[0].pixel_spacing.min()), JITTER * dz * len(s)):
-        raise InvalidRequest(f"the slices shift in-plane by up to {drift:.3g} mm along the stack (gantry tilt?): "
-                             f"the grid would be sheared; resample the series first")  # fmt: skip
+        raise InvalidRequest(f"the slices shift in-plane by up to {drift:.3g} mm along the stack (gantry "
+                             f"tilt?): the grid would be sheared; resample the series first")  # fmt: skip
     ps = frames[0].pixel_spacing
     return frames, [float(ps[1]), float(ps[0]), float(dz)], frames[0].position.tolist(), d
 
@@ -260,12 +268,13 @@ def _check_decodable(ds, name: str) -> None:
     try:
         decoder = get_decoder(syntax)
     except NotImplementedError:
-        raise UnsupportedFormat(f"{name} uses the transfer syntax {syntax.name} ({syntax}), which no installed "
-                                f"decoder reads; export the series uncompressed") from None  # fmt: skip
+        raise UnsupportedFormat(f"{name} uses the transfer syntax {syntax.name} ({syntax}), which no "
+                                f"installed decoder reads; export the series uncompressed"
+                                ) from None  # fmt: skip
     if not decoder.is_available:
-        raise UnsupportedFormat(f"{name} uses the transfer syntax {syntax.name} ({syntax}); its decoder is not "
-                                f"installed on this server ({'; '.join(decoder.missing_dependencies)}); export the "
-                                f"series uncompressed, or as JPEG 2000")  # fmt: skip
+        raise UnsupportedFormat(f"{name} uses the transfer syntax {syntax.name} ({syntax}); its decoder is "
+                                f"not installed on this server ({'; '.join(decoder.missing_dependencies)}); "
+                                f"export the series uncompressed, or as JPEG 2000")  # fmt: skip
 
 
 def read_datasets(read, names: list[str], fields: dict[str, str], max_bytes: int | None) -> Loaded:
@@ -375,8 +384,8 @@ def plan_frames(frames: list[Frame]) -> tuple[list[list[Frame]], list[float], li
                 and np.allclose(org, origin, atol=1e-3 * max(spacing)) and np.allclose(dd, d, atol=1e-4))
         if not same:
             raise InvalidRequest(
-                f"the temporal positions of the series lie on different grids (TemporalPositionIdentifier {t}: "
-                f"{len(stack)} slices from {np.round(org, 3).tolist()} vs {len(plans[0][0])} from "
+                "the temporal positions of the series lie on different grids (TemporalPositionIdentifier "
+                f"{t}: {len(stack)} slices from {np.round(org, 3).tolist()} vs {len(plans[0][0])} from "
                 f"{np.round(origin, 3).tolist()} at {order[0]}); every time point needs the same slices"
             )
     return [p[0] for p in plans], spacing, origin, d

@@ -84,7 +84,8 @@ def affine_to_geometry(m: np.ndarray, what: str) -> tuple[list, list]:
     if err > 1e-4:
         raise InvalidRequest(
             f"the {what} is sheared (its axes are not orthogonal, max |D^T D - I| = {err:.3g}); voxcast "
-            f"stores orthonormal directions only and will not silently orthogonalise: resample the volume first"
+            "stores orthonormal directions only and will not silently orthogonalise: resample the volume "
+            "first"
         )
     return spacing.tolist(), d.tolist()
 
@@ -140,8 +141,8 @@ def check_claim(n_samples: int, stored_itemsize: int, max_bytes: int | None, wha
     claimed = int(n_samples) * int(stored_itemsize)
     if max_bytes is not None and claimed > max_bytes:
         raise VolumeTooLarge(
-            f"the {what} claims {n_samples} samples ({claimed} bytes stored), over the limit of {max_bytes} bytes "
-            f"(VOXCAST_MAX_VOLUME_BYTES)"
+            f"the {what} claims {n_samples} samples ({claimed} bytes stored), over the limit of {max_bytes} "
+            f"bytes (VOXCAST_MAX_VOLUME_BYTES)"
         )
 
 

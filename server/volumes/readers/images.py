@@ -56,7 +56,8 @@ def pick_component(arr: np.ndarray, fields: dict[str, str], what: str) -> np.nda
                 c = -1
         if not 0 <= c < channels:
             raise InvalidRequest(
-                f"component must be r, g, b or a channel number in [0, {channels - 1}] for this {what}; got {raw[:20]!r}"
+                f"component must be r, g, b or a channel number in [0, {channels - 1}] for this {what}; got "
+                f"{raw[:20]!r}"
             )
         return arr[..., c]
     if channels < 3:
@@ -78,8 +79,8 @@ def _open_pillow(data: bytes, name: str):
 
     if _png_is_wide_colour(data):
         raise InvalidRequest(
-            f"{name} is a 16-bit colour PNG, which this service's decoder would narrow to 8 bits; save the slices "
-            f"as 16-bit TIFF, or as 16-bit greyscale PNG"
+            f"{name} is a 16-bit colour PNG, which this service's decoder would narrow to 8 bits; save the "
+            f"slices as 16-bit TIFF, or as 16-bit greyscale PNG"
         )
     try:
         with warnings.catch_warnings():

@@ -32,7 +32,8 @@ ELEMENT_TYPES = {
     "MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2", "MET_UINT": "u4",
     "MET_INT": "i4", "MET_ULONG": "u4", "MET_LONG": "i4", "MET_FLOAT": "f4", "MET_DOUBLE": "f8",
 }  # fmt: skip
-ALIASES = {"position": "offset", "origin": "offset", "orientation": "transformmatrix", "rotation": "transformmatrix",
+ALIASES = {"position": "offset", "origin": "offset", "orientation": "transformmatrix",
+           "rotation": "transformmatrix",
            "elementbyteordermsb": "binarydatabyteordermsb"}  # fmt: skip
 MAX_HEADER = 1 << 16
 
@@ -94,7 +95,8 @@ def _flag(keys: dict[str, str], key: str) -> bool:
 def read_metaimage(
     head_and_data: bytes | io.BufferedIOBase, fields: dict[str, str], max_bytes: int | None, data_file=None
 ) -> Loaded:
-    """Read a MetaImage. `data_file(name) -> bytes` resolves a non-LOCAL ElementDataFile (zip members only)."""
+    """Read a MetaImage. `data_file(name) -> bytes` resolves a non-LOCAL ElementDataFile
+    (zip members only)."""
     fh = io.BytesIO(head_and_data) if isinstance(head_and_data, (bytes, bytearray)) else head_and_data
     head = fh.read(MAX_HEADER)
     keys, data_start = parse_header(head)

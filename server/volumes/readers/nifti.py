@@ -6,8 +6,8 @@ Its world is RAS+, the contract's frame, so no sign change is needed; a sheared 
 units in metres or micrometres (xyzt_units) are converted to millimetres. scl_slope/scl_inter scaling is
 applied (scaled data becomes float32); a slope of 0 or NaN means unscaled, as the standard says.
 A 4-D file keeps the volume `index` names, or every frame without it (the fourth dimension; its pixdim
-in the header's time unit is the frame interval); 5-D and more are refused. The header's claimed size is checked before any data
-is read; a truncated file is a 400.
+in the header's time unit is the frame interval); 5-D and more are refused. The header's claimed size is
+checked before any data is read; a truncated file is a 400.
 """
 
 from __future__ import annotations

@@ -113,13 +113,15 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
         kind = kinds[extra] if len(kinds) == 4 else ""
         if index is None and kind not in FRAME_KINDS:
             raise InvalidRequest(
-                f"the NRRD file's 4th axis (axis {extra}) is of kind {kind!r}, not time or list: its {sizes[extra]} "
-                f"entries are not frames; give the field index in [0, {sizes[extra] - 1}] to keep one of them"
+                f"the NRRD file's 4th axis (axis {extra}) is of kind {kind!r}, not time or list: its "
+                f"{sizes[extra]} entries are not frames; give the field index in [0, {sizes[extra] - 1}] to "
+                "keep one of them"
             )
         if index is None and kind == "time":
             spacings, units = header.get("spacings"), header.get("units")
-            interval = interval_seconds(spacings[extra] if spacings is not None and len(spacings) == 4 else None,
-                                        units[extra] if units is not None and len(units) == 4 else None)  # fmt: skip
+            interval = interval_seconds(
+                spacings[extra] if spacings is not None and len(spacings) == 4 else None,
+                units[extra] if units is not None and len(units) == 4 else None)  # fmt: skip
     elif len(sizes) == 3:
         extra, index = None, 0
     else:
@@ -140,8 +142,9 @@ def read_nrrd_file(fh, fields: dict[str, str], max_bytes: int | None, data_file=
     name = header.get("data file", header.get("datafile"))
     if name is not None:
         if data_file is None:
-            raise BadRequest(f"the NRRD header names a separate data file ({str(name)[:80]!r}); upload the header and "
-                             f"its data file together (two file parts in one POST, or one .zip holding both)")  # fmt: skip
+            raise BadRequest(f"the NRRD header names a separate data file ({str(name)[:80]!r}); upload the "
+                             "header and its data file together (two file parts in one POST, or one .zip "
+                             "holding both)")  # fmt: skip
         if str(name).upper().startswith("LIST") or " " in str(name).strip():
             raise BadRequest("NRRD headers that spread the data over several files are not supported")
         fh, data_start = io.BytesIO(data_file(str(name))), 0

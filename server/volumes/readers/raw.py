@@ -58,8 +58,8 @@ def read_raw(path: Path, fields: dict[str, str], max_bytes: int | None) -> Loade
     size = path.stat().st_size
     if size > expected:
         raise BadRequest(
-            f"the raw file has {size} bytes but dims {dims} of {dtype.name} need {expected}; check dims and dtype "
-            f"(a file with a header of its own needs its own format)"
+            f"the raw file has {size} bytes but dims {dims} of {dtype.name} need {expected}; check dims and "
+            f"dtype (a file with a header of its own needs its own format)"
         )
     with open(path, "rb") as fh:
         buf = read_exact(fh, expected, f"raw file (dims {dims}, {dtype.name})")

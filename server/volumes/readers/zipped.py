@@ -3,7 +3,8 @@
 - one `.mhd` header (+ its data file), or one `.mha` beside other files (a header naming its data
   file; ITK writes both kinds): MetaImage;
 - one `.nhdr` header (+ its data file): detached NRRD;
-- images (PNG, TIFF, JPEG), perhaps with notes (.txt, .json, ...): an image stack, slices in natural file-name order;
+- images (PNG, TIFF, JPEG), perhaps with notes (.txt, .json, ...): an image stack, slices in
+  natural file-name order;
 - one file of another format (.nii.gz, .nrrd, .mha, .tif, ...), perhaps with notes: that file, copied
   to a server-made temporary name (only its suffix comes from the archive);
 - otherwise: a DICOM series (files that are not DICOM, such as a DICOMDIR or notes, are skipped).
@@ -39,7 +40,8 @@ def _one(names: list[str], suffix: str) -> str | None:
     found = [n for n in names if n.lower().endswith(suffix)]
     if len(found) > 1:
         raise BadRequest(
-            f"the archive holds {len(found)} {suffix} headers ({', '.join(found[:5])}); upload one volume at a time"
+            f"the archive holds {len(found)} {suffix} headers ({', '.join(found[:5])}); upload one volume "
+            "at a time"
         )
     return found[0] if found else None
 
