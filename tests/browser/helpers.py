@@ -45,6 +45,7 @@ class RenderLog:
         self.bodies: list[dict] = []
         self.answered: list[tuple[dict, str | None]] = []  # (body, X-Render-Size) as answers come
         self.failed: list[dict] = []
+        self.events: list[tuple[str, str]] = []  # ("sent" | "answered" | "failed", format) in arrival order
         self.in_flight = 0
         self.max_in_flight = 0
         page.on("request", self._start)
@@ -59,18 +60,21 @@ class RenderLog:
     def _start(self, req):
         if self._is_render(req):
             self.bodies.append(req.post_data_json)
+            self.events.append(("sent", req.post_data_json.get("format")))
             self.in_flight += 1
             self.max_in_flight = max(self.max_in_flight, self.in_flight)
 
     def _answer(self, resp):
         if self._is_render(resp.request):
             self.answered.append((resp.request.post_data_json, resp.headers.get("x-render-size")))
+            self.events.append(("answered", resp.request.post_data_json.get("format")))
 
     def _end(self, req):
         if self._is_render(req):
             self.in_flight -= 1
             if req.failure:
                 self.failed.append(req.post_data_json)
+                self.events.append(("failed", req.post_data_json.get("format")))
 
 
 def drag(page, x0: float, y0: float, dx: float, dy: float, steps: int = 25, pause: float = 0.03, **down):

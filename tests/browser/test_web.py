@@ -111,18 +111,27 @@ def test_orbit_drops_stale_states_and_refines(page):
 
 
 def test_a_still_in_flight_is_aborted_when_interaction_resumes(page):
+    """A drag that starts while a still is in flight aborts it. The still can win the race (its answer
+    arrives between the check that it is in flight and the drag's first move, seen once under CI load):
+    then the premise did not hold, and the scene is tried again, at most three times."""
     v0 = wait_still(page)
-    log = RenderLog(page)
     box = page.locator("#viewport").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    page.mouse.move(cx, cy)
-    page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
-    page.wait_for_function(
-        "() => document.querySelector('#viewport').dataset.busy && "
-        "window.voxcast.viewer.scheduler.current?.quality === 'still'"
-    )
-    drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
-    wait_still(page, v0)
+    for _ in range(3):
+        log = RenderLog(page)
+        page.mouse.move(cx, cy)
+        page.mouse.wheel(0, -120)  # one change: an interactive frame, then a still once quiet
+        page.wait_for_function(
+            "() => document.querySelector('#viewport').dataset.busy && "
+            "window.voxcast.viewer.scheduler.current?.quality === 'still'"
+        )
+        drag(page, cx, cy, 30, 0, steps=5, pause=0.01)
+        v0 = wait_still(page, v0)
+        sent = [i for i, (what, fmt) in enumerate(log.events) if what == "sent"]
+        still = next(i for i in sent if log.events[i][1] == "png")
+        after = next((i for i in sent if i > still), len(log.events))  # the drag's first request
+        if ("answered", "png") not in log.events[still:after]:
+            break  # the still was in flight when the drag began
     # (No in-flight count here: the browser reports the aborted request's end after the next one began.)
     assert [b["format"] for b in log.failed] == ["png"], "the stale still was not aborted"
     assert log.bodies[-1]["format"] == "png"
