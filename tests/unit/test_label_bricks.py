@@ -60,6 +60,21 @@ def labels_read(points: np.ndarray, to_label: np.ndarray, lab: np.ndarray) -> np
     return np.where(outside, 0, lab[i[:, 2], i[:, 1], i[:, 0]])
 
 
+def oblique_labels() -> tuple[tuple[int, int, int], np.ndarray, np.ndarray]:
+    """The rendered dims (nx, ny, nz: partial bricks on the far faces), a label volume (a ball of 1, a slab
+    of 2 at x >= 7, a slab of 3 at z < 3) and the rendered-index -> label-index map: label index =
+    R (rendered index * 0.45) + offset, coarser, oblique, partly outside the volume."""
+    k, j, i = np.mgrid[0:14, 0:12, 0:10]
+    lab = np.zeros((14, 12, 10), np.uint8)
+    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
+    lab[:, :, 7:] = 2
+    lab[:3] = 3
+    to_label = np.eye(4)
+    to_label[:3, :3] = 0.45 * rotation(25, 10)
+    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    return (43, 35, 26), lab, to_label
+
+
 @pytest.mark.parametrize("listed, opacity, skips", [
     ((1.0, 2.0), (0.4, 0.0), True),  # a shown segment and a mask; 0 and 3 keep the TF
     ((0.0, 2.0), (0.0, 0.0), True),  # label 0 (and outside the box) masked
@@ -67,16 +82,7 @@ def labels_read(points: np.ndarray, to_label: np.ndarray, lab: np.ndarray) -> np
 ])
 def test_the_grid_is_conservative_and_still_skips(listed, opacity, skips):
     rng = np.random.default_rng(7)
-    dims = (43, 35, 26)  # rendered samples (nx, ny, nz): partial bricks on the far faces
-    k, j, i = np.mgrid[0:14, 0:12, 0:10]
-    lab = np.zeros((14, 12, 10), np.uint8)
-    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
-    lab[:, :, 7:] = 2
-    lab[:3] = 3
-    # label index = R (rendered index * 0.45) + offset: coarser, oblique, partly outside the volume
-    to_label = np.eye(4)
-    to_label[:3, :3] = 0.45 * rotation(25, 10)
-    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    dims, lab, to_label = oblique_labels()
     bricks = brick_dims(dims)
     tf_grid = (rng.random(bricks[::-1]) < 0.5).astype(np.uint8)
     sets = label_sets(lab)
@@ -129,15 +135,7 @@ def test_the_bricks_that_can_read_a_mask_are_all_flagged_and_the_distances_are_c
     into an oblique, coarser label volume) reads a mask, and not all of them; mask_distance is the brute
     force Chebyshev distance in bricks to the nearest flagged brick (label 0 masked: every brick reads it)."""
     rng = np.random.default_rng(11)
-    dims = (43, 35, 26)
-    k, j, i = np.mgrid[0:14, 0:12, 0:10]
-    lab = np.zeros((14, 12, 10), np.uint8)
-    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
-    lab[:, :, 7:] = 2
-    lab[:3] = 3
-    to_label = np.eye(4)
-    to_label[:3, :3] = 0.45 * rotation(25, 10)
-    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    dims, lab, to_label = oblique_labels()
     bricks = brick_dims(dims)
     sets = label_sets(lab)
     may = label_may_mask(sets, brick_reach(dims, bricks, BRICK, to_label, sets), listed, np.array(opacity),
@@ -179,15 +177,7 @@ def test_the_unmasked_box_holds_every_point_no_mask_hides(listed, opacity, share
     """Dense random points of the rendered domain mapped into an oblique, coarser label volume: every
     point whose label is not a mask lies in unmasked_box, which leaves out much of the volume."""
     rng = np.random.default_rng(5)
-    dims = (43, 35, 26)
-    k, j, i = np.mgrid[0:14, 0:12, 0:10]
-    lab = np.zeros((14, 12, 10), np.uint8)
-    lab[(i - 5) ** 2 + (j - 6) ** 2 + (k - 7) ** 2 <= 9] = 1
-    lab[:, :, 7:] = 2
-    lab[:3] = 3
-    to_label = np.eye(4)
-    to_label[:3, :3] = 0.45 * rotation(25, 10)
-    to_label[:3, 3] = (1.5, -2.0, 0.5)
+    dims, lab, to_label = oblique_labels()
     sets = label_sets(lab)
     box = unmasked_box(sets, lab, dims, listed, np.array(opacity), to_label)
     if share_at_most is None:
