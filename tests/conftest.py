@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,13 @@ def npy_bytes(arr: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, arr, allow_pickle=False)
     return buf.getvalue()
+
+
+def gauge(text: str, name: str) -> float:
+    """An unlabelled gauge's value in a /metrics text (Prometheus format)."""
+    m = re.search(rf"^{name} (\S+)$", text, re.M)
+    assert m, f"{name} missing from /metrics"
+    return float(m.group(1))
 
 
 def upload_array(client, arr: np.ndarray, filename: str = "vol.npy", **fields):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import re
 import socket
 import time
 
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from bench.service import Service
-from tests.conftest import npy_bytes
+from tests.conftest import gauge, npy_bytes
 
 SLOW = {  # ~1-2 s on llvmpipe: a 256x256 composite at a small step through 64^3 noise (nothing to skip)
     "width": 256, "height": 256,
@@ -53,15 +52,9 @@ def test_overload_answers_503_with_retry_after(busy_service):
     assert httpx.get(busy_service.url + "/healthz").json()["status"] == "ok"
 
 
-def _gauge(svc, name: str) -> float:
-    m = re.search(rf"^{name} (\S+)$", httpx.get(svc.url + "/metrics").text, re.M)
-    assert m, name
-    return float(m.group(1))
-
-
 def _wait_for(svc, name: str, value: float, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
-    while _gauge(svc, name) != value:
+    while gauge(httpx.get(svc.url + "/metrics").text, name) != value:
         assert time.monotonic() < deadline, f"{name} never reached {value}"
         time.sleep(0.02)
 

@@ -4,7 +4,6 @@ the GL thread made, so they answer while the GL thread is busy and never iterate
 
 from __future__ import annotations
 
-import re
 import threading
 import time
 
@@ -16,7 +15,7 @@ from server.config import Settings
 from server.main import create_app
 from server.render import service as service_module
 from server.render.centre import tile_origin
-from tests.conftest import upload_array
+from tests.conftest import gauge, upload_array
 
 pytestmark = pytest.mark.gl
 
@@ -38,12 +37,6 @@ def client(tmp_path):
     settings = Settings(data_dir=tmp_path / "d", demo_volume=False, gpu_budget_bytes=2 * N**3 + 4096)
     with TestClient(create_app(settings)) as c:
         yield c
-
-
-def gauge(text: str, name: str) -> float:
-    m = re.search(rf"^{name} (\S+)$", text, re.M)
-    assert m, f"{name} missing from /metrics"
-    return float(m.group(1))
 
 
 def answered_within(fn, seconds: float):
