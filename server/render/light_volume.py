@@ -32,8 +32,7 @@ GROUP = 4  # shaders/lightvol.comp's local size per axis
 
 
 class LightVolumes:
-    def __init__(self, ctx: moderngl.Context, programs: ProgramCache,
-                 make_room: Callable[[int, str], bool] = lambda nbytes, why: True):
+    def __init__(self, ctx: moderngl.Context, programs: ProgramCache, make_room: Callable[[int, str], bool]):
         self.ctx = ctx
         self.programs = programs
         self.make_room = make_room  # TextureCache.make_room: whether n more bytes fit the GPU budget
