@@ -169,6 +169,8 @@ class Renderer:
                 target = self.centring.target(plan.width + origin[0], plan.height + origin[1])
             target.use()
             target.viewport = (*origin, plan.width, plan.height)
+            # the pixels whose ray misses are discarded and keep this (raycast.frag's MISS_EXIT)
+            target.clear(*plan.background, 0.0, viewport=(*origin, plan.width, plan.height))
             program.vao.render(moderngl.TRIANGLES, vertices=3)
             if origin != (0, 0):
                 if upscaled:  # the low-resolution frame where the upscaler and the refine pass read it
@@ -198,6 +200,7 @@ class Renderer:
         set_uniforms(prog, refined.uniforms)
         out.use()
         out.viewport = (0, 0, out_w, out_h)
+        out.clear(*plan.background, 0.0)  # where a marched pixel's ray misses (raycast.frag's MISS_EXIT)
         program.vao.render(moderngl.TRIANGLES, vertices=3)
         return refined.name
 

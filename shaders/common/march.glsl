@@ -25,6 +25,14 @@
 //
 // Defaults below let an entry file compile alone; the loader sets them per variant
 // (server/render/binding.py).
+#ifndef MISS_EXIT
+// What the entry point does where a ray's pixel is known to be the background, (u_background, 0), before
+// cast_ray returns that: nothing by default. The fragment entry (raycast.frag) discards the pixel, so
+// llvmpipe leaves the shader for a SIMD group whose rays all miss; without that the group runs the whole
+// march once under an empty mask (the code after a divergent return is masked, not skipped): a frame
+// whose every ray missed cost 0.5-0.9x of a frame whose rays hit (docs/performance.md).
+#define MISS_EXIT
+#endif
 #ifndef MODE
 #define MODE MODE_COMPOSITE
 #endif
@@ -142,10 +150,24 @@ bool chunk_unmasked(Ray r, float t0, float t1, int n, int a, int b) {
 vec4 cast_ray(Ray r, float jitter) {
 #if CLIP
     vec2 span = clip_span(r);
-    if (!(span.x < span.y)) return vec4(u_background, 0.0);  // no length inside the clip region: a miss
+    bool missed = !(span.x < span.y);  // no length inside the clip region
 #else
     vec2 span = ray_box(r, vec3(0.0), u_dims - 1.0);
-    if (span.x > span.y) return vec4(u_background, 0.0);  // misses the domain
+    bool missed = span.x > span.y;  // misses the domain
+#endif
+    if (missed) {
+        MISS_EXIT;
+        return vec4(u_background, 0.0);
+    }
+#if SKIP
+    vec3 inv_dir = inverse_dir(r);
+    vec2 vis = ray_box(r, u_visible_lo, u_visible_hi);  // the bricks that can ever matter (tight bounds)
+#if MODE == MODE_COMPOSITE
+    if (vis.x > vis.y) {  // no brick the TF can make visible: no sample, the pixel is the background
+        MISS_EXIT;
+        return vec4(u_background, 0.0);
+    }
+#endif
 #endif
     float te = span.x;                // the entry (mode_begin's sample)
     float t0 = te - jitter * u_step;  // the sample grid's origin: samples at t0 + k u_step (k >= 1), t1
@@ -161,8 +183,6 @@ vec4 cast_ray(Ray r, float jitter) {
         // Tight bounds: nothing outside the box of the bricks that can ever matter (u_visible_lo/hi)
         // changes the pixel, so the march starts at the last sample before it and stops at the first
         // sample after it; a ray that misses it takes no sample at all.
-        vec3 inv_dir = inverse_dir(r);
-        vec2 vis = ray_box(r, u_visible_lo, u_visible_hi);
         int k = 0;  // the last sample taken
         int stop = vis.x > vis.y ? 0 : min(n, int(ceil((vis.y - t0) / u_step + 0.01)));
         int jump = vis.x > vis.y ? 0 : clamp(int(floor((vis.x - t0) / u_step - 0.01)), 0, stop);
