@@ -307,6 +307,7 @@ def plan_uniforms(plan: RenderPlan) -> dict[str, Any]:
         "u_value_bounds": extremum_bounds(plan),
         "u_tf_affine": split_affine(*plan.tf_table.coord_affine()),
         "u_value_norm": norm,
+        "u_zero": 0,  # ROLLED(n), common/defines.glsl
         "u_unit_distance": float(plan.unit_distance),
         "u_resolution": (float(plan.width), float(plan.height)),
         "u_orthographic": cam.projection == "orthographic",

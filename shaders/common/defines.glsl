@@ -27,6 +27,11 @@
 // of the crossing for any field (four bisections).
 #define ISO_REFINE_STEPS 8
 
+// A loop count the GLSL compiler cannot fold: it would unroll a loop of constant count, and on llvmpipe
+// unrolled code costs a frame even where no lane of a SIMD group runs it (the MIP's refinement unrolled
+// cost the frame 1.2-1.3x, rays that missed included: docs/performance.md). u_zero is 0, from the host.
+#define ROLLED(n) ((n) + u_zero)
+
 // MIP / MinIP refinement: golden-section steps between the extreme sample's neighbours (a bracket of
 // 2 sample_distance shrinks by 0.618 per step: 14 steps leave 2 d * 0.618^14 ~ d / 400).
 #define EXTREMUM_REFINE_STEPS 14

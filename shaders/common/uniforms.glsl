@@ -6,6 +6,7 @@ uniform vec3 u_inv_dims;         // 1 / u_dims: a product per sample instead of 
 uniform vec2 u_value_affine;     // data value = texel * x + y (undoes normalisation, and int bias)
 uniform vec2 u_value_bounds;     // MIP / MinIP stop there: the data range, cut where the TF turns flat
 uniform float u_value_norm;      // 1 / max|v| (1 for all-zero data): keeps sums of values finite
+uniform int u_zero;              // 0: ROLLED(n) (common/defines.glsl) adds it to a loop count
 
 uniform sampler2D u_tf;          // (N x 1) RGBA32F lookup table of the transfer function
 uniform vec3 u_tf_affine;        // texture coordinate = (value * x) * y + z (a split so that the scale

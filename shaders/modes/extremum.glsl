@@ -97,7 +97,7 @@ float refine_extremum(RayState s) {
     float vc = sample_value(c);
     float vd = sample_value(d);
     float m = s.m;
-    for (int i = 0; i < EXTREMUM_REFINE_STEPS; ++i) {
+    for (int i = 0; i < ROLLED(EXTREMUM_REFINE_STEPS); ++i) {
         m = BETTER(vc, m) ? vc : m;
         m = BETTER(vd, m) ? vd : m;
         // one fetch per step, selected without a branch (llvmpipe would run both sides' fetches):

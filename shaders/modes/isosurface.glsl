@@ -40,7 +40,7 @@ struct RayState {
 // The domain's entry between a masked sample a and an unmasked one b: bisection on the mask (the edge
 // of a nearest-sample label cell), ending on the unmasked side.
 vec3 mask_edge(vec3 a, vec3 b) {
-    for (int i = 0; i < 12; ++i) {
+    for (int i = 0; i < ROLLED(12); ++i) {
         vec3 m = 0.5 * (a + b);
         if (sample_masked(m)) a = m; else b = m;
     }
@@ -84,7 +84,7 @@ vec3 refine_crossing(vec3 pa, float va, vec3 pb, float vb) {
     if (va >= u_iso_value) return pa;
     if (vb < u_iso_value) return pb;
     // invariant: v(pa) < iso <= v(pb)
-    for (int i = 0; i < ISO_REFINE_STEPS; ++i) {
+    for (int i = 0; i < ROLLED(ISO_REFINE_STEPS); ++i) {
         float w = (i % 2 == 0) ? clamp((u_iso_value - va) / (vb - va), 0.0, 1.0) : 0.5;
         vec3 pm = mix(pa, pb, w);
         float vm = value_iso(pm);
