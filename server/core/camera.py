@@ -115,6 +115,43 @@ def image_rays(cam: CameraBasis, width: int, height: int, offset=(0.5, 0.5)) -> 
     return rays(cam, *pixel_xy(rows, cols, width, height, offset))
 
 
+def pixel_rect(cam: CameraBasis, points, width: int, height: int,
+               margin: int = 1) -> tuple[int, int, int, int] | None:
+    """The pixels holding every ray (at any offset inside its pixel) that meets the convex hull of the
+    world `points` ((n, 3)): (col0, row0, col1, row1), columns [col0, col1) and rows [row0, row1) from the
+    top, cut to the image (col0 == col1 when none), widened by `margin` pixels on each side for rounding.
+    A convex set in front of the eye projects inside the hull of its points' projections, so the
+    bounding rectangle of those holds it. None (every pixel may) where a perspective camera has a point
+    at or behind its eye plane. It runs per frame on the GL thread for 8 corners: the products in numpy,
+    the rest in plain floats (numpy's cost per call made it 0.1 ms a frame; now ~0.04 ms)."""
+    v = np.asarray(points, dtype=np.float64) - cam.position
+    r, u = (v @ cam.right).tolist(), (v @ cam.up).tolist()
+    if cam.projection == "orthographic":
+        xs, ys = [a / cam.half_height for a in r], [a / cam.half_height for a in u]
+    else:
+        f = (v @ cam.forward).tolist()
+        if not min(f) > 0:
+            return None
+        xs = [a / (d * cam.tan_half_fov) for a, d in zip(r, f)]
+        ys = [a / (d * cam.tan_half_fov) for a, d in zip(u, f)]
+    if not all(map(math.isfinite, xs + ys)):
+        return None
+    # pixel_xy inverted: col + dx = (x H / W + 1) W / 2 and row + dy = (1 - y) H / 2 for offsets in [0, 1)
+    col0 = max(math.floor((min(xs) * height / width + 1.0) * width / 2.0) - margin, 0)
+    col1 = min(math.floor((max(xs) * height / width + 1.0) * width / 2.0) + 1 + margin, width)
+    row0 = max(math.floor((1.0 - max(ys)) * height / 2.0) - margin, 0)
+    row1 = min(math.floor((1.0 - min(ys)) * height / 2.0) + 1 + margin, height)
+    if col0 >= col1 or row0 >= row1:
+        return (0, 0, 0, 0)
+    return (col0, row0, col1, row1)
+
+
+def box_corners(lo, hi) -> np.ndarray:
+    """The 8 corners (8, 3) of the axis-aligned box [lo, hi]."""
+    return np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])],
+                    dtype=np.float64)
+
+
 def subpixel_offsets(n: int) -> np.ndarray:
     """The documented, deterministic pattern of `samples_per_pixel` rays inside a pixel: (n, 2) offsets
     (dx, dy) in (0, 1) from the pixel's top-left corner.

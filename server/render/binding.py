@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from server.core.camera import box_corners, pixel_rect
 from server.render.bricks import BRICK, skip_every
 from server.render.label_bricks import (
     brick_reach,
@@ -369,6 +370,10 @@ class Binding:
     uniforms: dict[str, Any]
     textures: dict[int, Any]  # unit -> moderngl texture
     march: str = "fragment"  # MARCHES: the stage that runs the program
+    # fragment path: the pixels that can show the volume, (col0, row0, col1, row1) from the top (columns
+    # [col0, col1), rows [row0, row1)); the renderer draws only those, over the background it cleared
+    # (llvmpipe shades no fragment outside them). None: every pixel.
+    rect: tuple[int, int, int, int] | None = None
 
 
 def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture,
@@ -440,7 +445,21 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
             units[LIGHT_VOLUME_UNIT] = tex
             uniforms.update(u_light_volume=LIGHT_VOLUME_UNIT, u_lv_factor=lv.factor,
                             u_lv_inv_size=tuple(1.0 / n for n in lv.size))
-    return Binding(defines, variant_name(defines, march), uniforms, units, march)
+    return Binding(defines, variant_name(defines, march), uniforms, units, march,
+                   _frame_rect(plan, uniforms) if march == "fragment" else None)
+
+
+def _frame_rect(plan: RenderPlan, uniforms: dict[str, Any]) -> tuple[int, int, int, int] | None:
+    """The pixels whose rays can meet the box that can ever change a pixel (the march's tight bounds,
+    u_visible_lo/hi: for composite the bricks the TF can make visible, for the isosurface the bricks its
+    level can cross, else the domain); a ray that misses it returns the background with alpha 0, which
+    the renderer clears the frame to (the fragment path's MISS_EXIT discards such pixels too)."""
+    lo = uniforms.get("u_visible_lo", (0.0, 0.0, 0.0))
+    hi = uniforms.get("u_visible_hi", tuple(float(n - 1) for n in plan.domain.dims))
+    if any(a > b for a, b in zip(lo, hi, strict=True)):
+        return (0, 0, 0, 0)  # nothing can be visible
+    m = plan.domain.index_to_world
+    return pixel_rect(plan.camera, box_corners(lo, hi) @ m[:3, :3].T + m[:3, 3], plan.width, plan.height)
 
 
 def _bricks(plan: RenderPlan, volume: Volume, textures: TextureCache, defines: Defines,

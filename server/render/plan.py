@@ -24,7 +24,7 @@ from cachetools import LRUCache
 
 from server.config import Settings
 from server.core import adaptive
-from server.core.camera import CameraBasis, basis_of, subpixel_offsets
+from server.core.camera import CameraBasis, basis_of, box_corners, pixel_rect, subpixel_offsets
 from server.core.preintegration import Pieces, tf_is_sharp, tf_pieces
 from server.core.scene import Interpolation, Mode, Scene, Shading, VolumeModel
 from server.core.transfer import TransferTable, build_table, evaluate
@@ -374,31 +374,19 @@ def shadow_samples_of(scene: Scene, volume: Volume, per_ray: int, shadow_step: f
 
 def covered_pixels(scene: Scene, volume: Volume) -> int:
     """An upper bound on the pixels whose rays can meet the domain: the bounding rectangle of the projected
-    corners of the box (a convex box projects inside the hull of its corners), widened by a pixel for the
-    sub-pixel offsets; every pixel when the camera is inside or beside the box (a corner behind it)."""
+    corners of the box (camera.pixel_rect); every pixel when the camera is inside or beside the box (a
+    corner behind it)."""
     w, h = scene.width, scene.height
     try:
         cam = basis_of(scene.camera)
     except ValueError:
         return w * h
     n = np.asarray(volume.dims, dtype=np.float64) - 1
-    corners = volume.geometry.index_to_world(
-        np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1]) for c in (0, n[2])])
-    )
-    v = corners - cam.position
-    if cam.projection == "orthographic":
-        x, y = v @ cam.right / cam.half_height, v @ cam.up / cam.half_height
-    else:
-        depth = v @ cam.forward
-        if np.any(depth <= 0):
-            return w * h
-        x = v @ cam.right / (depth * cam.tan_half_fov)
-        y = v @ cam.up / (depth * cam.tan_half_fov)
-    cols = (x * h / w + 1) * w / 2 - 0.5  # the inverse of the contract's pixel -> (x, y)
-    rows = (1 - y) * h / 2 - 0.5
-    c0, c1 = max(math.floor(cols.min()) - 1, 0), min(math.ceil(cols.max()) + 1, w - 1)
-    r0, r1 = max(math.floor(rows.min()) - 1, 0), min(math.ceil(rows.max()) + 1, h - 1)
-    return max(c1 - c0 + 1, 0) * max(r1 - r0 + 1, 0)
+    rect = pixel_rect(cam, volume.geometry.index_to_world(box_corners((0, 0, 0), n)), w, h)
+    if rect is None:
+        return w * h
+    col0, row0, col1, row1 = rect
+    return (col1 - col0) * (row1 - row0)
 
 
 def tf_key(scene: Scene, volume: Volume) -> str:

@@ -169,9 +169,15 @@ class Renderer:
                 target = self.centring.target(plan.width + origin[0], plan.height + origin[1])
             target.use()
             target.viewport = (*origin, plan.width, plan.height)
-            # the pixels whose ray misses are discarded and keep this (raycast.frag's MISS_EXIT)
+            # what a pixel whose ray misses shows: those outside bound.rect are not drawn, the others are
+            # discarded (raycast.frag's MISS_EXIT)
             target.clear(*plan.background, 0.0, viewport=(*origin, plan.width, plan.height))
-            program.vao.render(moderngl.TRIANGLES, vertices=3)
+            rect = bound.rect or (0, 0, plan.width, plan.height)
+            if rect[2] > rect[0] and rect[3] > rect[1]:
+                col0, row0, col1, row1 = rect  # rows from the top; GL's window rows from the bottom
+                target.scissor = (origin[0] + col0, origin[1] + plan.height - row1, col1 - col0, row1 - row0)
+                program.vao.render(moderngl.TRIANGLES, vertices=3)
+                target.scissor = None
             if origin != (0, 0):
                 if upscaled:  # the low-resolution frame where the upscaler and the refine pass read it
                     self.centring.copy(fbo, plan.width, plan.height, origin)

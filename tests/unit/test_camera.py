@@ -141,3 +141,44 @@ def test_covered_pixels_bounds_the_pixels_that_hit_the_volume(seed):
     hits = int(np.sum(t1 >= t0))
     covered = covered_pixels(sc, vol)
     assert 0 < hits <= covered <= 40 * 30
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_pixel_rect_holds_every_pixel_whose_rays_meet_the_box(seed):
+    """camera.pixel_rect (the pixels the fragment path draws; the rest stay the background): no ray, at any
+    offset inside its pixel, from a pixel outside it meets the box, and the rectangle is not the whole frame
+    when the box is small in it."""
+    from server.core.camera import box_corners, pixel_rect
+
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-5, 0, 3)
+    hi = lo + rng.uniform(1, 6, 3)
+    c = (lo + hi) / 2
+    pos = c + rng.normal(size=3) * rng.uniform(8, 40)
+    ortho = seed % 2 == 1
+    cam = camera_basis(pos, c + rng.normal(size=3), [0, 0, 1], "orthographic" if ortho else "perspective",
+                       fov_deg=float(rng.uniform(10, 60)), ortho_height=float(rng.uniform(10, 40)))
+    w, h = 37, 29
+    rect = pixel_rect(cam, box_corners(lo, hi), w, h)
+    assert rect is not None
+    col0, row0, col1, row1 = rect
+    inside = np.zeros((h, w), bool)
+    inside[row0:row1, col0:col1] = True
+    for offset in [(0.0, 0.0), (0.999, 0.999), (0.5, 0.5), *rng.uniform(0, 1, (5, 2))]:
+        o, d = image_rays(cam, w, h, tuple(offset))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo - o) / d, (hi - o) / d
+        t0 = np.maximum(np.nanmax(np.minimum(ta, tb), -1), 0)
+        t1 = np.nanmin(np.maximum(ta, tb), -1)
+        hits = t1 >= t0
+        assert hits.any() and not np.any(hits & ~inside), f"a ray at {offset} outside the rectangle hits"
+    assert inside.sum() < w * h
+
+
+def test_pixel_rect_is_every_pixel_when_the_eye_is_inside_or_beside_the_box():
+    from server.core.camera import box_corners, pixel_rect
+
+    cam = camera_basis([0.5, 0.5, 0.5], [3, 2, 1], [0, 0, 1])
+    assert pixel_rect(cam, box_corners((0, 0, 0), (1, 1, 1)), 16, 16) is None
+    beside = camera_basis([-1, 0.5, 0.5], [-1, 5, 0.5], [0, 0, 1])  # the box half behind the eye plane
+    assert pixel_rect(beside, box_corners((0, 0, 0), (1, 1, 1)), 16, 16) is None
