@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.domain_schemas import (
@@ -22,6 +21,7 @@ from server.api.domain_schemas import (
     check_gradient_opacity,
 )
 from server.core import scene as core
+from server.core.camera import basis_of
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -133,21 +133,7 @@ class Camera(BaseModel):
 
     @model_validator(mode="after")
     def _check(self):
-        pos, tgt, up = (np.asarray(v, dtype=np.float64) for v in (self.position, self.target, self.up))
-        fwd = tgt - pos
-        if not np.any(fwd != 0.0):
-            raise ValueError("camera.position must differ from camera.target")
-        if not np.any(up != 0.0):
-            raise ValueError("camera.up must not be parallel to the view direction (target - position) or "
-                             "zero")
-        # scaled by the largest component first: the norm of a vector like (0, 0, 1e-300) underflows to 0
-        fwd, up = fwd / np.max(np.abs(fwd)), up / np.max(np.abs(up))
-        fwd = fwd / np.linalg.norm(fwd)
-        if np.linalg.norm(np.cross(fwd, up)) < 1e-6 * np.linalg.norm(up):
-            raise ValueError("camera.up must not be parallel to the view direction (target - position) or "
-                             "zero")
-        if self.projection == "orthographic" and self.ortho_height is None:
-            raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
+        basis_of(self.to_core())  # ValueError naming the field; kept for the plan of this camera
         return self
 
     def to_core(self) -> core.Camera:

@@ -43,28 +43,43 @@ def camera_basis(
     fov_deg: float = 30.0,
     ortho_height: float | None = None,
 ) -> CameraBasis:
-    """The camera frame; ValueError (naming the field) on a degenerate camera."""
-    pos = np.asarray(position, dtype=np.float64)
-    fwd = np.asarray(target, dtype=np.float64) - pos
-    upv = np.asarray(up, dtype=np.float64)
-    if not np.any(fwd != 0.0):
+    """The camera frame; ValueError (naming the field) on a degenerate camera. In plain floats: numpy's
+    cost per call on 3-vectors made this 0.16 ms, once a request (the schema checks a scene's camera with
+    it, basis_of keeps it for the plan)."""
+    pos = tuple(float(v) for v in position)
+    fwd = [float(t) - p for t, p in zip(target, pos, strict=True)]
+    upv = [float(v) for v in up]
+    if not any(fwd):
         raise ValueError("camera.position must differ from camera.target")
-    if not np.any(upv != 0.0):
+    if not any(upv):
         raise ValueError("camera.up must not be zero or parallel to the view direction (target - position)")
     # scaled by the largest component first: the norm of a vector like (0, 0, 1e-300) underflows to 0
-    fwd = fwd / np.max(np.abs(fwd))
-    fwd = fwd / np.linalg.norm(fwd)
-    upv = upv / np.max(np.abs(upv))
-    cross = np.cross(fwd, upv)
-    if np.linalg.norm(cross) < UP_PARALLEL_TOL * np.linalg.norm(upv):
+    fwd = _scaled(fwd, max(map(abs, fwd)))
+    fwd = _scaled(fwd, _norm(fwd))
+    upv = _scaled(upv, max(map(abs, upv)))
+    cross = _cross(fwd, upv)
+    if _norm(cross) < UP_PARALLEL_TOL * _norm(upv):
         raise ValueError("camera.up must not be zero or parallel to the view direction (target - position)")
-    right = cross / np.linalg.norm(cross)
-    true_up = np.cross(right, fwd)
+    right = _scaled(cross, _norm(cross))
+    true_up = _cross(right, fwd)
+    pos, fwd, right, true_up = (np.array(v, dtype=np.float64) for v in (pos, fwd, right, true_up))
     if projection == "orthographic":
         if ortho_height is None or not ortho_height > 0:
             raise ValueError("camera.ortho_height (> 0, world units) is required for an orthographic camera")
         return CameraBasis(pos, fwd, right, true_up, projection, 0.0, 0.5 * float(ortho_height))
     return CameraBasis(pos, fwd, right, true_up, "perspective", math.tan(math.radians(fov_deg) / 2.0), 0.0)
+
+
+def _scaled(v: list[float], d: float) -> list[float]:
+    return [c / d for c in v]
+
+
+def _norm(v: list[float]) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _cross(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def basis_of(camera: Camera) -> CameraBasis:
