@@ -11,9 +11,11 @@ frame on this VM, where the kept buffer and the flip cost 1.6 ms (0.1 ms at 192x
 decided in plan.py, how in binding.py; this module owns the objects and draws.
 
 The host's march (Settings.march, read here once): "fragment" draws one triangle over the viewport
-(raycast.frag, one fragment per pixel); "compute" dispatches ceil(W / 8) x ceil(H / 8) work groups of
-raycast.comp, which store into the framebuffer's colour texture (or the upscaler's low-resolution one)
-as an image; everything after that (the upscale pass, the read-back) is the same for both.
+(raycast.frag, one fragment per pixel), cleared to the background first and scissored to the binding's
+rectangle (the pixels whose rays can meet the volume; llvmpipe shades no other); "compute" dispatches
+ceil(W / 8) x ceil(H / 8) work groups of raycast.comp, which store into the framebuffer's colour texture
+(or the upscaler's low-resolution one) as an image; everything after that (the upscale pass, the
+read-back) is the same for both.
 """
 
 from __future__ import annotations
