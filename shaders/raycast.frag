@@ -12,8 +12,8 @@
 #define REFINE 0
 #endif
 // A pixel of one ray that misses is discarded, its pixel left as the host cleared the target: the
-// background, alpha 0 (what the march returns for it). A SIMD group whose pixels all discard leaves the
-// shader there, instead of running the rest of the march under an empty mask (common/march.glsl).
+// background, alpha 0 (what the march returns for it). For a SIMD group whose pixels all discard,
+// llvmpipe then skips much of the march it would otherwise run under an empty mask (common/march.glsl).
 #define MISS_EXIT if (u_spp == 1) discard
 #include "common/march.glsl"
 

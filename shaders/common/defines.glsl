@@ -29,7 +29,8 @@
 
 // A loop count the GLSL compiler cannot fold: it would unroll a loop of constant count, and on llvmpipe
 // unrolled code costs a frame even where no lane of a SIMD group runs it (the MIP's refinement unrolled
-// cost the frame 1.2-1.3x, rays that missed included: docs/performance.md). u_zero is 0, from the host.
+// cost its goal frame ~1.2x, and a frame whose rays all missed 1.9x: docs/performance.md). u_zero is 0,
+// from the host.
 #define ROLLED(n) ((n) + u_zero)
 
 // MIP / MinIP refinement: golden-section steps between the extreme sample's neighbours (a bracket of

@@ -27,10 +27,11 @@
 // (server/render/binding.py).
 #ifndef MISS_EXIT
 // What the entry point does where a ray's pixel is known to be the background, (u_background, 0), before
-// cast_ray returns that: nothing by default. The fragment entry (raycast.frag) discards the pixel, so
-// llvmpipe leaves the shader for a SIMD group whose rays all miss; without that the group runs the whole
-// march once under an empty mask (the code after a divergent return is masked, not skipped): a frame
-// whose every ray missed cost 0.5-0.9x of a frame whose rays hit (docs/performance.md).
+// cast_ray returns that: nothing by default. The fragment entry (raycast.frag) discards the pixel, after
+// which llvmpipe skips much of the rest for a SIMD group whose rays all miss (measured: a frame of misses
+// 0.50-0.71x its cost before; not all of it: that is what the renderer's scissor is for). Without it the
+// group runs the whole march once under an empty mask (the code after a divergent return is masked, not skipped): a 512x512
+// frame whose every ray missed cost 0.23-0.52x of the scene's goal frame (docs/performance.md).
 #define MISS_EXIT
 #endif
 #ifndef MODE
