@@ -161,12 +161,6 @@ def pixel_rect(cam: CameraBasis, points, width: int, height: int,
     return (col0, row0, col1, row1)
 
 
-def box_corners(lo, hi) -> np.ndarray:
-    """The 8 corners (8, 3) of the axis-aligned box [lo, hi]."""
-    return np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])],
-                    dtype=np.float64)
-
-
 def subpixel_offsets(n: int) -> np.ndarray:
     """The documented, deterministic pattern of `samples_per_pixel` rays inside a pixel: (n, 2) offsets
     (dx, dy) in (0, 1) from the pixel's top-left corner.

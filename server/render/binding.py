@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from server.core.camera import box_corners, pixel_rect
+from server.core.camera import pixel_rect
 from server.render.bricks import BRICK, skip_every
 from server.render.label_bricks import (
     brick_reach,
@@ -39,7 +39,7 @@ from server.render.label_bricks import (
 )
 from server.render.plan import ADAPTIVE_MODES, RenderPlan, preintegration_applies
 from server.render.textures import TextureCache
-from server.volumes.model import Volume
+from server.volumes.model import Volume, box_corners
 
 # -- texture units ---------------------------------------------------------------------------------
 VOLUME_UNIT = 0

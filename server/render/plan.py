@@ -24,7 +24,7 @@ from cachetools import LRUCache
 
 from server.config import Settings
 from server.core import adaptive
-from server.core.camera import CameraBasis, basis_of, box_corners, pixel_rect, subpixel_offsets
+from server.core.camera import CameraBasis, basis_of, pixel_rect, subpixel_offsets
 from server.core.preintegration import Pieces, tf_is_sharp, tf_pieces
 from server.core.scene import Interpolation, Mode, Scene, Shading, VolumeModel
 from server.core.transfer import TransferTable, build_table, evaluate
@@ -381,8 +381,7 @@ def covered_pixels(scene: Scene, volume: Volume) -> int:
         cam = basis_of(scene.camera)
     except ValueError:
         return w * h
-    n = np.asarray(volume.dims, dtype=np.float64) - 1
-    rect = pixel_rect(cam, volume.geometry.index_to_world(box_corners((0, 0, 0), n)), w, h)
+    rect = pixel_rect(cam, volume.world_corners(), w, h)
     if rect is None:
         return w * h
     col0, row0, col1, row1 = rect

@@ -22,6 +22,12 @@ TO_FLOAT32 = ("float64", "int32", "uint32")
 ORTHONORMAL_TOL = 1e-4
 
 
+def box_corners(lo, hi) -> np.ndarray:
+    """The 8 corners (8, 3) of the axis-aligned box [lo, hi] (index or world coordinates)."""
+    return np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])],
+                    dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class Geometry:
     spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -210,9 +216,11 @@ class Volume:
             "frame_interval_s": self.frame_interval_s,
         }
 
+    def world_corners(self) -> np.ndarray:
+        """The domain's 8 corners in world coordinates, (8, 3)."""
+        return self.geometry.index_to_world(box_corners((0, 0, 0), np.asarray(self.dims, np.float64) - 1))
+
     def world_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned world bounding box of the domain (min corner, max corner)."""
-        n = np.asarray(self.dims, dtype=np.float64) - 1
-        corners = np.array([[a, b, c] for a in (0, n[0]) for b in (0, n[1]) for c in (0, n[2])])
-        w = self.geometry.index_to_world(corners)
+        w = self.world_corners()
         return w.min(axis=0), w.max(axis=0)

@@ -148,7 +148,8 @@ def test_pixel_rect_holds_every_pixel_whose_rays_meet_the_box(seed):
     """camera.pixel_rect (the pixels the fragment path draws; the rest stay the background): no ray, at any
     offset inside its pixel, from a pixel outside it meets the box, and the rectangle is not the whole frame
     when the box is small in it."""
-    from server.core.camera import box_corners, pixel_rect
+    from server.core.camera import pixel_rect
+    from server.volumes.model import box_corners
 
     rng = np.random.default_rng(seed)
     lo = rng.uniform(-5, 0, 3)
@@ -176,7 +177,8 @@ def test_pixel_rect_holds_every_pixel_whose_rays_meet_the_box(seed):
 
 
 def test_pixel_rect_is_every_pixel_when_the_eye_is_inside_or_beside_the_box():
-    from server.core.camera import box_corners, pixel_rect
+    from server.core.camera import pixel_rect
+    from server.volumes.model import box_corners
 
     cam = camera_basis([0.5, 0.5, 0.5], [3, 2, 1], [0, 0, 1])
     assert pixel_rect(cam, box_corners((0, 0, 0), (1, 1, 1)), 16, 16) is None
