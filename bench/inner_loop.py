@@ -43,7 +43,7 @@ from server.render.shaders import load as load_shader
 GOAL_POINTS = (("ct_composite", 2.0), ("ct_mip", 8.0), ("mri_composite", 1.0))
 
 
-class _ShaderRoot:
+class ShaderRoot:
     """Which shader tree programs.load reads: the renderers compile on the GL thread, one call at a time,
     so switching it around a call decides which tree that call's programs come from."""
 
@@ -57,7 +57,7 @@ def measure(points: list[tuple[str, float]], sizes: list[int], repeats: int = 9,
     """One row per (scene, voxels, size): per tree ("this", and "against" when given) the medians of CPU
     and wall ms per frame and the samples per CPU second; with two trees the CPU ratio and the largest
     pixel difference; with `reference` each tree's RMSE."""
-    roots = _ShaderRoot()
+    roots = ShaderRoot()
     _, scenes, volumes = load_bench(ct_size, MRI_PATH, ",".join(sorted({s for s, _ in points})))
     by = {s.name: s for s in scenes}
     gl = GLBench()

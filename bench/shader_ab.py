@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.inner_loop import GOAL_POINTS, _ShaderRoot
+from bench.inner_loop import GOAL_POINTS, ShaderRoot
 from bench.run import GLBench, load_bench
 from bench.scenes import MRI_PATH, scene_of
 from server.render.plan import build_plan
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     from server.render.renderer import Renderer
 
     trees = [t.resolve() for t in args.trees] or [SHADER_DIR]
-    roots = _ShaderRoot()
+    roots = ShaderRoot()
     _, scenes, volumes = load_bench(args.ct_size, MRI_PATH, args.scenes)
     gl = GLBench()
     renderers = []

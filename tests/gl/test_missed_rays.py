@@ -13,9 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from tests.gl.helpers import chord, pixel_rays, render, scene
-from tests.gl.test_vs_reference import CAM, blob_volume
+from tests.gl.test_vs_reference import BG, CAM, blob_volume
 
-BG = [0.1, 0.2, 0.3]
 TF = {"color": [[0, 0, 0, 1], [500, 1, 0.5, 0], [1000, 1, 1, 1]],
       "opacity": [[0, 0.4], [1000, 0.9]]}  # every value shows: a ray meeting the volume is not the background
 SHARP = {**TF, "opacity": [[0, 0], [600, 0], [1000, 0.9]]}  # only the blob's core shows
