@@ -370,9 +370,10 @@ class Binding:
     uniforms: dict[str, Any]
     textures: dict[int, Any]  # unit -> moderngl texture
     march: str = "fragment"  # MARCHES: the stage that runs the program
-    # fragment path: the pixels that can show the volume, (col0, row0, col1, row1) from the top (columns
-    # [col0, col1), rows [row0, row1)); the renderer draws only those, over the background it cleared
-    # (llvmpipe shades no fragment outside them). None: every pixel.
+    # the pixels that can show the volume, (col0, row0, col1, row1) from the top (columns [col0, col1),
+    # rows [row0, row1)); the renderer marches only those, over the background it cleared (the fragment
+    # path scissors its draw to them, the compute path dispatches only their work groups). None: every
+    # pixel.
     rect: tuple[int, int, int, int] | None = None
 
 
@@ -445,15 +446,20 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
             units[LIGHT_VOLUME_UNIT] = tex
             uniforms.update(u_light_volume=LIGHT_VOLUME_UNIT, u_lv_factor=lv.factor,
                             u_lv_inv_size=tuple(1.0 / n for n in lv.size))
-    return Binding(defines, variant_name(defines, march), uniforms, units, march,
-                   _frame_rect(plan, uniforms) if march == "fragment" else None)
+    rect = _frame_rect(plan, uniforms)
+    if march == "compute":  # raycast.comp: invocation (x, y) marches window pixel u_rect_lo + (x, y)
+        col0, row0, col1, row1 = rect or (0, 0, plan.width, plan.height)
+        uniforms["u_rect_lo"] = (col0, plan.height - row1)  # GL window coordinates: rows from the bottom
+        uniforms["u_rect_hi"] = (col1, plan.height - row0)
+    return Binding(defines, variant_name(defines, march), uniforms, units, march, rect)
 
 
 def _frame_rect(plan: RenderPlan, uniforms: dict[str, Any]) -> tuple[int, int, int, int] | None:
     """The pixels whose rays can meet the box that can ever change a pixel (the march's tight bounds,
     u_visible_lo/hi: for composite the bricks the TF can make visible, for the isosurface the bricks its
     level can cross, else the domain); a ray that misses it returns the background with alpha 0, which
-    the renderer clears the frame to (the fragment path's MISS_EXIT discards such pixels too)."""
+    the renderer clears the frame to (the fragment path's MISS_EXIT discards such pixels too, the compute
+    path's leaves them unstored)."""
     lo = uniforms.get("u_visible_lo", (0.0, 0.0, 0.0))
     hi = uniforms.get("u_visible_hi", tuple(float(n - 1) for n in plan.domain.dims))
     if any(a > b for a, b in zip(lo, hi, strict=True)):

@@ -12,10 +12,10 @@ decided in plan.py, how in binding.py; this module owns the objects and draws.
 
 The host's march (Settings.march, read here once): "fragment" draws one triangle over the viewport
 (raycast.frag, one fragment per pixel), cleared to the background first and scissored to the binding's
-rectangle (the pixels whose rays can meet the volume; llvmpipe shades no other); "compute" dispatches
-ceil(W / 8) x ceil(H / 8) work groups of raycast.comp, which store into the framebuffer's colour texture
-(or the upscaler's low-resolution one) as an image; everything after that (the upscale pass, the
-read-back) is the same for both.
+rectangle (the pixels whose rays can meet the volume; llvmpipe shades no other); "compute" clears the
+same way and dispatches the 8 x 8 work groups of raycast.comp over that rectangle only, which store into
+the framebuffer's colour texture (or the upscaler's low-resolution one) as an image; everything after
+that (the upscale pass, the read-back) is the same for both.
 """
 
 from __future__ import annotations
@@ -158,13 +158,17 @@ class Renderer:
             texture.use(location=unit)
         set_uniforms(prog, bound.uniforms)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        rect = bound.rect or (0, 0, plan.width, plan.height)
         if bound.march == "compute":
             image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
-            image.bind_to_image(FRAME_IMAGE_UNIT, read=False, write=True)
-            gx, gy = program.groups
-            prog.run(-(-plan.width // gx), -(-plan.height // gy))
-            # image stores are incoherent: make them visible to the upscaler's fetches and the read-back
-            self.ctx.memory_barrier()
+            # what a pixel outside bound.rect, or whose ray misses, shows: neither is stored
+            fbo.clear(*plan.background, 0.0)
+            if rect[2] > rect[0] and rect[3] > rect[1]:
+                image.bind_to_image(FRAME_IMAGE_UNIT, read=False, write=True)
+                gx, gy = program.groups  # work groups over the rectangle only
+                prog.run(-(-(rect[2] - rect[0]) // gx), -(-(rect[3] - rect[1]) // gy))
+                # image stores are incoherent: make them visible to the upscaler's fetches and the read-back
+                self.ctx.memory_barrier()
         else:
             target = fbo
             if origin != (0, 0):  # drawn at an offset in a larger target (server/render/centre.py)
@@ -174,7 +178,6 @@ class Renderer:
             # what a pixel whose ray misses shows: those outside bound.rect are not drawn, the others are
             # discarded (raycast.frag's MISS_EXIT)
             target.clear(*plan.background, 0.0, viewport=(*origin, plan.width, plan.height))
-            rect = bound.rect or (0, 0, plan.width, plan.height)
             if rect[2] > rect[0] and rect[3] > rect[1]:
                 col0, row0, col1, row1 = rect  # rows from the top; GL's window rows from the bottom
                 target.scissor = (origin[0] + col0, origin[1] + plan.height - row1, col1 - col0, row1 - row0)

@@ -2,10 +2,13 @@
 
 The fragment path discards such a pixel (raycast.frag's MISS_EXIT, so that llvmpipe leaves the shader for
 a SIMD group whose rays all miss) and the renderer clears the target to the background with alpha 0 first,
-which is what the march returns for it. The targets are kept from frame to frame, so without that clear
-a discarded pixel would keep the previous frame: each test draws a frame that covers every pixel first.
-The compute path does not discard (its pixel is always stored), so agreement with it within 1e-6 says the
-discarded pixels and the marched ones are what they were.
+which is what the march returns for it. Both paths march only the rectangle of pixels whose rays can meet
+the volume (binding._frame_rect: the fragment path scissors its draw, the compute path dispatches only
+that rectangle's work groups) and leave the rest as cleared. The targets are kept from frame to frame, so
+without that clear a pixel not marched would keep the previous frame: each test draws a frame that covers
+every pixel first, on each path. The compute path does not discard (it stores every pixel of its
+rectangle), so agreement with it within 1e-6 says the discarded pixels and the marched ones are what they
+were.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def test_a_missed_pixel_is_the_background_after_a_frame_that_covered_it(gl, rend
     _cover(gl, renderer, vol, width=40, height=36)
     frame = render(gl, renderer, vol, sc)
     assert np.array_equal(frame[missed], np.broadcast_to([*np.float32(BG), 0.0], (int(missed.sum()), 4)))
+    _cover(gl, compute_renderer, vol, width=40, height=36)
     assert np.abs(frame - render(gl, compute_renderer, vol, sc)).max() <= 1e-6
 
 
@@ -54,6 +58,7 @@ def test_a_ray_past_every_visible_brick_is_the_background(gl, renderer, compute_
     background = np.all(frame == [*np.float32(BG), 0.0], axis=-1)
     assert background.sum() > _missed(vol, sc).sum() + 100, "no ray met the volume but no visible brick"
     assert not background.all()
+    _cover(gl, compute_renderer, vol, width=40, height=36)
     assert np.abs(frame - render(gl, compute_renderer, vol, sc)).max() <= 1e-6
 
 
