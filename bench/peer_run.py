@@ -346,11 +346,17 @@ def goal(pts: dict, key: str = "ms") -> dict | None:
     with_render = [k for k in voxcast_labels(pts) if all("render_ms" in p for p in pts[k])]
     render = (time_at_error(curve(pts, with_render, "render_ms"), level)
               if key == "ms" and with_render else None)
+    # the floor: voxcast's cheapest full-resolution still frame at any error (its coarsest step), against
+    # the goal's time; over 1, no choice of step can meet the goal at this size on this host
+    floor = min(pts.get("voxcast_still", []), key=lambda p: p[key], default=None)
     return {"level": level, "voxcast": v, "voxcast_render": render, "voxcast_still": still,
             "compute_still": compute,
             "vtk_cpu_level": cpu_level, "vtk_cpu": c,
             "vtk_gpu": time_at_error(gpu, level),
-            "ratio": v / c if v and c else None, "met": bool(v and c and v / c <= GOAL_RATIO)}
+            "ratio": v / c if v and c else None, "met": bool(v and c and v / c <= GOAL_RATIO),
+            "floor": None if floor is None or not c else {
+                "d_voxels": floor.get("d_voxels"), "ms": floor[key], "rmse": floor["rmse"],
+                "rmse_over_level": floor["rmse"] / level, "over_goal": floor[key] / (GOAL_RATIO * c)}}
 
 
 def compare(pts: dict[str, list[dict]], key: str = "ms") -> dict[str, dict]:
@@ -442,6 +448,20 @@ def render_report(results: list[dict], kinds: list[str], meta: dict, previous: d
                    f"{'-' if g['compute_still'] is None else ms(g['compute_still'])} | "
                    f"{ms(g['vtk_cpu'])} ({g['vtk_cpu_level'] / LEVEL_ABOVE_FLOOR:.2e}) "
                    f"[{ms(gc['vtk_cpu'])}] | {ratio} [{ratio_cpu}] | {togo} |")
+    floors = [(r, r["goal"]["floor"]) for r in results if r.get("goal") and r["goal"].get("floor")]
+    if floors:
+        out.append("")
+        out.append(f"The floor: voxcast's cheapest still frame (its coarsest step, any error) against the "
+                   f"goal's time ({GOAL_RATIO} x VTK CPU's); over 1, no step meets the goal at that size "
+                   f"here (wall ms):")
+        out.append("")
+        out.append("| scene | size | goal's ms | cheapest still frame ms (voxels a step) | its RMSE / "
+                   "level | its ms / goal's |")
+        out.append("| --- | --- | ---: | ---: | ---: | ---: |")
+        for r, f in floors:
+            out.append(f"| {r['scene']} | {r['size']} | {ms(GOAL_RATIO * r['goal']['vtk_cpu'])} | "
+                       f"{ms(f['ms'])} ({f['d_voxels']:g}) | {f['rmse_over_level']:.1f} | "
+                       f"{f['over_goal']:.2f} |")
     for pairs, unit in (("pairs", "ms"), ("pairs_cpu", "cpu-ms")):
         out.append("")
         out.append(f"At equal error with each VTK mapper ({unit}):")

@@ -78,7 +78,8 @@ def test_compare_takes_the_level_above_both_floors_and_the_ratio_along_the_peer_
 
 
 def test_goal_is_voxcast_at_vtk_gpus_error_over_vtk_cpus_best_frame():
-    pts = {"voxcast_still": [{"rmse": 1e-3, "ms": 60.0}, {"rmse": 4e-3, "ms": 20.0}],
+    pts = {"voxcast_still": [{"rmse": 1e-3, "ms": 60.0, "d_voxels": 1.0},
+                             {"rmse": 4e-3, "ms": 20.0, "d_voxels": 8.0}],
            "vtk_gpu": [{"rmse": 2e-3, "ms": 300.0}],
            "vtk_cpu": [{"rmse": 1e-2, "ms": 50.0}, {"rmse": 3e-2, "ms": 10.0}]}
     g = goal(pts)
@@ -88,6 +89,9 @@ def test_goal_is_voxcast_at_vtk_gpus_error_over_vtk_cpus_best_frame():
     cw = math.log(1.1) / math.log(3.0)  # VTK CPU at 1.1 times its own floor
     assert g["vtk_cpu"] == pytest.approx(50.0 * (10.0 / 50.0) ** cw)
     assert g["ratio"] == pytest.approx(g["voxcast"] / g["vtk_cpu"]) and g["met"] is (g["ratio"] <= 0.5)
+    # the floor: the cheapest still frame (8 voxels, 20 ms) over the goal's time, half VTK CPU's
+    assert g["floor"]["d_voxels"] == 8.0 and g["floor"]["rmse_over_level"] == pytest.approx(4e-3 / 2.2e-3)
+    assert g["floor"]["over_goal"] == pytest.approx(20.0 / (0.5 * g["vtk_cpu"]))
     assert goal({"voxcast_still": pts["voxcast_still"], "vtk_cpu": pts["vtk_cpu"]}) is None  # no GPU peer
 
 
