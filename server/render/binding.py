@@ -458,8 +458,8 @@ def _frame_rect(plan: RenderPlan, uniforms: dict[str, Any]) -> tuple[int, int, i
     """The pixels whose rays can meet the box that can ever change a pixel (the march's tight bounds,
     u_visible_lo/hi: for composite the bricks the TF can make visible, for the isosurface the bricks its
     level can cross, else the domain); a ray that misses it returns the background with alpha 0, which
-    the renderer clears the frame to (the fragment path's MISS_EXIT discards such pixels too, the compute
-    path's leaves them unstored)."""
+    the renderer clears the frame to (the fragment path's MISS_EXIT discards such pixels inside it too;
+    the compute path stores them)."""
     lo = uniforms.get("u_visible_lo", (0.0, 0.0, 0.0))
     hi = uniforms.get("u_visible_hi", tuple(float(n - 1) for n in plan.domain.dims))
     if any(a > b for a, b in zip(lo, hi, strict=True)):

@@ -161,7 +161,7 @@ class Renderer:
         rect = bound.rect or (0, 0, plan.width, plan.height)
         if bound.march == "compute":
             image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
-            # what a pixel outside bound.rect, or whose ray misses, shows: neither is stored
+            # what a pixel outside bound.rect shows: it is not dispatched (inside it, a missing ray stores it)
             fbo.clear(*plan.background, 0.0)
             if rect[2] > rect[0] and rect[3] > rect[1]:
                 image.bind_to_image(FRAME_IMAGE_UNIT, read=False, write=True)
