@@ -98,6 +98,12 @@ DEFAULT_PREINTEGRATION: bool | None = None
 # is at most EARLY_TERMINATION * max(colour, background) per channel (docs/accuracy.md). The error
 # estimate's companion frame runs with 0 (never), as the exact frame has no termination.
 EARLY_TERMINATION = 1e-4
+# An interactive frame (quality "interactive", no error_target: what the page sends while a user drags)
+# stops at T < 1e-3: it drops at most 1e-3 per channel (a quarter of an 8-bit step), beside the RMSE of
+# 4e-3 to 2e-2 its half resolution and double step already have on the bench scenes, which it moved by
+# at most 0.3 %, for 0-11 % less CPU a frame (docs/performance.md, "Early termination of interactive
+# frames"). With an error_target the frame keeps EARLY_TERMINATION: the target's budget is the sampling's.
+INTERACTIVE_TERMINATION = 1e-3
 
 # Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (common/march.glsl,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
@@ -494,6 +500,8 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         subpixel_offsets=subpixel_offsets(scene.samples_per_pixel),
         background=tuple(float(c) for c in scene.background),
         jitter=use_jitter(scene),
+        termination=(INTERACTIVE_TERMINATION if scene.quality == "interactive" and scene.error_target is None
+                     else EARLY_TERMINATION),
         unit_distance=float(tf.unit_distance),
         iso_value=float(iso),
         iso_color=_color_at(color, opacity, float(iso)),

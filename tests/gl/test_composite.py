@@ -121,6 +121,20 @@ def test_early_termination_error_bound(gl, renderer):
     assert_within(img, lo, hi, 1e-4 + 1e-5, "early termination")
 
 
+def test_early_termination_of_an_interactive_frame_drops_at_most_1e_3(gl, renderer):
+    # quality "interactive" stops at T < 1e-3 (plan.INTERACTIVE_TERMINATION); at full resolution and the
+    # still frame's step it is the still frame but for what that drops
+    vol = constant()
+    body = dict(camera=OUTSIDE, transfer_function=tf(0.9), background=[1, 1, 1], sample_distance=0.25,
+                resolution_scale=1.0)
+    sc = scene(**body, quality="interactive")
+    img = render(gl, renderer, vol, sc)
+    lo, hi = envelope(composite_expected(0.9, 1.0, "emission_absorption", bg=[1, 1, 1]), vol, *pixel_rays(sc))
+    assert_within(img, lo, hi, 1e-3 + 1e-5, "interactive early termination")
+    still = render(gl, renderer, vol, scene(**body, quality="still"))
+    assert 1e-4 < np.abs(img - still).max() <= 1e-3 + 1e-5  # it does stop earlier, by no more than that
+
+
 def test_shading_of_a_constant_volume_uses_the_vanishing_gradient_rule(gl, renderer):
     vol = constant()
     shading = {"ambient": 0.3, "diffuse": 0.9, "specular": 0.5, "shininess": 10}

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.render.binding import plan_variant
-from server.render.plan import build_plan
+from server.render.plan import EARLY_TERMINATION, INTERACTIVE_TERMINATION, build_plan
 from tests.gl.helpers import scene, volume
 
 N = 20
@@ -26,6 +26,12 @@ def test_interactive_frame_full_size_close_to_still_and_no_extra_memory(gl, rend
     assert (inter.width, inter.height, inter.output_size) == (26, 20, (51, 40))
     assert plan_variant(inter) == plan_variant(still_plan)
     assert inter.sample_distance == 2 * still_plan.sample_distance
+    # early termination: looser for the interactive frame, not with an error target (its whole budget)
+    assert (EARLY_TERMINATION, INTERACTIVE_TERMINATION) == (1e-4, 1e-3)
+    assert (still_plan.termination, inter.termination) == (EARLY_TERMINATION, INTERACTIVE_TERMINATION)
+    targeted = build_plan(scene(**base, quality="interactive", sample_distance=None, error_target=1e-3), vol,
+                          renderer.settings)
+    assert targeted.termination == EARLY_TERMINATION
 
     before = gl.call(lambda ctx: renderer.textures.bytes_used)
     still, _ = gl.call(lambda ctx: renderer.render(vol, still_plan))
