@@ -133,6 +133,18 @@ def test_the_local_dry_run_times_both_paths_and_records_the_card(tmp_path):
     assert "goal (>= 60 frames/s" in (tmp_path / "fps.log").read_text()
 
 
+def test_plan_ab_draws_each_value_of_a_plan_field_in_turn():
+    from bench.plan_ab import field_value, measure
+
+    assert field_value("termination", "1e-3") == 1e-3
+    rows = measure("termination", [1e-4, 0.5], ["ct_composite"], [16], {"quality": "interactive"},
+                   repeats=2, ct_size=16, reference=True)
+    assert [(r["scene"], r["size"], r["base_value"]) for r in rows] == [("ct_composite", 16, 1e-3)]
+    first, loose = rows[0]["values"]
+    assert (first["value"], first["ratio"], first["max_diff"]) == (1e-4, 1.0, 0.0)
+    assert loose["max_diff"] > 0.01 and loose["rmse"] > first["rmse"] > 0  # stopping at T < 0.5 shows
+
+
 def test_inner_loop_compares_against_the_shader_tree_it_is_given(tmp_path):
     import shutil
 
