@@ -8,7 +8,7 @@ then drawn with the field set to each VALUE in turn (A B A B ..., one renderer, 
 the same load): the median process CPU ms per frame (llvmpipe's threads included), its ratio to the first
 value's, the largest pixel difference from the first value's frame, and with `--reference` the RMSE over
 RGB of each 8-bit frame against the converged float64 reference at a quarter voxel (as the peer run
-measures it). docs/performance.md, "Early termination of interactive frames", is
+measures it). docs/performance.md, "Early termination of interactive frames, and of error_target's", is
 `python -m bench.plan_ab termination 1e-4 1e-3 --scene-json '{"quality": "interactive"}' --reference`.
 """
 

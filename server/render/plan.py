@@ -98,12 +98,15 @@ DEFAULT_PREINTEGRATION: bool | None = None
 # is at most EARLY_TERMINATION * max(colour, background) per channel (docs/accuracy.md). The error
 # estimate's companion frame runs with 0 (never), as the exact frame has no termination.
 EARLY_TERMINATION = 1e-4
-# An interactive frame (quality "interactive", no error_target: what the page sends while a user drags)
-# stops at T < 1e-3: it drops at most 1e-3 per channel (a quarter of an 8-bit step), beside the RMSE of
-# 4e-3 to 2e-2 its half resolution and double step already have on the bench scenes, which it moved by
-# at most 0.3 %, for 0-11 % less CPU a frame (docs/performance.md, "Early termination of interactive
-# frames"). With an error_target the frame keeps EARLY_TERMINATION: the target's budget is the sampling's.
+# An interactive frame (quality "interactive": what the page sends while a user drags) stops at T < 1e-3:
+# it drops at most 1e-3 per channel (a quarter of an 8-bit step), beside the RMSE of 4e-3 to 2e-2 its
+# half resolution and double step already have on the bench scenes, which it moved by at most 0.3 %, for
+# 0-11 % less CPU a frame. A frame whose steps error_target chooses stops once what is left is at most
+# TERMINATION_SHARE of the target, between EARLY_TERMINATION and INTERACTIVE_TERMINATION (its RMSE moved
+# by at most 1 %, 0-15 % less CPU). docs/performance.md, "Early termination of interactive frames, and
+# of error_target's".
 INTERACTIVE_TERMINATION = 1e-3
+TERMINATION_SHARE = 0.1
 
 # Composite offsets each ray's sample grid by a deterministic per-pixel fraction of a step (common/march.glsl,
 # ray_jitter) unless the scene says `"jitter": false`: no wood-grain rings (docs/accuracy.md).
@@ -500,8 +503,7 @@ def build_plan(scene: Scene, volume: Volume, settings: Settings,
         subpixel_offsets=subpixel_offsets(scene.samples_per_pixel),
         background=tuple(float(c) for c in scene.background),
         jitter=use_jitter(scene),
-        termination=(INTERACTIVE_TERMINATION if scene.quality == "interactive" and scene.error_target is None
-                     else EARLY_TERMINATION),
+        termination=termination_of(scene, levels is not None),
         unit_distance=float(tf.unit_distance),
         iso_value=float(iso),
         iso_color=_color_at(color, opacity, float(iso)),
@@ -549,6 +551,14 @@ def shadowed_composite(scene: Scene) -> bool:
     """A composite whose shading takes the light's transmittance (SHADOW_SAMPLES_PER_VOXEL applies)."""
     return (scene.casts_shadows and scene.mode == "composite"
             and scene.volume_model != "absorption")
+
+
+def termination_of(scene: Scene, adaptive: bool) -> float:
+    """The composite march's early-termination threshold: from the error target where it chooses the
+    steps (`adaptive`), else by quality (an error_target that does not choose the steps changes nothing)."""
+    if adaptive:
+        return min(max(TERMINATION_SHARE * scene.error_target, EARLY_TERMINATION), INTERACTIVE_TERMINATION)
+    return INTERACTIVE_TERMINATION if scene.quality == "interactive" else EARLY_TERMINATION
 
 
 def adaptive_applies(scene: Scene) -> bool:

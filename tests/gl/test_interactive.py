@@ -4,6 +4,7 @@ same GPU memory as the still frame, upscaled to the asked size."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from server.render.binding import plan_variant
 from server.render.plan import EARLY_TERMINATION, INTERACTIVE_TERMINATION, build_plan
@@ -26,12 +27,17 @@ def test_interactive_frame_full_size_close_to_still_and_no_extra_memory(gl, rend
     assert (inter.width, inter.height, inter.output_size) == (26, 20, (51, 40))
     assert plan_variant(inter) == plan_variant(still_plan)
     assert inter.sample_distance == 2 * still_plan.sample_distance
-    # early termination: looser for the interactive frame, not with an error target (its whole budget)
+    # early termination: looser for the interactive frame; where an error target chooses the steps, a
+    # tenth of the target between the two; where it does not (a given step), the quality's
     assert (EARLY_TERMINATION, INTERACTIVE_TERMINATION) == (1e-4, 1e-3)
     assert (still_plan.termination, inter.termination) == (EARLY_TERMINATION, INTERACTIVE_TERMINATION)
-    targeted = build_plan(scene(**base, quality="interactive", sample_distance=None, error_target=1e-3), vol,
-                          renderer.settings)
-    assert targeted.termination == EARLY_TERMINATION
+    cases = (("interactive", 1e-3, None, 1e-4), ("still", 3e-3, None, 3e-4), ("still", 3e-2, None, 1e-3),
+             ("interactive", 1e-4, None, 1e-4), ("interactive", 1e-3, 0.5, 1e-3), ("still", 3e-2, 0.5, 1e-4))
+    for quality, target, given, termination in cases:
+        targeted = build_plan(scene(**base, quality=quality, sample_distance=given, error_target=target), vol,
+                              renderer.settings)
+        assert (targeted.step_levels is not None) is (given is None)
+        assert targeted.termination == pytest.approx(termination), (quality, target, given)
 
     before = gl.call(lambda ctx: renderer.textures.bytes_used)
     still, _ = gl.call(lambda ctx: renderer.render(vol, still_plan))
