@@ -18,7 +18,6 @@ import argparse
 import dataclasses
 import json
 import statistics
-import time
 
 import numpy as np
 
@@ -53,18 +52,7 @@ def measure(field: str, values: list, scenes: list[str], sizes: list[int], extra
                 body = {**bs.scene, **(extra or {}), "width": size, "height": size, "format": "npy"}
                 base = build_plan(scene_of(body), vol, gl.settings)
                 plans = [dataclasses.replace(base, **{field: v}) for v in values]
-
-                def frame(plan: RenderPlan, vol=vol) -> tuple[np.ndarray, float]:
-                    c = time.process_time()
-                    image = gl.gl.call(lambda ctx: gl.renderer.draw(vol, plan), timeout=600).image
-                    return image, (time.process_time() - c) * 1e3
-
-                last = [frame(p)[0] for p in plans]  # warm-up (and compile)
-                cpu: list[list[float]] = [[] for _ in plans]
-                for _ in range(repeats):
-                    for i, p in enumerate(plans):
-                        last[i], c = frame(p)
-                        cpu[i].append(c)
+                last, cpu = gl.cpu_interleaved([(gl.renderer, vol, p) for p in plans], repeats)
                 med = [statistics.median(c) for c in cpu]
                 row = {"scene": name, "size": size, "field": field, "base_value": getattr(base, field),
                        "values": [{"value": v, "cpu_ms": m, "ratio": m / med[0],

@@ -151,6 +151,23 @@ class GLBench:
                 warm[m].append(frame(m))
         return {m: (first[m], [w for w, _ in warm[m]], [c for _, c in warm[m]]) for m in marches}
 
+    def cpu_interleaved(self, draws, repeats: int) -> tuple[list[np.ndarray], list[list[float]]]:
+        """`draws`: (renderer, volume, plan) each. Each is drawn once (the warm-up, which compiles), then
+        `repeats` rounds in turn (A B A B ...) so that all see the same load. Returns each one's last frame
+        and the process CPU ms of its warm frames (llvmpipe's threads included)."""
+        def frame(renderer, volume, plan) -> tuple[np.ndarray, float]:
+            c = time.process_time()
+            image = self.gl.call(lambda ctx: renderer.draw(volume, plan), timeout=600).image
+            return image, (time.process_time() - c) * 1e3
+
+        images = [frame(*d)[0] for d in draws]
+        cpu: list[list[float]] = [[] for _ in draws]
+        for _ in range(repeats):
+            for i, d in enumerate(draws):
+                images[i], ms = frame(*d)
+                cpu[i].append(ms)
+        return images, cpu
+
     def render(self, volume, scene: Scene, repeats: int) -> tuple[np.ndarray, list[float], float]:
         from server.render.plan import build_plan
 

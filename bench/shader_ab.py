@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
@@ -70,18 +69,7 @@ def main(argv: list[str] | None = None) -> int:
                 for kind in args.kinds.split(","):
                     plan = build_plan(scene_of(scene_for(bs, size, kind, min(vol.geometry.spacing))), vol,
                                       gl.settings)
-
-                    def frame(r, plan=plan, vol=vol) -> tuple[np.ndarray, float]:
-                        c = time.process_time()
-                        image = gl.gl.call(lambda ctx: r.draw(vol, plan), timeout=600).image
-                        return image, (time.process_time() - c) * 1e3
-
-                    images = [frame(r)[0] for r in renderers]  # warm-up
-                    cpu: list[list[float]] = [[] for _ in renderers]
-                    for _ in range(args.repeats):
-                        for i, r in enumerate(renderers):
-                            images[i], ms = frame(r)
-                            cpu[i].append(ms)
+                    images, cpu = gl.cpu_interleaved([(r, vol, plan) for r in renderers], args.repeats)
                     med = [statistics.median(c) for c in cpu]
                     print(f"{bs.name:20} {size:4} {kind:6} " + " ".join(f"{m:8.2f}" for m in med)
                           + "  ratio " + " ".join(f"{m / med[0]:.3f}" for m in med[1:])
