@@ -49,6 +49,23 @@ def test_a_missed_pixel_is_the_background_after_a_frame_that_covered_it(gl, rend
     assert np.abs(frame - render(gl, compute_renderer, vol, sc)).max() <= 1e-6
 
 
+def test_every_pixel_whose_ray_meets_the_volume_is_marched_off_centre_too(gl, renderer, compute_renderer):
+    # the volume in the frame's top left corner: the rectangle both paths march is not symmetric about
+    # the frame's centre, so a rectangle with its rows or columns mirrored would leave hit pixels unmarched
+    vol = blob_volume()
+    cam = {**FAR, "target": [14.0, 20.0, 2.0]}
+    sc = scene(camera=cam, transfer_function=TF, background=BG, jitter=False, width=40, height=36)
+    hit = ~_missed(vol, sc)
+    rows, cols = np.nonzero(hit)
+    assert rows.max() < 0.75 * sc.height and cols.max() < 0.75 * sc.width, "the volume is not off-centre"
+    shown = chord(vol, *pixel_rays(sc), grow=-0.5)[2]  # rays that surely meet the volume
+    for r in (renderer, compute_renderer):
+        _cover(gl, r, vol, width=40, height=36)
+        frame = render(gl, r, vol, sc)
+        assert np.all(np.abs(frame[shown][:, :3] - BG).max(axis=-1) > 1e-3), r.march
+        assert np.array_equal(frame[~hit], np.broadcast_to([*np.float32(BG), 0.0], (int((~hit).sum()), 4)))
+
+
 def test_a_ray_past_every_visible_brick_is_the_background(gl, renderer, compute_renderer):
     # composite: the TF hides all but the blob's core, so many rays meet the volume but no visible brick
     vol = blob_volume()
