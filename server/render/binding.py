@@ -370,10 +370,10 @@ class Binding:
     uniforms: dict[str, Any]
     textures: dict[int, Any]  # unit -> moderngl texture
     march: str = "fragment"  # MARCHES: the stage that runs the program
-    # the pixels that can show the volume, (col0, row0, col1, row1) from the top (columns [col0, col1),
-    # rows [row0, row1)); the renderer marches only those, over the background it cleared (the fragment
-    # path scissors its draw to them, the compute path dispatches only their work groups). None: every
-    # pixel.
+    # the pixels that can show the volume, (x0, y0, x1, y1) in GL window coordinates of the frame (columns
+    # [x0, x1), rows [y0, y1) from the BOTTOM); the renderer marches only those, over the background it
+    # cleared (the fragment path scissors its draw to them, the compute path dispatches only their work
+    # groups, from u_rect_lo / u_rect_hi). None: every pixel.
     rect: tuple[int, int, int, int] | None = None
 
 
@@ -447,10 +447,12 @@ def bind(plan: RenderPlan, volume: Volume, textures: TextureCache, table_texture
             uniforms.update(u_light_volume=LIGHT_VOLUME_UNIT, u_lv_factor=lv.factor,
                             u_lv_inv_size=tuple(1.0 / n for n in lv.size))
     rect = _frame_rect(plan, uniforms)
+    if rect is not None:  # rows from the top (the contract's) to GL's window rows, from the bottom
+        col0, row0, col1, row1 = rect
+        rect = (col0, plan.height - row1, col1, plan.height - row0)
     if march == "compute":  # raycast.comp: invocation (x, y) marches window pixel u_rect_lo + (x, y)
-        col0, row0, col1, row1 = rect or (0, 0, plan.width, plan.height)
-        uniforms["u_rect_lo"] = (col0, plan.height - row1)  # GL window coordinates: rows from the bottom
-        uniforms["u_rect_hi"] = (col1, plan.height - row0)
+        x0, y0, x1, y1 = rect or (0, 0, plan.width, plan.height)
+        uniforms.update(u_rect_lo=(x0, y0), u_rect_hi=(x1, y1))
     return Binding(defines, variant_name(defines, march), uniforms, units, march, rect)
 
 

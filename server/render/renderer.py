@@ -158,15 +158,16 @@ class Renderer:
             texture.use(location=unit)
         set_uniforms(prog, bound.uniforms)
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        rect = bound.rect or (0, 0, plan.width, plan.height)
+        x0, y0, x1, y1 = bound.rect or (0, 0, plan.width, plan.height)  # window pixels of the frame
+        marched = x1 > x0 and y1 > y0
         if bound.march == "compute":
             image = fbo.color_attachments[0]  # the low-resolution texture, or the output's
             # what a pixel outside bound.rect shows: it is not dispatched (inside it, a missing ray stores it)
             fbo.clear(*plan.background, 0.0)
-            if rect[2] > rect[0] and rect[3] > rect[1]:
+            if marched:
                 image.bind_to_image(FRAME_IMAGE_UNIT, read=False, write=True)
                 gx, gy = program.groups  # work groups over the rectangle only
-                prog.run(-(-(rect[2] - rect[0]) // gx), -(-(rect[3] - rect[1]) // gy))
+                prog.run(-(-(x1 - x0) // gx), -(-(y1 - y0) // gy))
                 # image stores are incoherent: make them visible to the upscaler's fetches and the read-back
                 self.ctx.memory_barrier()
         else:
@@ -178,9 +179,8 @@ class Renderer:
             # what a pixel whose ray misses shows: those outside bound.rect are not drawn, the others are
             # discarded (raycast.frag's MISS_EXIT)
             target.clear(*plan.background, 0.0, viewport=(*origin, plan.width, plan.height))
-            if rect[2] > rect[0] and rect[3] > rect[1]:
-                col0, row0, col1, row1 = rect  # rows from the top; GL's window rows from the bottom
-                target.scissor = (origin[0] + col0, origin[1] + plan.height - row1, col1 - col0, row1 - row0)
+            if marched:
+                target.scissor = (origin[0] + x0, origin[1] + y0, x1 - x0, y1 - y0)
                 program.vao.render(moderngl.TRIANGLES, vertices=3)
                 target.scissor = None
             if origin != (0, 0):
